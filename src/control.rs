@@ -1,0 +1,130 @@
+//! The controller variants behind one interface: an observation in, a command out.
+//!
+//! A closed set, so an enum ([`Controller`]): the paper's NMPC (reference generator of eq. (6)
+//! feeding problem (7)) and the pure-pursuit baseline. Both are built once per car and reused
+//! every tick.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use serde::Serialize;
+
+use crate::model::{Input, State, VehicleParams};
+use crate::nmpc::tuning::NmpcTuning;
+use crate::nmpc::{Nmpc, SolveReport, SolveStatus};
+use crate::planner::{Reference, ReferenceGenerator};
+use crate::pure_pursuit::{PurePursuit, PurePursuitTuning};
+use crate::track::{Obstacle, Track};
+
+/// What a controller sees at tick k.
+#[derive(Debug, Clone, Copy)]
+pub struct Observation<'a> {
+    /// Race time (s).
+    pub t: f64,
+    /// The measured state x(t_i).
+    pub state: State,
+    /// The input applied over the last period, u(t_{i−1}).
+    pub u_prev: Input,
+    /// The static obstacles the controller knows of.
+    pub obstacles: &'a [Obstacle],
+}
+
+/// What a controller answers.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Command {
+    /// `[d, delta]`, inside the controller's input box.
+    pub u: Input,
+    /// Wall-clock time of the whole step: reference generation and solve (s).
+    pub compute_s: f64,
+    /// The NMPC's solve report (none for pure pursuit).
+    pub solve: Option<SolveReport>,
+}
+
+impl Command {
+    /// The solver status, or `converged` for controllers without a solver.
+    pub fn status(&self) -> SolveStatus {
+        self.solve.map_or(SolveStatus::Converged, |s| s.status)
+    }
+}
+
+/// The paper's controller: the reference generator of eq. (6) and the NMPC of problem (7).
+pub struct NmpcController {
+    pub nmpc: Nmpc,
+    planner: ReferenceGenerator,
+    reference: Reference,
+    track: Arc<Track>,
+}
+
+impl NmpcController {
+    pub fn new(tuning: NmpcTuning, vehicle: VehicleParams, track: Arc<Track>, ts: f64) -> Self {
+        let planner = ReferenceGenerator::new(tuning.lookahead, tuning.n);
+        Self { nmpc: Nmpc::new(tuning, vehicle, ts), planner, reference: Reference::default(), track }
+    }
+
+    /// The reference of the last step (p_d and the corridor).
+    pub fn reference(&self) -> &Reference {
+        &self.reference
+    }
+
+    pub fn step(&mut self, obs: &Observation) -> Command {
+        let start = Instant::now();
+        self.nmpc.shift();
+        let x = obs.state;
+        let plan = self.nmpc.warm_positions(&x);
+        self.planner.update(&self.track, [x[0], x[1]], plan, &mut self.reference);
+        let solve = match self.nmpc.solve(&x, &obs.u_prev, &self.reference, obs.obstacles) {
+            Ok(report) => report,
+            Err(e) => {
+                tracing::warn!(t = obs.t, error = %e, "NMPC solve failed; holding the shifted plan");
+                SolveReport {
+                    status: SolveStatus::Failed,
+                    inner_iterations: 0,
+                    outer_iterations: 0,
+                    cost: f64::NAN,
+                    penalty: f64::NAN,
+                    violations: Default::default(),
+                    solve_time_s: start.elapsed().as_secs_f64(),
+                }
+            }
+        };
+        let t = self.nmpc.tuning();
+        let u = self.nmpc.first_input();
+        let u = [u[0].clamp(t.u_min[0], t.u_max[0]), u[1].clamp(t.u_min[1], t.u_max[1])];
+        Command { u, compute_s: start.elapsed().as_secs_f64(), solve: Some(solve) }
+    }
+}
+
+/// A controller variant.
+pub enum Controller {
+    Nmpc(Box<NmpcController>),
+    PurePursuit(PurePursuit),
+}
+
+impl Controller {
+    pub fn nmpc(tuning: NmpcTuning, vehicle: VehicleParams, track: Arc<Track>, ts: f64) -> Self {
+        Controller::Nmpc(Box::new(NmpcController::new(tuning, vehicle, track, ts)))
+    }
+
+    pub fn pure_pursuit(tuning: PurePursuitTuning, vehicle: VehicleParams, track: Arc<Track>) -> Self {
+        Controller::PurePursuit(PurePursuit::new(tuning, vehicle, track))
+    }
+
+    /// The variant's name as results print it.
+    pub fn variant(&self) -> &'static str {
+        match self {
+            Controller::Nmpc(_) => "nmpc",
+            Controller::PurePursuit(_) => "pure-pursuit",
+        }
+    }
+
+    pub fn step(&mut self, obs: &Observation) -> Command {
+        match self {
+            Controller::Nmpc(c) => c.step(obs),
+            Controller::PurePursuit(pp) => {
+                let start = Instant::now();
+                let u = pp.step(&obs.state);
+                Command { u, compute_s: start.elapsed().as_secs_f64(), solve: None }
+            }
+        }
+    }
+}

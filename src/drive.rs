@@ -1,0 +1,279 @@
+//! The in-process closed loop: one car alone on the track, plant in the loop, from a standing
+//! start. Pure: the caller builds the controller and writes the results.
+//!
+//! Laps are counted from the car's cumulative progress along the centre line (wrap-aware
+//! projection differences), with the crossing time interpolated within the step; a car that
+//! makes no progress for [`STUCK_AFTER_S`] is stopped.
+
+use std::collections::BTreeMap;
+
+use serde::Serialize;
+
+use crate::control::{Controller, Observation};
+use crate::model::{Input, Plant, State, PHI, PX, PY, VX};
+use crate::stats::{Digest, Summary};
+use crate::track::{Obstacle, Track};
+
+/// A car that gains less than 0.5 m of progress in this long is stopped (s).
+pub const STUCK_AFTER_S: f64 = 10.0;
+
+/// The car body, centred on the CoG: 0.40 m × 0.25 m (DESIGN.md).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Body {
+    pub length: f64,
+    pub width: f64,
+}
+
+impl Default for Body {
+    fn default() -> Self {
+        Self { length: 0.40, width: 0.25 }
+    }
+}
+
+impl Body {
+    /// The four corners at pose (x, y, phi).
+    pub fn corners(&self, x: f64, y: f64, phi: f64) -> [[f64; 2]; 4] {
+        let (s, c) = phi.sin_cos();
+        let (hl, hw) = (0.5 * self.length, 0.5 * self.width);
+        [(hl, hw), (hl, -hw), (-hl, -hw), (-hl, hw)]
+            .map(|(a, b)| [x + a * c - b * s, y + a * s + b * c])
+    }
+
+    /// Distance from the body to a circle's edge (negative: penetration depth).
+    pub fn clearance(&self, x: f64, y: f64, phi: f64, o: &Obstacle) -> f64 {
+        let (s, c) = phi.sin_cos();
+        let (dx, dy) = (o.x - x, o.y - y);
+        // The obstacle centre in the body frame, then the nearest point of the box to it.
+        let (lx, ly) = (dx * c + dy * s, -dx * s + dy * c);
+        let (hl, hw) = (0.5 * self.length, 0.5 * self.width);
+        let (qx, qy) = (lx.clamp(-hl, hl), ly.clamp(-hw, hw));
+        let outside = ((lx - qx).powi(2) + (ly - qy).powi(2)).sqrt();
+        let inside = if outside == 0.0 { -(hl - lx.abs()).min(hw - ly.abs()) } else { 0.0 };
+        outside + inside - o.radius
+    }
+}
+
+/// The loop's fixed settings.
+#[derive(Debug, Clone, Copy)]
+pub struct DriveConfig {
+    pub ts: f64,
+    pub laps: u32,
+    pub time_limit_s: f64,
+    pub plant: Plant,
+    pub body: Body,
+}
+
+/// One row of telemetry: the step's state, input and solve.
+#[derive(Debug, Clone, Serialize)]
+pub struct TelemetryRow {
+    pub t: f64,
+    pub px: f64,
+    pub py: f64,
+    pub phi: f64,
+    pub vx: f64,
+    pub vy: f64,
+    pub omega: f64,
+    pub d: f64,
+    pub delta: f64,
+    pub solve_ms: f64,
+    pub status: &'static str,
+    pub inner_iterations: usize,
+    pub outer_iterations: usize,
+    pub max_violation: f64,
+    pub progress_m: f64,
+    pub lateral_m: f64,
+}
+
+/// How a car's run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Outcome {
+    Finished,
+    TimeLimit,
+    Stuck,
+}
+
+/// The results of one car's closed loop.
+#[derive(Debug, Clone, Serialize)]
+pub struct CarRun {
+    pub outcome: Outcome,
+    pub laps_completed: u32,
+    pub lap_times_s: Vec<f64>,
+    pub time_s: f64,
+    pub steps: usize,
+    /// Steps with any body corner outside the track.
+    pub track_limit_violations: usize,
+    /// Largest distance of a body corner outside the track (0 if never outside).
+    pub max_track_excess_m: f64,
+    /// Contacts with obstacles (a contact starts when the body touches a disc).
+    pub obstacle_contacts: usize,
+    /// Smallest body-to-obstacle distance (negative: penetration); none without obstacles.
+    pub min_obstacle_clearance_m: Option<f64>,
+    pub max_speed_mps: f64,
+    pub mean_speed_mps: f64,
+    /// Controller step time (reference generation + solve), in ms.
+    pub solve_ms: Summary,
+    pub solver_status: BTreeMap<&'static str, usize>,
+    /// Worst predicted-plan constraint violation over the run (NMPC only).
+    pub max_plan_violation: f64,
+    /// Hash of the whole state and input trajectory.
+    pub digest: String,
+}
+
+/// The standing start: at the first centre-line sample, facing along the line, at rest.
+pub fn start_state(track: &Track) -> State {
+    let p = track.point(0);
+    [p[0], p[1], track.heading(0), 0.0, 0.0, 0.0]
+}
+
+/// Runs `controller` on the plant from `x0` until `laps` laps, the time limit, or stuck.
+pub fn drive_car(
+    track: &Track,
+    obstacles: &[Obstacle],
+    cfg: &DriveConfig,
+    controller: &mut Controller,
+    x0: State,
+    mut telemetry: Option<&mut Vec<TelemetryRow>>,
+) -> CarRun {
+    let mut x = x0;
+    let mut u_prev: Input = [0.0, 0.0];
+    let length = track.length();
+    let mut proj = track.project([x[PX], x[PY]], None);
+    let (mut progress, mut t, mut last_cross) = (0.0f64, 0.0f64, 0.0f64);
+    let (mut best_progress, mut best_at) = (0.0f64, 0.0f64);
+    let mut run = CarRun {
+        outcome: Outcome::TimeLimit,
+        laps_completed: 0,
+        lap_times_s: Vec::new(),
+        time_s: 0.0,
+        steps: 0,
+        track_limit_violations: 0,
+        max_track_excess_m: 0.0,
+        obstacle_contacts: 0,
+        min_obstacle_clearance_m: None,
+        max_speed_mps: 0.0,
+        mean_speed_mps: 0.0,
+        solve_ms: Summary::default(),
+        solver_status: BTreeMap::new(),
+        max_plan_violation: 0.0,
+        digest: String::new(),
+    };
+    let mut solve_ms = Vec::new();
+    let mut in_contact = vec![false; obstacles.len()];
+    let mut digest = Digest::default();
+    let mut speed_sum = 0.0;
+
+    while t < cfg.time_limit_s - 1e-9 {
+        let obs = Observation { t, state: x, u_prev, obstacles };
+        let cmd = controller.step(&obs);
+        let u = cmd.u;
+        x = cfg.plant.advance(&x, &u, cfg.ts);
+        let t_prev = t;
+        t += cfg.ts;
+        run.steps += 1;
+        for v in x.iter().chain(u.iter()) {
+            digest.add_f64(*v);
+        }
+
+        // Progress and laps.
+        let next = track.project([x[PX], x[PY]], Some(proj.index));
+        let before = progress;
+        progress += track.progress_delta(proj.s, next.s);
+        proj = next;
+        while progress >= f64::from(run.laps_completed + 1) * length {
+            let target = f64::from(run.laps_completed + 1) * length;
+            let frac = ((target - before) / (progress - before)).clamp(0.0, 1.0);
+            let t_cross = t_prev + frac * cfg.ts;
+            run.lap_times_s.push(t_cross - last_cross);
+            last_cross = t_cross;
+            run.laps_completed += 1;
+        }
+
+        // Track limits: any body corner outside.
+        let excess = cfg
+            .body
+            .corners(x[PX], x[PY], x[PHI])
+            .iter()
+            .map(|c| track.excess(*c, Some(proj.index)))
+            .fold(f64::NEG_INFINITY, f64::max);
+        if excess > 0.0 {
+            run.track_limit_violations += 1;
+            run.max_track_excess_m = run.max_track_excess_m.max(excess);
+        }
+
+        // Obstacles: contacts are counted when they start.
+        for (i, o) in obstacles.iter().enumerate() {
+            let c = cfg.body.clearance(x[PX], x[PY], x[PHI], o);
+            run.min_obstacle_clearance_m = Some(run.min_obstacle_clearance_m.map_or(c, |m| m.min(c)));
+            if c < 0.0 && !in_contact[i] {
+                run.obstacle_contacts += 1;
+            }
+            in_contact[i] = c < 0.0;
+        }
+
+        let status = cmd.status();
+        *run.solver_status.entry(status.name()).or_default() += 1;
+        solve_ms.push(cmd.compute_s * 1e3);
+        let violation = cmd.solve.map_or(0.0, |s| s.violations.max());
+        run.max_plan_violation = run.max_plan_violation.max(violation);
+        run.max_speed_mps = run.max_speed_mps.max(x[VX]);
+        speed_sum += x[VX];
+        if let Some(rows) = telemetry.as_deref_mut() {
+            rows.push(TelemetryRow {
+                t,
+                px: x[0],
+                py: x[1],
+                phi: x[2],
+                vx: x[3],
+                vy: x[4],
+                omega: x[5],
+                d: u[0],
+                delta: u[1],
+                solve_ms: cmd.compute_s * 1e3,
+                status: status.name(),
+                inner_iterations: cmd.solve.map_or(0, |s| s.inner_iterations),
+                outer_iterations: cmd.solve.map_or(0, |s| s.outer_iterations),
+                max_violation: violation,
+                progress_m: progress,
+                lateral_m: proj.lateral,
+            });
+        }
+        u_prev = u;
+
+        if run.laps_completed >= cfg.laps {
+            run.outcome = Outcome::Finished;
+            break;
+        }
+        if progress > best_progress + 0.5 {
+            best_progress = progress;
+            best_at = t;
+        } else if t - best_at > STUCK_AFTER_S {
+            run.outcome = Outcome::Stuck;
+            break;
+        }
+    }
+    run.time_s = t;
+    run.solve_ms = Summary::of(&solve_ms);
+    run.mean_speed_mps = if run.steps > 0 { speed_sum / run.steps as f64 } else { 0.0 };
+    run.digest = digest.hex();
+    run
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn body_corners_and_clearance() {
+        let b = Body::default();
+        let c = b.corners(1.0, 2.0, 0.0);
+        assert_eq!(c[0], [1.2, 2.125]);
+        let o = Obstacle { x: 2.0, y: 2.0, radius: 0.5 };
+        assert!((b.clearance(1.0, 2.0, 0.0, &o) - 0.3).abs() < 1e-12);
+        // Rotated a quarter turn the box is 0.125 long towards the obstacle.
+        let r = b.clearance(1.0, 2.0, std::f64::consts::FRAC_PI_2, &o);
+        assert!((r - 0.375).abs() < 1e-12, "{r}");
+        let inside = Obstacle { x: 1.0, y: 2.0, radius: 0.1 };
+        assert!(b.clearance(1.0, 2.0, 0.0, &inside) < -0.1);
+    }
+}

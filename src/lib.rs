@@ -1,0 +1,26 @@
+//! pitwall: a race orchestrator for 1:10 autonomous racing cars.
+//!
+//! The pure core (no network, no async):
+//! - [`model`]: the paper's dynamic bicycle with Pacejka tyres and drivetrain, eqs. (1)–(4):
+//!   the plant (RK4 substeps, low-speed safe) and the prediction model (forward Euler at `Ts`,
+//!   analytic Jacobians).
+//! - [`track`]: F1TENTH centre lines, resampling, boundaries, projection, progress.
+//! - [`planner`]: the reference generator of eq. (6): `p_d` and the corridor centres `p'_k`.
+//! - [`nmpc`]: problem (7), solved by PANOC inside OpEn's ALM/penalty method.
+//! - [`pure_pursuit`]: the geometric baseline.
+//! - [`control`]: the controller variants behind one interface.
+//!
+//! Dependencies point one way: `model` ← `track` ← `planner` ← `nmpc`, `pure_pursuit` ←
+//! `control`. The binary (`src/main.rs`) parses the command line and prints.
+
+pub mod control;
+pub mod drive;
+pub mod embedded;
+pub mod model;
+pub mod nmpc;
+pub mod planner;
+pub mod pure_pursuit;
+pub mod runner;
+pub mod scenario;
+pub mod stats;
+pub mod track;

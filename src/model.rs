@@ -1,0 +1,602 @@
+//! The vehicle model of the paper, eqs. (1)–(4): a dynamic bicycle with simplified Pacejka
+//! lateral tyre forces and a drivetrain force applied at both axles.
+//!
+//! One set of equations, two uses:
+//! - [`Plant`]: the simulated car. RK4 in substeps of about 1 ms, with a low-speed treatment
+//!   so that races can start from standstill (see [`LowSpeed`]).
+//! - [`Prediction`]: the NMPC's model. Forward Euler at `Ts`, `vx` floored in the slip angles,
+//!   with analytic Jacobians for the adjoint gradient.
+//!
+//! State `x = [px, py, phi, vx, vy, omega]`, input `u = [d, delta]` (PWM duty in [0, 1],
+//! steering angle in rad).
+
+use serde::{Deserialize, Serialize};
+
+/// Number of states.
+pub const NX: usize = 6;
+/// Number of inputs.
+pub const NU: usize = 2;
+/// `[px, py, phi, vx, vy, omega]`.
+pub type State = [f64; NX];
+/// `[d, delta]`.
+pub type Input = [f64; NU];
+
+/// State indices.
+pub const PX: usize = 0;
+pub const PY: usize = 1;
+pub const PHI: usize = 2;
+pub const VX: usize = 3;
+pub const VY: usize = 4;
+pub const OMEGA: usize = 5;
+
+/// The parameters of eqs. (1)–(4). Defaults are the authors' released values at full precision
+/// (the paper's Table I truncates them).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VehicleParams {
+    /// Mass (kg).
+    pub m: f64,
+    /// CoG to front axle (m).
+    pub lf: f64,
+    /// CoG to rear axle (m).
+    pub lr: f64,
+    /// Yaw inertia J_z (kg m²).
+    pub iz: f64,
+    /// Pacejka stiffness, shape and peak factors, front and rear.
+    pub bf: f64,
+    pub br: f64,
+    pub cf: f64,
+    pub cr: f64,
+    pub df: f64,
+    pub dr: f64,
+    /// Drivetrain, eq. (3): `Fx = (Cm1 - Cm2 vx) d - Cm3 - Cm4 vx²`.
+    pub cm1: f64,
+    pub cm2: f64,
+    pub cm3: f64,
+    pub cm4: f64,
+}
+
+impl Default for VehicleParams {
+    fn default() -> Self {
+        Self {
+            m: 5.6922,
+            lf: 0.178,
+            lr: 0.147,
+            iz: 0.204,
+            bf: 9.2421,
+            br: 17.7164,
+            cf: 0.085915,
+            cr: 0.13364,
+            df: 134.585,
+            dr: 159.9198,
+            cm1: 20.0,
+            cm2: 6.9281e-7,
+            cm3: 3.9901,
+            cm4: 0.66633,
+        }
+    }
+}
+
+impl VehicleParams {
+    /// The identifiable tyre and drivetrain parameters ζ of the paper's section II-B, in order
+    /// `[Bf, Br, Cf, Cr, Df, Dr, Cm1, Cm2, Cm3, Cm4]`.
+    pub fn zeta(&self) -> [f64; 10] {
+        [
+            self.bf, self.br, self.cf, self.cr, self.df, self.dr, self.cm1, self.cm2, self.cm3,
+            self.cm4,
+        ]
+    }
+
+    /// Checks that every parameter is finite and physically meaningful; names the first that is
+    /// not.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = [
+            ("m", self.m),
+            ("lf", self.lf),
+            ("lr", self.lr),
+            ("iz", self.iz),
+            ("bf", self.bf),
+            ("br", self.br),
+            ("cf", self.cf),
+            ("cr", self.cr),
+            ("df", self.df),
+            ("dr", self.dr),
+            ("cm1", self.cm1),
+        ];
+        for (name, v) in positive {
+            if !v.is_finite() || v <= 0.0 {
+                return Err(format!("vehicle.{name} must be a finite number > 0 (got {v})"));
+            }
+        }
+        for (name, v) in [("cm2", self.cm2), ("cm3", self.cm3), ("cm4", self.cm4)] {
+            if !v.is_finite() || v < 0.0 {
+                return Err(format!("vehicle.{name} must be a finite number >= 0 (got {v})"));
+            }
+        }
+        Ok(())
+    }
+
+    /// Steady-state top speed at `d = 1` on a straight: both axles' drive forces balance
+    /// rolling resistance and drag.
+    pub fn top_speed(&self) -> f64 {
+        // (Cm1 - Cm2 v) - Cm3 - Cm4 v² = 0, positive root.
+        let (a, b, c) = (self.cm4, self.cm2, self.cm3 - self.cm1);
+        (-b + (b * b - 4.0 * a * c).sqrt()) / (2.0 * a)
+    }
+}
+
+/// Intermediate quantities of eqs. (1)–(3) at one point, with their partial derivatives.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Forces {
+    pub alpha_f: f64,
+    pub alpha_r: f64,
+    pub ffy: f64,
+    pub fry: f64,
+    pub fx: f64,
+    /// d alpha_f / d [vx, vy, omega, delta].
+    pub dalpha_f: [f64; 4],
+    /// d alpha_r / d [vx, vy, omega].
+    pub dalpha_r: [f64; 3],
+    /// dFfy / d alpha_f, dFry / d alpha_r.
+    pub dffy_dalpha: f64,
+    pub dfry_dalpha: f64,
+    /// dFx / d vx, dFx / d d.
+    pub dfx_dvx: f64,
+    pub dfx_dd: f64,
+    /// sin and cos of phi and delta, shared by eq. (4) and its Jacobians.
+    pub sphi: f64,
+    pub cphi: f64,
+    pub sd: f64,
+    pub cd: f64,
+}
+
+/// Slip angles (eq. 2), lateral forces (eq. 1) and drive force (eq. 3) with their derivatives.
+/// `vx` is floored at `vx_floor` inside the slip angles only, where eq. (2) divides by it.
+#[inline]
+pub fn forces(p: &VehicleParams, x: &State, u: &Input, vx_floor: f64) -> Forces {
+    let (vx, vy, om) = (x[VX], x[VY], x[OMEGA]);
+    let (d, delta) = (u[0], u[1]);
+    let (vxf, dvxf) = if vx > vx_floor { (vx, 1.0) } else { (vx_floor, 0.0) };
+
+    let a = om * p.lf + vy;
+    let na = vxf * vxf + a * a;
+    let alpha_f = delta - (a / vxf).atan();
+    let dalpha_f = [a / na * dvxf, -vxf / na, -p.lf * vxf / na, 1.0];
+
+    let b = om * p.lr - vy;
+    let nb = vxf * vxf + b * b;
+    let alpha_r = (b / vxf).atan();
+    let dalpha_r = [-b / nb * dvxf, -vxf / nb, p.lr * vxf / nb];
+
+    let (ffy, dffy_dalpha) = pacejka(p.bf, p.cf, p.df, alpha_f);
+    let (fry, dfry_dalpha) = pacejka(p.br, p.cr, p.dr, alpha_r);
+
+    // Drag as Cm4·vx·|vx|: eq. (3) for vx >= 0, and it still opposes the motion if a
+    // prediction strays below zero (where Cm4·vx² would run away).
+    let fx = (p.cm1 - p.cm2 * vx) * d - p.cm3 - p.cm4 * vx * vx.abs();
+    let (sphi, cphi) = x[PHI].sin_cos();
+    let (sd, cd) = delta.sin_cos();
+    Forces {
+        sphi,
+        cphi,
+        sd,
+        cd,
+        alpha_f,
+        alpha_r,
+        ffy,
+        fry,
+        fx,
+        dalpha_f,
+        dalpha_r,
+        dffy_dalpha,
+        dfry_dalpha,
+        dfx_dvx: -p.cm2 * d - 2.0 * p.cm4 * vx.abs(),
+        dfx_dd: p.cm1 - p.cm2 * vx,
+    }
+}
+
+/// Simplified Pacejka magic formula, eq. (1): `D sin(C atan(B alpha))` and its derivative.
+#[inline]
+fn pacejka(b: f64, c: f64, d: f64, alpha: f64) -> (f64, f64) {
+    let ba = b * alpha;
+    let arg = c * ba.atan();
+    let (s, co) = arg.sin_cos();
+    (d * s, d * co * c * b / (1.0 + ba * ba))
+}
+
+/// Right-hand side of eq. (4) given the forces.
+#[inline]
+fn rhs(p: &VehicleParams, x: &State, f: &Forces) -> State {
+    let (sphi, cphi, sd, cd) = (f.sphi, f.cphi, f.sd, f.cd);
+    let (vx, vy, om) = (x[VX], x[VY], x[OMEGA]);
+    [
+        vx * cphi - vy * sphi,
+        vx * sphi + vy * cphi,
+        om,
+        (f.fx - f.ffy * sd + f.fx * cd) / p.m + vy * om,
+        (f.fry + f.ffy * cd + f.fx * sd) / p.m - vx * om,
+        (p.lf * f.ffy * cd + p.lf * f.fx * sd - p.lr * f.fry) / p.iz,
+    ]
+}
+
+/// Continuous-time dynamics `f_c(x, u)` of eq. (4) with `vx` floored in the slip angles.
+#[inline]
+pub fn dynamics(p: &VehicleParams, x: &State, u: &Input, vx_floor: f64) -> State {
+    rhs(p, x, &forces(p, x, u, vx_floor))
+}
+
+/// Row-major `df/dx` (6×6).
+pub type JacX = [[f64; NX]; NX];
+/// Row-major `df/du` (6×2).
+pub type JacU = [[f64; NU]; NX];
+
+/// `f_c(x, u)` with its Jacobians `A = df/dx` (row-major 6×6) and `B = df/du` (6×2).
+pub fn dynamics_jacobians(p: &VehicleParams, x: &State, u: &Input, vx_floor: f64) -> (State, JacX, JacU) {
+    let (xdot, a, b, _) = linearise(p, x, u, vx_floor);
+    (xdot, a, b)
+}
+
+/// `f_c`, its Jacobians and the tyre and drive forces they came from (the NMPC's slip term
+/// needs the slip angles and their derivatives at the same point).
+pub fn linearise(p: &VehicleParams, x: &State, u: &Input, vx_floor: f64) -> (State, JacX, JacU, Forces) {
+    let f = forces(p, x, u, vx_floor);
+    let (a, b) = jacobians(p, x, &f);
+    (rhs(p, x, &f), a, b, f)
+}
+
+/// The Jacobians of eq. (4) at the point whose [`Forces`] are given: arithmetic only, so the
+/// NMPC can build them after a cost-only rollout without another transcendental call.
+#[inline]
+pub fn jacobians(p: &VehicleParams, x: &State, f: &Forces) -> (JacX, JacU) {
+    let (sphi, cphi, sd, cd) = (f.sphi, f.cphi, f.sd, f.cd);
+    let (vx, vy, om) = (x[VX], x[VY], x[OMEGA]);
+
+    // Partial derivatives of the tyre forces with respect to vx, vy, omega (and delta).
+    let ffy_v = [
+        f.dffy_dalpha * f.dalpha_f[0],
+        f.dffy_dalpha * f.dalpha_f[1],
+        f.dffy_dalpha * f.dalpha_f[2],
+    ];
+    let ffy_delta = f.dffy_dalpha * f.dalpha_f[3];
+    let fry_v = [
+        f.dfry_dalpha * f.dalpha_r[0],
+        f.dfry_dalpha * f.dalpha_r[1],
+        f.dfry_dalpha * f.dalpha_r[2],
+    ];
+    let fx_v = [f.dfx_dvx, 0.0, 0.0];
+
+    let mut a = [[0.0; NX]; NX];
+    a[PX][PHI] = -vx * sphi - vy * cphi;
+    a[PX][VX] = cphi;
+    a[PX][VY] = -sphi;
+    a[PY][PHI] = vx * cphi - vy * sphi;
+    a[PY][VX] = sphi;
+    a[PY][VY] = cphi;
+    a[PHI][OMEGA] = 1.0;
+    for j in 0..3 {
+        let col = VX + j;
+        a[VX][col] = (fx_v[j] * (1.0 + cd) - ffy_v[j] * sd) / p.m;
+        a[VY][col] = (fry_v[j] + ffy_v[j] * cd + fx_v[j] * sd) / p.m;
+        a[OMEGA][col] = (p.lf * ffy_v[j] * cd + p.lf * fx_v[j] * sd - p.lr * fry_v[j]) / p.iz;
+    }
+    a[VX][VY] += om;
+    a[VX][OMEGA] += vy;
+    a[VY][VX] -= om;
+    a[VY][OMEGA] -= vx;
+
+    let mut b = [[0.0; NU]; NX];
+    b[VX][0] = f.dfx_dd * (1.0 + cd) / p.m;
+    b[VX][1] = (-ffy_delta * sd - f.ffy * cd - f.fx * sd) / p.m;
+    b[VY][0] = f.dfx_dd * sd / p.m;
+    b[VY][1] = (ffy_delta * cd - f.ffy * sd + f.fx * cd) / p.m;
+    b[OMEGA][0] = p.lf * f.dfx_dd * sd / p.iz;
+    b[OMEGA][1] = p.lf * (ffy_delta * cd - f.ffy * sd + f.fx * cd) / p.iz;
+    (a, b)
+}
+
+/// The NMPC's prediction model: eq. (4) discretised by forward Euler at `ts`, as the paper did.
+#[derive(Debug, Clone, Copy)]
+pub struct Prediction {
+    pub params: VehicleParams,
+    pub ts: f64,
+    /// Floor on `vx` in the slip angles (m/s): the prediction must stay finite from standstill.
+    pub vx_floor: f64,
+}
+
+impl Prediction {
+    /// Default floor on `vx` in the slip angles (m/s).
+    ///
+    /// Forward Euler is only stable while `Ts` times the fastest lateral eigenvalue,
+    /// about `(C_αf + C_αr) / (m vx)` with cornering stiffnesses `C_α = B C D` (≈ 107 and
+    /// 379 N/rad), stays below 2: at Ts = 0.033 s that needs vx > 1.4 m/s. Below that the
+    /// prediction's sensitivity to δ grows like 4^N at standstill, PANOC's Lipschitz
+    /// estimate explodes and the solver stalls at the start line. 2 m/s keeps the factor
+    /// per step near 0.4.
+    pub const DEFAULT_VX_FLOOR: f64 = 2.0;
+
+    pub fn new(params: VehicleParams, ts: f64) -> Self {
+        Self { params, ts, vx_floor: Self::DEFAULT_VX_FLOOR }
+    }
+
+    /// `x_{k+1} = x_k + Ts f_c(x_k, u_k)`.
+    #[inline]
+    pub fn step(&self, x: &State, u: &Input) -> State {
+        let f = dynamics(&self.params, x, u, self.vx_floor);
+        std::array::from_fn(|i| x[i] + self.ts * f[i])
+    }
+
+    /// One Euler step with the discrete Jacobians `A_d = I + Ts A`, `B_d = Ts B`.
+    #[inline]
+    pub fn step_jacobians(&self, x: &State, u: &Input) -> (State, JacX, JacU) {
+        let (xn, a, b, _) = self.step_linearised(x, u);
+        (xn, a, b)
+    }
+
+    /// [`Prediction::step_jacobians`] plus the forces at `(x, u)`.
+    #[inline]
+    pub fn step_linearised(&self, x: &State, u: &Input) -> (State, JacX, JacU, Forces) {
+        let (xn, f) = self.step_forces(x, u);
+        let (a, b) = self.jacobians_at(x, &f);
+        (xn, a, b, f)
+    }
+
+    /// One Euler step and the forces at `(x, u)`, from which [`Prediction::jacobians_at`]
+    /// builds the step's Jacobians later if they are needed.
+    #[inline]
+    pub fn step_forces(&self, x: &State, u: &Input) -> (State, Forces) {
+        let f = forces(&self.params, x, u, self.vx_floor);
+        let xdot = rhs(&self.params, x, &f);
+        (std::array::from_fn(|i| x[i] + self.ts * xdot[i]), f)
+    }
+
+    /// `A_d = I + Ts A`, `B_d = Ts B` at the point `x` with forces `f`.
+    #[inline]
+    pub fn jacobians_at(&self, x: &State, f: &Forces) -> (JacX, JacU) {
+        let (mut a, mut b) = jacobians(&self.params, x, f);
+        for i in 0..NX {
+            for j in 0..NX {
+                a[i][j] *= self.ts;
+            }
+            a[i][i] += 1.0;
+            for j in 0..NU {
+                b[i][j] *= self.ts;
+            }
+        }
+        (a, b)
+    }
+}
+
+/// How the plant behaves near standstill, where eq. (2) is singular and eq. (3) would drive a
+/// stopped car backwards.
+///
+/// - Below `v_kinematic` the lateral dynamics blend (smoothstep over `[v_kinematic,
+///   v_dynamic]`) into the kinematic bicycle: `vy` and `omega` relax with time constant `tau`
+///   to `omega = vx tan(delta)/(lf+lr)`, `vy = lr omega`, and the tyre forces fade out.
+/// - The rolling resistance `Cm3` ramps in linearly over `[0, v_rolling]`, so it never pushes
+///   a stopped car.
+/// - `vx >= 0` after every substep: the drivetrain of eq. (3) has no reverse (`d >= 0`).
+/// - Static friction: below [`Plant::V_REST`], a car whose drive `(Cm1 − Cm2 vx) d` does not
+///   exceed `Cm3` comes to rest exactly (`vx = vy = omega = 0`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LowSpeed {
+    pub v_kinematic: f64,
+    pub v_dynamic: f64,
+    pub tau: f64,
+    pub v_rolling: f64,
+    /// Floor on `vx` in the slip angles, for the (faded) dynamic part.
+    pub vx_floor: f64,
+}
+
+impl Default for LowSpeed {
+    fn default() -> Self {
+        Self { v_kinematic: 0.3, v_dynamic: 0.8, tau: 0.02, v_rolling: 0.05, vx_floor: 0.1 }
+    }
+}
+
+/// The simulated car: eq. (4) integrated by RK4 in substeps, with [`LowSpeed`].
+#[derive(Debug, Clone, Copy)]
+pub struct Plant {
+    pub params: VehicleParams,
+    /// Largest RK4 substep (s).
+    pub substep: f64,
+    pub low_speed: LowSpeed,
+}
+
+impl Plant {
+    /// Below this speed (m/s) a car whose drive force does not exceed `Cm3` is at rest.
+    pub const V_REST: f64 = 1e-3;
+
+    pub fn new(params: VehicleParams) -> Self {
+        Self { params, substep: 1e-3, low_speed: LowSpeed::default() }
+    }
+
+    /// Time derivative used by the plant: eq. (4) blended with the kinematic bicycle at low
+    /// speed, rolling resistance that cannot reverse the car.
+    pub fn derivative(&self, x: &State, u: &Input) -> State {
+        let p = &self.params;
+        let ls = &self.low_speed;
+        let vx = x[VX].max(0.0);
+        let mut f = forces(p, x, u, ls.vx_floor);
+        // Rolling resistance ramps in from standstill instead of pushing the car backwards.
+        f.fx += p.cm3 * (1.0 - (vx / ls.v_rolling).min(1.0));
+        let dynamic = rhs(p, x, &f);
+        let t = ((vx - ls.v_kinematic) / (ls.v_dynamic - ls.v_kinematic)).clamp(0.0, 1.0);
+        let w = t * t * (3.0 - 2.0 * t);
+        if w >= 1.0 {
+            return dynamic;
+        }
+        let (sphi, cphi, cd) = (f.sphi, f.cphi, f.cd);
+        let omega_kin = vx * u[1].tan() / (p.lf + p.lr);
+        let kinematic = [
+            x[VX] * cphi - x[VY] * sphi,
+            x[VX] * sphi + x[VY] * cphi,
+            x[OMEGA],
+            (f.fx * (1.0 + cd)) / p.m,
+            (p.lr * omega_kin - x[VY]) / ls.tau,
+            (omega_kin - x[OMEGA]) / ls.tau,
+        ];
+        std::array::from_fn(|i| w * dynamic[i] + (1.0 - w) * kinematic[i])
+    }
+
+    /// Advances the state by `dt` seconds holding `u`, in RK4 substeps no longer than
+    /// `self.substep`. Inputs are clamped to their physical range first.
+    pub fn advance(&self, x: &State, u: &Input, dt: f64) -> State {
+        let u = [u[0].clamp(0.0, 1.0), u[1]];
+        let n = (dt / self.substep).ceil().max(1.0) as usize;
+        let h = dt / n as f64;
+        let mut x = *x;
+        for _ in 0..n {
+            let k1 = self.derivative(&x, &u);
+            let k2 = self.derivative(&axpy(&x, 0.5 * h, &k1), &u);
+            let k3 = self.derivative(&axpy(&x, 0.5 * h, &k2), &u);
+            let k4 = self.derivative(&axpy(&x, h, &k3), &u);
+            for i in 0..NX {
+                x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+            }
+            x[VX] = x[VX].max(0.0);
+            // Static friction: a car at (near) rest whose drive cannot beat rolling
+            // resistance stays at rest, exactly.
+            let drive = (self.params.cm1 - self.params.cm2 * x[VX]) * u[0];
+            if x[VX] < Self::V_REST && drive <= self.params.cm3 {
+                x[VX] = 0.0;
+                x[VY] = 0.0;
+                x[OMEGA] = 0.0;
+            }
+        }
+        x
+    }
+}
+
+#[inline]
+fn axpy(x: &State, a: f64, y: &State) -> State {
+    std::array::from_fn(|i| x[i] + a * y[i])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample_points() -> Vec<(State, Input)> {
+        vec![
+            ([1.0, -2.0, 0.3, 3.0, 0.2, 0.5], [0.7, 0.2]),
+            ([0.0, 0.0, -1.2, 4.5, -0.3, -1.5], [0.2, -0.4]),
+            ([5.0, 1.0, 2.0, 1.2, 0.05, 0.1], [1.0, 0.05]),
+            ([0.0, 0.0, 0.0, 0.2, 0.0, 0.0], [0.5, 0.3]), // below the vx floor
+        ]
+    }
+
+    #[test]
+    fn jacobians_match_finite_differences() {
+        let p = VehicleParams::default();
+        let floor = 0.5;
+        for (x, u) in sample_points() {
+            let (f0, a, b) = dynamics_jacobians(&p, &x, &u, floor);
+            assert_eq!(f0, dynamics(&p, &x, &u, floor));
+            let h = 1e-6;
+            for j in 0..NX {
+                let mut xp = x;
+                let mut xm = x;
+                xp[j] += h;
+                xm[j] -= h;
+                let (fp, fm) = (dynamics(&p, &xp, &u, floor), dynamics(&p, &xm, &u, floor));
+                for i in 0..NX {
+                    let fd = (fp[i] - fm[i]) / (2.0 * h);
+                    assert!(
+                        (fd - a[i][j]).abs() <= 1e-5 * (1.0 + fd.abs()),
+                        "A[{i}][{j}] at {x:?}: analytic {} vs fd {fd}",
+                        a[i][j]
+                    );
+                }
+            }
+            for j in 0..NU {
+                let mut up = u;
+                let mut um = u;
+                up[j] += h;
+                um[j] -= h;
+                let (fp, fm) = (dynamics(&p, &x, &up, floor), dynamics(&p, &x, &um, floor));
+                for i in 0..NX {
+                    let fd = (fp[i] - fm[i]) / (2.0 * h);
+                    assert!(
+                        (fd - b[i][j]).abs() <= 1e-5 * (1.0 + fd.abs()),
+                        "B[{i}][{j}]: analytic {} vs fd {fd}",
+                        b[i][j]
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn discrete_jacobians_are_euler_of_continuous() {
+        let pred = Prediction::new(VehicleParams::default(), 0.033);
+        let (x, u) = sample_points()[0];
+        let (xn, ad, bd) = pred.step_jacobians(&x, &u);
+        assert_eq!(xn, pred.step(&x, &u));
+        let (_, a, b) = dynamics_jacobians(&pred.params, &x, &u, pred.vx_floor);
+        for i in 0..NX {
+            for j in 0..NX {
+                let expect = f64::from(u8::from(i == j)) + 0.033 * a[i][j];
+                assert!((ad[i][j] - expect).abs() < 1e-15);
+            }
+            for j in 0..NU {
+                assert!((bd[i][j] - 0.033 * b[i][j]).abs() < 1e-15);
+            }
+        }
+    }
+
+    #[test]
+    fn standing_start_at_full_throttle_reaches_top_speed() {
+        let plant = Plant::new(VehicleParams::default());
+        let mut x = [0.0; NX];
+        for _ in 0..(15.0 / 0.033) as usize {
+            x = plant.advance(&x, &[1.0, 0.0], 0.033);
+            assert!(x.iter().all(|v| v.is_finite()));
+        }
+        assert!((x[VX] - 4.9).abs() < 0.05, "top speed {}", x[VX]);
+        assert!((x[VX] - plant.params.top_speed()).abs() < 1e-3);
+        assert!(x[PY].abs() < 1e-9 && x[PHI].abs() < 1e-9, "drove straight: {x:?}");
+    }
+
+    #[test]
+    fn coast_down_stops_and_stays_stopped() {
+        let plant = Plant::new(VehicleParams::default());
+        let mut x = [0.0, 0.0, 0.0, 4.0, 0.0, 0.0];
+        let mut stopped_at = None;
+        for k in 0..(20.0 / 0.033) as usize {
+            x = plant.advance(&x, &[0.0, 0.1], 0.033);
+            assert!(x.iter().all(|v| v.is_finite()), "{x:?}");
+            assert!(x[VX] >= 0.0, "reversed: {x:?}");
+            if x[VX] < 1e-9 && stopped_at.is_none() {
+                stopped_at = Some(k);
+            }
+        }
+        let k = stopped_at.expect("car never stopped");
+        assert!(k as f64 * 0.033 < 5.0, "took {} s to stop", k as f64 * 0.033);
+        let parked = x;
+        for _ in 0..100 {
+            x = plant.advance(&x, &[0.0, 0.3], 0.033);
+        }
+        assert_eq!(x[VX], 0.0);
+        assert!((x[PX] - parked[PX]).abs() < 1e-9 && (x[PY] - parked[PY]).abs() < 1e-9);
+    }
+
+    #[test]
+    fn low_throttle_from_standstill_never_reverses_or_nans() {
+        let plant = Plant::new(VehicleParams::default());
+        for d in [0.0, 0.05, 0.1, 0.2, 0.4] {
+            let mut x = [0.0; NX];
+            for _ in 0..300 {
+                x = plant.advance(&x, &[d, 0.5], 0.033);
+                assert!(x.iter().all(|v| v.is_finite()) && x[VX] >= 0.0, "d={d}: {x:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn prediction_is_finite_at_standstill() {
+        let pred = Prediction::new(VehicleParams::default(), 0.033);
+        let x = pred.step(&[0.0; NX], &[0.0, 0.5]);
+        assert!(x.iter().all(|v| v.is_finite()));
+    }
+}

@@ -1,0 +1,352 @@
+//! The NMPC of the paper, problem (7), solved by PANOC inside OpEn's augmented-Lagrangian and
+//! penalty method (`optimization_engine`, the solver the authors used through opengen).
+//!
+//! [`Nmpc`] owns everything a solve needs, built once: the [`ocp::Ocp`] (rollout cache,
+//! Jacobians), the ALM/PANOC cache, the warm start and the multipliers. A solve allocates
+//! nothing. Non-convergence is a [`SolveStatus`], not an error; `Err` is for a non-finite
+//! computation, after which the caller holds the shifted plan.
+
+pub mod ocp;
+pub mod tuning;
+
+use std::cell::RefCell;
+use std::time::{Duration, Instant};
+
+use optimization_engine::alm::{AlmCache, AlmOptimizer, AlmProblem};
+use optimization_engine::constraints::{BallInf, Constraint, Rectangle};
+use optimization_engine::core::ExitStatus;
+use optimization_engine::panoc::PANOCCache;
+use optimization_engine::{FunctionCallResult, SolverError};
+use serde::Serialize;
+
+use crate::model::{Input, Prediction, State, VehicleParams, NU, PX, PY};
+use crate::planner::Reference;
+use crate::track::Obstacle;
+use ocp::{CorridorSet, Ocp, Violations, Weights};
+use tuning::NmpcTuning;
+
+/// Bound on each ALM multiplier (OpEn projects them on a compact set Y).
+const MAX_MULTIPLIER: f64 = 1e6;
+
+/// How a solve ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SolveStatus {
+    /// Inner and outer tolerances met.
+    Converged,
+    /// An iteration limit was reached first (the best iterate is used).
+    MaxIterations,
+    /// The wall-clock budget ran out first (the best iterate is used).
+    OutOfTime,
+    /// The solver failed (non-finite values): the shifted previous plan is used.
+    Failed,
+}
+
+impl SolveStatus {
+    pub fn name(self) -> &'static str {
+        match self {
+            SolveStatus::Converged => "converged",
+            SolveStatus::MaxIterations => "max_iterations",
+            SolveStatus::OutOfTime => "out_of_time",
+            SolveStatus::Failed => "failed",
+        }
+    }
+}
+
+/// What one solve did.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SolveReport {
+    pub status: SolveStatus,
+    pub inner_iterations: usize,
+    pub outer_iterations: usize,
+    /// f(u*) of (7a) plus the slip term (no penalty terms).
+    pub cost: f64,
+    /// The final ALM/penalty parameter c.
+    pub penalty: f64,
+    /// Worst violation per constraint family of the returned plan.
+    pub violations: Violations,
+    /// Wall-clock time of the solve (s); reported, never used to decide anything.
+    pub solve_time_s: f64,
+}
+
+/// The NMPC: problem (7) at each step, warm-started from the previous solution.
+pub struct Nmpc {
+    tuning: NmpcTuning,
+    ocp: RefCell<Ocp>,
+    alm_cache: AlmCache,
+    u_lo: Vec<f64>,
+    u_hi: Vec<f64>,
+    /// The current solution (after a solve) or warm start (after [`Nmpc::shift`]).
+    u: Vec<f64>,
+    /// The warm start of the running solve, restored if it fails.
+    u_warm: Vec<f64>,
+    /// Multipliers of the last solve, shifted for the next.
+    y: Vec<f64>,
+    y_zero: Vec<f64>,
+    solved_once: bool,
+    positions: Vec<[f64; 2]>,
+}
+
+impl Nmpc {
+    /// Builds the solver and its caches; `ts` is the control period (the prediction step).
+    pub fn new(tuning: NmpcTuning, vehicle: VehicleParams, ts: f64) -> Self {
+        let n = tuning.n;
+        let mut model = Prediction::new(vehicle, ts);
+        model.vx_floor = tuning.vx_floor;
+        let set = CorridorSet {
+            radius: vec![1.0; n],
+            vx_min: tuning.vx_min,
+            vx_max: tuning.vx_max,
+            du_max: tuning.du_max,
+        };
+        let weights = Weights { q1: tuning.q1, q2: tuning.q2, slip: tuning.slip_weight };
+        let mut ocp = Ocp::new(model, n, weights, set, tuning.max_obstacles);
+        // The model's own clamp sits one box-width outside the box, so that the cost stays
+        // smooth across the box (PANOC's Lipschitz estimate probes just outside it).
+        for i in 0..NU {
+            let width = tuning.u_max[i] - tuning.u_min[i];
+            ocp.u_min[i] = tuning.u_min[i] - width;
+            ocp.u_max[i] = tuning.u_max[i] + width;
+        }
+        let (n1, n2) = (ocp.n1(), ocp.n2());
+        let panoc = PANOCCache::new(NU * n, tuning.tolerance, tuning.lbfgs_memory);
+        let alm_cache = AlmCache::new(panoc, n1, n2);
+        let u_lo = (0..NU * n).map(|i| tuning.u_min[i % NU]).collect();
+        let u_hi = (0..NU * n).map(|i| tuning.u_max[i % NU]).collect();
+        Self {
+            ocp: RefCell::new(ocp),
+            alm_cache,
+            u_lo,
+            u_hi,
+            u: vec![0.0; NU * n],
+            u_warm: vec![0.0; NU * n],
+            y: vec![0.0; n1],
+            y_zero: vec![0.0; n1],
+            solved_once: false,
+            positions: vec![[0.0; 2]; n],
+            tuning,
+        }
+    }
+
+    pub fn tuning(&self) -> &NmpcTuning {
+        &self.tuning
+    }
+
+    pub fn horizon(&self) -> usize {
+        self.tuning.n
+    }
+
+    /// Forgets the warm start (a new race).
+    pub fn reset(&mut self, u_prev: Input) {
+        for k in 0..self.tuning.n {
+            self.u[NU * k] = u_prev[0];
+            self.u[NU * k + 1] = u_prev[1];
+        }
+        self.y.fill(0.0);
+        self.solved_once = false;
+    }
+
+    /// Shifts the solution by one step (`u_k ← u_{k+1}`, last repeated) to warm-start the next
+    /// solve, and the multipliers by one stage. Never cold-start: it is 5–7× slower.
+    pub fn shift(&mut self) {
+        if !self.solved_once {
+            return;
+        }
+        let n = self.tuning.n;
+        self.u.copy_within(NU.., 0);
+        let last = NU * (n - 1);
+        self.u.copy_within(last - NU..last, last);
+        let s = self.y.len() / n;
+        self.y.copy_within(s.., 0);
+        let lasty = s * (n - 1);
+        self.y.copy_within(lasty - s..lasty, lasty);
+    }
+
+    /// Positions p_1..p_N of the warm start rolled out from `x0`: the previous plan whose
+    /// projections give the corridor centres p'_k of eq. (6).
+    pub fn warm_positions(&mut self, x0: &State) -> &[[f64; 2]] {
+        let model = self.ocp.borrow().model;
+        let mut x = *x0;
+        for k in 0..self.tuning.n {
+            x = model.step(&x, &[self.u[NU * k], self.u[NU * k + 1]]);
+            self.positions[k] = [x[PX], x[PY]];
+        }
+        &self.positions
+    }
+
+    /// The first input of the current solution (or warm start).
+    pub fn first_input(&self) -> Input {
+        [self.u[0], self.u[1]]
+    }
+
+    /// The inputs u_0..u_{N−1}, flattened.
+    pub fn inputs(&self) -> &[f64] {
+        &self.u
+    }
+
+    /// The predicted states x_0..x_N of the last solve.
+    pub fn predicted_states(&self) -> Vec<State> {
+        self.ocp.borrow().states().to_vec()
+    }
+
+    /// Loads the data of problem (7) for this step: x(t_i), u(t_{i−1}), the reference, and the
+    /// obstacles nearest the warm-start path (up to `max_obstacles`).
+    fn load(&mut self, x0: &State, u_prev: &Input, reference: &Reference, obstacles: &[Obstacle]) {
+        let t = &self.tuning;
+        let ocp = self.ocp.get_mut();
+        ocp.x0 = *x0;
+        ocp.u_prev = *u_prev;
+        ocp.p_d = reference.p_d;
+        for j in 0..t.n {
+            let (c, r) = match (reference.centres.get(j), reference.radii.get(j)) {
+                (Some(c), Some(r)) => (*c, *r),
+                _ => (reference.p_prime, reference.radii.first().copied().unwrap_or(1.0)),
+            };
+            ocp.centres[j] = c;
+            ocp.set.radius[j] = (r - t.r_c).max(0.05);
+        }
+        // Obstacle slots: the nearest to the warm-start path, by clearance. Selection sort of
+        // the few slots keeps this allocation-free.
+        for slot in ocp.obstacles.iter_mut() {
+            *slot = ([0.0; 2], 0.0);
+        }
+        let clearance = |o: &Obstacle| {
+            self.positions
+                .iter()
+                .map(|p| ((p[0] - o.x).powi(2) + (p[1] - o.y).powi(2)).sqrt() - o.radius)
+                .fold(f64::INFINITY, f64::min)
+        };
+        let slots = ocp.obstacles.len().min(t.max_obstacles);
+        let mut last = f64::NEG_INFINITY;
+        for slot in 0..slots {
+            let mut best: Option<(f64, &Obstacle)> = None;
+            for o in obstacles {
+                let c = clearance(o);
+                if c > last && best.is_none_or(|(bc, _)| c < bc) {
+                    best = Some((c, o));
+                }
+            }
+            let Some((c, o)) = best else { break };
+            last = c;
+            let gamma = o.radius + t.gamma_margin;
+            ocp.obstacles[slot] = ([o.x, o.y], gamma * gamma);
+        }
+        ocp.invalidate();
+    }
+
+    /// Solves problem (7) from `x0` with the previous input `u_prev`, the reference of eq. (6)
+    /// and the obstacles. Call [`Nmpc::shift`] and [`Nmpc::warm_positions`] first (the
+    /// controller in `control` does); then the plan is in [`Nmpc::first_input`].
+    pub fn solve(
+        &mut self,
+        x0: &State,
+        u_prev: &Input,
+        reference: &Reference,
+        obstacles: &[Obstacle],
+    ) -> Result<SolveReport, SolverError> {
+        let start = Instant::now();
+        if !self.solved_once {
+            self.reset(*u_prev);
+            self.warm_positions(x0);
+        }
+        self.load(x0, u_prev, reference, obstacles);
+        self.u_warm.copy_from_slice(&self.u);
+        let result = self.run_optimizer();
+        let elapsed = start.elapsed().as_secs_f64();
+        match result {
+            Ok((status, inner, outer, penalty)) => {
+                self.solved_once = true;
+                let ocp = self.ocp.get_mut();
+                let violations = ocp.violations(&self.u)?;
+                let cost = ocp.psi(&self.u, &[])?;
+                Ok(SolveReport {
+                    status,
+                    inner_iterations: inner,
+                    outer_iterations: outer,
+                    cost,
+                    penalty,
+                    violations,
+                    solve_time_s: elapsed,
+                })
+            }
+            Err(e) => {
+                self.u.copy_from_slice(&self.u_warm);
+                Err(e)
+            }
+        }
+    }
+
+    fn run_optimizer(&mut self) -> Result<(SolveStatus, usize, usize, f64), SolverError> {
+        let t = &self.tuning;
+        let ocp = &self.ocp;
+        let (n1, n2) = {
+            let o = ocp.borrow();
+            (o.n1(), o.n2())
+        };
+        let set_c = SetOf(ocp);
+        let bounds = Rectangle::new(Some(&self.u_lo), Some(&self.u_hi));
+        let set_y = BallInf::new(None, MAX_MULTIPLIER);
+        let problem = AlmProblem::new(
+            bounds,
+            Some(set_c),
+            Some(set_y),
+            |u: &[f64], xi: &[f64], cost: &mut f64| {
+                *cost = ocp.borrow_mut().psi(u, xi)?;
+                Ok(())
+            },
+            |u: &[f64], xi: &[f64], g: &mut [f64]| ocp.borrow_mut().grad(u, xi, g),
+            Some(|u: &[f64], out: &mut [f64]| ocp.borrow_mut().f1(u, out)),
+            Some(|u: &[f64], out: &mut [f64]| ocp.borrow_mut().f2(u, out)),
+            n1,
+            n2,
+        );
+        let y0 = if t.warm_start_multipliers { &self.y } else { &self.y_zero };
+        let mut optimizer = AlmOptimizer::new(&mut self.alm_cache, problem)
+            .with_max_outer_iterations(t.max_outer_iterations)
+            .with_max_inner_iterations(t.max_inner_iterations)
+            .with_epsilon_tolerance(t.tolerance)
+            .with_initial_inner_tolerance(t.initial_tolerance.max(t.tolerance))
+            .with_delta_tolerance(t.constraint_tolerance)
+            .with_initial_penalty(t.initial_penalty)
+            .with_penalty_update_factor(t.penalty_update_factor)
+            .with_initial_lagrange_multipliers(y0);
+        if let Some(b) = t.time_budget_s {
+            optimizer = optimizer.with_max_duration(Duration::from_secs_f64(b));
+        }
+        let status = optimizer.solve(&mut self.u)?;
+        if std::env::var("PITWALL_DEBUG_ALM").is_ok() {
+            eprintln!("ROLLOUTS {}", ocp.borrow().rollouts);
+            eprintln!("ALM exit {:?} outer {} inner {} c {:e} dy/c {:e} f2 {:e} fpr {:e}", status.exit_status(), status.num_outer_iterations(), status.num_inner_iterations(), status.penalty(), status.delta_y_norm_over_c(), status.f2_norm(), status.last_problem_norm_fpr());
+        }
+        // Multipliers of a converged solve estimate the KKT multipliers and carry over; those
+        // of an unconverged one may have been pushed by a huge penalty and would poison the
+        // next solve.
+        match status.lagrange_multipliers() {
+            Some(y) if status.exit_status() == ExitStatus::Converged => self.y.copy_from_slice(y),
+            _ => self.y.fill(0.0),
+        }
+        let s = match status.exit_status() {
+            ExitStatus::Converged => SolveStatus::Converged,
+            ExitStatus::NotConvergedIterations => SolveStatus::MaxIterations,
+            ExitStatus::NotConvergedOutOfTime => SolveStatus::OutOfTime,
+        };
+        Ok((s, status.num_inner_iterations(), status.num_outer_iterations(), status.penalty()))
+    }
+}
+
+/// The ALM set C as OpEn sees it: the [`CorridorSet`] inside the shared problem, borrowed
+/// only for the projection (OpEn calls F1 and the projection one after the other).
+struct SetOf<'a>(&'a RefCell<Ocp>);
+
+impl Constraint for SetOf<'_> {
+    fn project(&self, x: &mut [f64]) -> FunctionCallResult {
+        self.0.borrow().set.project(x)
+    }
+
+    fn is_convex(&self) -> bool {
+        true
+    }
+}
+
+#[cfg(test)]
+mod tests;

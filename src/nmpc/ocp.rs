@@ -1,0 +1,480 @@
+//! Problem (7) of the paper in single shooting over the 2N inputs, written for OpEn's
+//! augmented-Lagrangian/penalty method:
+//!
+//! `ψ(u; c, y) = f(u) + c/2 · dist²(F1(u) + y/c, C) + c/2 · ‖F2(u)‖²`
+//!
+//! - `f(u)`: terminal cost `‖p_N − p_d‖²_Q1` (7a) + input rate `Σ ‖u_k − u_{k−1}‖²_Q2` (7a)
+//!   + the authors' slip-balance term `w Σ (α_f − α_r)²`.
+//! - `F1`, `C` (ALM): per stage j = 0..N−1, `p_{j+1} − p'_j` in the ball of radius
+//!   `R_g − R_c` (7e), `vx_{j+1}` in `[vx_min, vx_max]` (7g) and, when rate limits are on,
+//!   `u_j − u_{j−1}` in the box `±du_max`. See [`CorridorSet`].
+//! - `F2` (penalty): `max(0, Γ_o² − ‖p_{j+1} − p_o‖²)` per stage and obstacle slot (7d).
+//!
+//! The gradient is hand-derived: one forward rollout (states and discrete Jacobians cached),
+//! then one adjoint pass. PANOC evaluates the gradient at the point whose cost it has just
+//! evaluated, so the rollout is cached by input vector. Nothing here allocates after
+//! [`Ocp::new`].
+
+use optimization_engine::constraints::Constraint;
+use optimization_engine::{FunctionCallResult, SolverError};
+
+use crate::model::{Forces, Input, JacU, JacX, Prediction, State, NU, NX, PX, PY, VX};
+
+/// The ALM set C: a product over the N stages of (2-D ball) × (interval) × (optional box).
+#[derive(Debug, Clone)]
+pub struct CorridorSet {
+    /// Corridor radius `R_g − R_c` per stage.
+    pub radius: Vec<f64>,
+    pub vx_min: f64,
+    pub vx_max: f64,
+    pub du_max: Option<[f64; 2]>,
+}
+
+impl CorridorSet {
+    /// Entries of F1 per stage: 3, or 5 with rate limits.
+    pub fn stride(&self) -> usize {
+        if self.du_max.is_some() {
+            5
+        } else {
+            3
+        }
+    }
+
+    /// Projects one stage's block in place.
+    #[inline]
+    pub fn project_stage(&self, j: usize, t: &mut [f64]) {
+        let r = self.radius[j];
+        let n = (t[0] * t[0] + t[1] * t[1]).sqrt();
+        if n > r {
+            t[0] *= r / n;
+            t[1] *= r / n;
+        }
+        t[2] = t[2].clamp(self.vx_min, self.vx_max);
+        if let Some(du) = self.du_max {
+            t[3] = t[3].clamp(-du[0], du[0]);
+            t[4] = t[4].clamp(-du[1], du[1]);
+        }
+    }
+}
+
+impl Constraint for CorridorSet {
+    fn project(&self, x: &mut [f64]) -> FunctionCallResult {
+        let s = self.stride();
+        for (j, block) in x.chunks_exact_mut(s).enumerate() {
+            self.project_stage(j, block);
+        }
+        Ok(())
+    }
+
+    fn is_convex(&self) -> bool {
+        true
+    }
+}
+
+/// Weights of the cost `f(u)`.
+#[derive(Debug, Clone, Copy)]
+pub struct Weights {
+    pub q1: [f64; 2],
+    pub q2: [f64; 2],
+    pub slip: f64,
+}
+
+/// The optimal control problem at one time step, with its rollout cache.
+#[derive(Debug, Clone)]
+pub struct Ocp {
+    pub model: Prediction,
+    pub n: usize,
+    pub weights: Weights,
+    pub set: CorridorSet,
+    /// x(t_i), eq. (7c).
+    pub x0: State,
+    /// u(t_{i−1}), eq. (7b).
+    pub u_prev: Input,
+    /// p_d of eq. (6).
+    pub p_d: [f64; 2],
+    /// Corridor centres p'_j for the predicted positions p_{j+1}.
+    pub centres: Vec<[f64; 2]>,
+    /// Obstacle slots: centre and Γ² (Γ² = 0 marks an empty slot).
+    pub obstacles: Vec<([f64; 2], f64)>,
+    /// Where the model clamps its inputs. PANOC evaluates the cost at unprojected line-search
+    /// candidates far outside the input box (7f) (d = 20, δ = 1.5 seen), where the Euler
+    /// rollout runs away; [`crate::nmpc::Nmpc`] sets this a box-width outside the box.
+    pub u_min: Input,
+    pub u_max: Input,
+    cached_u: Vec<f64>,
+    cache_valid: bool,
+    /// Whether `a`, `b` belong to the cached rollout (built on the first gradient there).
+    jac_valid: bool,
+    xs: Vec<State>,
+    a: Vec<JacX>,
+    b: Vec<JacU>,
+    forces: Vec<Forces>,
+    gx: Vec<State>,
+    /// Number of forward rollouts since construction (a cost/gradient evaluation counter).
+    pub rollouts: u64,
+}
+
+impl Ocp {
+    pub fn new(model: Prediction, n: usize, weights: Weights, set: CorridorSet, slots: usize) -> Self {
+        assert_eq!(set.radius.len(), n, "one corridor radius per stage");
+        Self {
+            model,
+            n,
+            weights,
+            set,
+            x0: [0.0; NX],
+            u_prev: [0.0; NU],
+            p_d: [0.0; 2],
+            centres: vec![[0.0; 2]; n],
+            obstacles: vec![([0.0; 2], 0.0); slots.max(1)],
+            u_min: [f64::NEG_INFINITY; NU],
+            u_max: [f64::INFINITY; NU],
+            cached_u: vec![f64::NAN; NU * n],
+            cache_valid: false,
+            jac_valid: false,
+            xs: vec![[0.0; NX]; n + 1],
+            a: vec![[[0.0; NX]; NX]; n],
+            b: vec![[[0.0; NU]; NX]; n],
+            forces: vec![Forces::default(); n],
+            gx: vec![[0.0; NX]; n + 1],
+            rollouts: 0,
+        }
+    }
+
+    /// Dimension of F1.
+    pub fn n1(&self) -> usize {
+        self.set.stride() * self.n
+    }
+
+    /// Dimension of F2.
+    pub fn n2(&self) -> usize {
+        self.obstacles.len() * self.n
+    }
+
+    /// Call after changing `x0`, `u_prev`, `p_d`, `centres`, `obstacles` or the set.
+    pub fn invalidate(&mut self) {
+        self.cache_valid = false;
+    }
+
+    /// The predicted states x_0..x_N of the last rollout.
+    pub fn states(&self) -> &[State] {
+        &self.xs
+    }
+
+    /// Forward rollout of eq. (7c)–(7d), unless `u` is the cached point. The forces of every
+    /// stage are kept so that [`Ocp::jacobians`] needs no transcendental call.
+    pub fn rollout(&mut self, u: &[f64]) -> FunctionCallResult {
+        if self.cache_valid && self.cached_u.as_slice() == u {
+            return Ok(());
+        }
+        self.rollouts += 1;
+        self.jac_valid = false;
+        self.xs[0] = self.x0;
+        for k in 0..self.n {
+            let uk = self.model_input(u, k);
+            let (xn, f) = self.model.step_forces(&self.xs[k], &uk);
+            self.xs[k + 1] = xn;
+            self.forces[k] = f;
+        }
+        if !self.xs[self.n].iter().all(|v| v.is_finite()) {
+            self.cache_valid = false;
+            return Err(SolverError::NotFiniteComputation("NMPC rollout produced a non-finite state"));
+        }
+        self.cached_u.copy_from_slice(u);
+        self.cache_valid = true;
+        Ok(())
+    }
+
+    /// u_k as the model sees it: clamped to the box.
+    #[inline]
+    fn model_input(&self, u: &[f64], k: usize) -> Input {
+        std::array::from_fn(|i| u[NU * k + i].clamp(self.u_min[i], self.u_max[i]))
+    }
+
+    /// Whether component i of u_k lies outside the box (the model's sensitivity is zero).
+    #[inline]
+    fn clamped(&self, u: &[f64], k: usize, i: usize) -> bool {
+        let v = u[NU * k + i];
+        v < self.u_min[i] || v > self.u_max[i]
+    }
+
+    /// The discrete Jacobians along the cached rollout (once per rollout; cost-only
+    /// evaluations, as PANOC's half steps are, never need them).
+    fn jacobians(&mut self) {
+        if self.jac_valid {
+            return;
+        }
+        for k in 0..self.n {
+            let (a, b) = self.model.jacobians_at(&self.xs[k], &self.forces[k]);
+            self.a[k] = a;
+            self.b[k] = b;
+        }
+        self.jac_valid = true;
+    }
+
+    #[inline]
+    fn input(&self, u: &[f64], k: isize) -> Input {
+        if k < 0 {
+            self.u_prev
+        } else {
+            [u[2 * k as usize], u[2 * k as usize + 1]]
+        }
+    }
+
+    /// F1 block of stage j (before projection), from the cached rollout.
+    #[inline]
+    fn f1_stage(&self, u: &[f64], j: usize, out: &mut [f64; 5]) {
+        let x = &self.xs[j + 1];
+        let c = self.centres[j];
+        out[0] = x[PX] - c[0];
+        out[1] = x[PY] - c[1];
+        out[2] = x[VX];
+        if self.set.du_max.is_some() {
+            let (uj, um) = (self.input(u, j as isize), self.input(u, j as isize - 1));
+            out[3] = uj[0] - um[0];
+            out[4] = uj[1] - um[1];
+        }
+    }
+
+    /// F1(u): the ALM mapping.
+    pub fn f1(&mut self, u: &[f64], out: &mut [f64]) -> FunctionCallResult {
+        self.rollout(u)?;
+        let s = self.set.stride();
+        let mut t = [0.0; 5];
+        for j in 0..self.n {
+            self.f1_stage(u, j, &mut t);
+            out[j * s..(j + 1) * s].copy_from_slice(&t[..s]);
+        }
+        Ok(())
+    }
+
+    /// F2(u): the penalty mapping.
+    pub fn f2(&mut self, u: &[f64], out: &mut [f64]) -> FunctionCallResult {
+        self.rollout(u)?;
+        let m = self.obstacles.len();
+        for j in 0..self.n {
+            let x = &self.xs[j + 1];
+            for (o, &(po, g2)) in self.obstacles.iter().enumerate() {
+                let (dx, dy) = (x[PX] - po[0], x[PY] - po[1]);
+                out[j * m + o] = (g2 - dx * dx - dy * dy).max(0.0);
+            }
+        }
+        Ok(())
+    }
+
+    /// The cost f(u) of (7a) plus the slip term, from the cached rollout.
+    fn cost_f(&self, u: &[f64]) -> f64 {
+        let w = &self.weights;
+        let xn = &self.xs[self.n];
+        let (ex, ey) = (xn[PX] - self.p_d[0], xn[PY] - self.p_d[1]);
+        let mut cost = w.q1[0] * ex * ex + w.q1[1] * ey * ey;
+        for k in 0..self.n {
+            let (uk, um) = (self.input(u, k as isize), self.input(u, k as isize - 1));
+            let (dd, ddelta) = (uk[0] - um[0], uk[1] - um[1]);
+            cost += w.q2[0] * dd * dd + w.q2[1] * ddelta * ddelta;
+            if w.slip > 0.0 {
+                let s = self.forces[k].alpha_f - self.forces[k].alpha_r;
+                cost += w.slip * s * s;
+            }
+        }
+        cost
+    }
+
+    /// ψ(u; ξ) with ξ = (c, y).
+    pub fn psi(&mut self, u: &[f64], xi: &[f64]) -> Result<f64, SolverError> {
+        self.rollout(u)?;
+        let mut cost = self.cost_f(u);
+        let c = xi.first().copied().unwrap_or(0.0);
+        if c > 0.0 {
+            let s = self.set.stride();
+            let y = &xi[1..];
+            let mut t = [0.0; 5];
+            for j in 0..self.n {
+                self.f1_stage(u, j, &mut t);
+                for i in 0..s {
+                    t[i] += y[j * s + i] / c;
+                }
+                let mut p = t;
+                self.set.project_stage(j, &mut p);
+                for i in 0..s {
+                    let r = t[i] - p[i];
+                    cost += 0.5 * c * r * r;
+                }
+            }
+            for j in 0..self.n {
+                let x = &self.xs[j + 1];
+                for &(po, g2) in &self.obstacles {
+                    let (dx, dy) = (x[PX] - po[0], x[PY] - po[1]);
+                    let z = (g2 - dx * dx - dy * dy).max(0.0);
+                    cost += 0.5 * c * z * z;
+                }
+            }
+        }
+        if cost.is_finite() {
+            Ok(cost)
+        } else {
+            Err(SolverError::NotFiniteComputation("NMPC cost is not finite"))
+        }
+    }
+
+    /// ∇ψ(u; ξ): state-gradient accumulation, then one adjoint pass through the cached
+    /// Jacobians: `λ_N = ∂ψ/∂x_N`, `λ_k = ∂ψ/∂x_k + A_kᵀ λ_{k+1}`,
+    /// `∂ψ/∂u_k = ∂ψ/∂u_k|direct + B_kᵀ λ_{k+1}`.
+    pub fn grad(&mut self, u: &[f64], xi: &[f64], g: &mut [f64]) -> FunctionCallResult {
+        self.rollout(u)?;
+        self.jacobians();
+        let n = self.n;
+        let w = self.weights;
+        for gx in self.gx.iter_mut() {
+            *gx = [0.0; NX];
+        }
+        g.iter_mut().for_each(|v| *v = 0.0);
+
+        // Terminal cost.
+        let xn = self.xs[n];
+        self.gx[n][PX] += 2.0 * w.q1[0] * (xn[PX] - self.p_d[0]);
+        self.gx[n][PY] += 2.0 * w.q1[1] * (xn[PY] - self.p_d[1]);
+
+        // Input rate: d/du_k of Σ ‖u_k − u_{k−1}‖²_Q2.
+        for k in 0..n {
+            let (uk, um) = (self.input(u, k as isize), self.input(u, k as isize - 1));
+            for i in 0..NU {
+                let r = 2.0 * w.q2[i] * (uk[i] - um[i]);
+                g[2 * k + i] += r;
+                if k > 0 {
+                    g[2 * (k - 1) + i] -= r;
+                }
+            }
+        }
+
+        // Slip balance: α_f(x_k, u_k) − α_r(x_k); x_0 is fixed, so only k >= 1 feeds λ.
+        if w.slip > 0.0 {
+            for k in 0..n {
+                let f = &self.forces[k];
+                let s2 = 2.0 * w.slip * (f.alpha_f - f.alpha_r);
+                if !self.clamped(u, k, 1) {
+                    g[2 * k + 1] += s2 * f.dalpha_f[3];
+                }
+                for i in 0..3 {
+                    self.gx[k][VX + i] += s2 * (f.dalpha_f[i] - f.dalpha_r[i]);
+                }
+            }
+        }
+
+        let c = xi.first().copied().unwrap_or(0.0);
+        if c > 0.0 {
+            let s = self.set.stride();
+            let y = &xi[1..];
+            let mut t = [0.0; 5];
+            for j in 0..n {
+                self.f1_stage(u, j, &mut t);
+                for i in 0..s {
+                    t[i] += y[j * s + i] / c;
+                }
+                let mut p = t;
+                self.set.project_stage(j, &mut p);
+                let gx = &mut self.gx[j + 1];
+                gx[PX] += c * (t[0] - p[0]);
+                gx[PY] += c * (t[1] - p[1]);
+                gx[VX] += c * (t[2] - p[2]);
+                if s == 5 {
+                    for i in 0..NU {
+                        let r = c * (t[3 + i] - p[3 + i]);
+                        g[2 * j + i] += r;
+                        if j > 0 {
+                            g[2 * (j - 1) + i] -= r;
+                        }
+                    }
+                }
+            }
+            for j in 0..n {
+                let x = self.xs[j + 1];
+                for &(po, g2) in &self.obstacles {
+                    let (dx, dy) = (x[PX] - po[0], x[PY] - po[1]);
+                    let z = g2 - dx * dx - dy * dy;
+                    if z > 0.0 {
+                        self.gx[j + 1][PX] -= 2.0 * c * z * dx;
+                        self.gx[j + 1][PY] -= 2.0 * c * z * dy;
+                    }
+                }
+            }
+        }
+
+        // Adjoint pass.
+        let mut lambda = self.gx[n];
+        for k in (0..n).rev() {
+            let (a, b) = (&self.a[k], &self.b[k]);
+            for i in 0..NU {
+                if self.clamped(u, k, i) {
+                    continue;
+                }
+                let mut acc = 0.0;
+                for r in 0..NX {
+                    acc += b[r][i] * lambda[r];
+                }
+                g[2 * k + i] += acc;
+            }
+            if k > 0 {
+                let mut next = self.gx[k];
+                for col in 0..NX {
+                    let mut acc = 0.0;
+                    for r in 0..NX {
+                        acc += a[r][col] * lambda[r];
+                    }
+                    next[col] += acc;
+                }
+                lambda = next;
+            }
+        }
+        if g.iter().all(|v| v.is_finite()) {
+            Ok(())
+        } else {
+            Err(SolverError::NotFiniteComputation("NMPC gradient is not finite"))
+        }
+    }
+
+    /// Worst violation of each constraint family at the cached rollout of `u`, in their own
+    /// units (m for the corridor and obstacles, m/s for vx, input units for the rates).
+    pub fn violations(&mut self, u: &[f64]) -> Result<Violations, SolverError> {
+        self.rollout(u)?;
+        let mut v = Violations::default();
+        let mut t = [0.0; 5];
+        for j in 0..self.n {
+            self.f1_stage(u, j, &mut t);
+            let d = (t[0] * t[0] + t[1] * t[1]).sqrt();
+            v.corridor_m = v.corridor_m.max(d - self.set.radius[j]);
+            v.vx_mps = v.vx_mps.max(self.set.vx_min - t[2]).max(t[2] - self.set.vx_max);
+            if let Some(du) = self.set.du_max {
+                v.rate = v.rate.max(t[3].abs() - du[0]).max(t[4].abs() - du[1]);
+            }
+            let x = &self.xs[j + 1];
+            for &(po, g2) in &self.obstacles {
+                if g2 > 0.0 {
+                    let d = ((x[PX] - po[0]).powi(2) + (x[PY] - po[1]).powi(2)).sqrt();
+                    v.obstacle_m = v.obstacle_m.max(g2.sqrt() - d);
+                }
+            }
+        }
+        Ok(v)
+    }
+}
+
+/// Worst constraint violations of a plan (0 when satisfied).
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct Violations {
+    pub corridor_m: f64,
+    pub obstacle_m: f64,
+    pub vx_mps: f64,
+    pub rate: f64,
+}
+
+#[cfg(test)]
+#[path = "ocp_tests.rs"]
+mod tests;
+
+impl Violations {
+    /// The largest of the four.
+    pub fn max(&self) -> f64 {
+        self.corridor_m.max(self.obstacle_m).max(self.vx_mps).max(self.rate).max(0.0)
+    }
+}

@@ -1,0 +1,75 @@
+//! Small summary statistics for results (solve times, speeds).
+
+use serde::Serialize;
+
+/// Mean, median, 99th percentile and maximum of a sample, in the sample's unit.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Summary {
+    pub mean: f64,
+    pub p50: f64,
+    pub p99: f64,
+    pub max: f64,
+}
+
+impl Summary {
+    /// Summarises `values` (NaNs are ignored); all zero for an empty sample.
+    pub fn of(values: &[f64]) -> Self {
+        let mut v: Vec<f64> = values.iter().copied().filter(|x| !x.is_nan()).collect();
+        if v.is_empty() {
+            return Self::default();
+        }
+        v.sort_by(f64::total_cmp);
+        let mean = v.iter().sum::<f64>() / v.len() as f64;
+        Self { mean, p50: quantile(&v, 0.5), p99: quantile(&v, 0.99), max: v[v.len() - 1] }
+    }
+}
+
+/// Nearest-rank quantile of a sorted, non-empty sample.
+pub fn quantile(sorted: &[f64], q: f64) -> f64 {
+    let rank = (q * sorted.len() as f64).ceil() as usize;
+    sorted[rank.clamp(1, sorted.len()) - 1]
+}
+
+/// FNV-1a over 64-bit words: a digest of a trajectory, for determinism checks.
+#[derive(Debug, Clone, Copy)]
+pub struct Digest(u64);
+
+impl Default for Digest {
+    fn default() -> Self {
+        Digest(0xcbf2_9ce4_8422_2325)
+    }
+}
+
+impl Digest {
+    pub fn add_f64(&mut self, v: f64) {
+        for b in v.to_bits().to_le_bytes() {
+            self.0 ^= u64::from(b);
+            self.0 = self.0.wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+
+    pub fn hex(&self) -> String {
+        format!("{:016x}", self.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn summary_of_known_sample() {
+        let v: Vec<f64> = (1..=100).map(f64::from).collect();
+        let s = Summary::of(&v);
+        assert_eq!((s.mean, s.p50, s.p99, s.max), (50.5, 50.0, 99.0, 100.0));
+        assert_eq!(Summary::of(&[]), Summary::default());
+    }
+
+    #[test]
+    fn digest_sees_one_bit() {
+        let (mut a, mut b) = (Digest::default(), Digest::default());
+        a.add_f64(1.0);
+        b.add_f64(f64::from_bits(1.0f64.to_bits() + 1));
+        assert_ne!(a.hex(), b.hex());
+    }
+}
