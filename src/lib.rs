@@ -9,6 +9,9 @@
 //! - [`nmpc`]: problem (7), solved by PANOC inside OpEn's ALM/penalty method.
 //! - [`pure_pursuit`]: the geometric baseline.
 //! - [`control`]: the controller variants behind one interface.
+//! - [`sim`]: the race world: cars, plants, parry2d collisions, incidents, laps, rules, results.
+//! - [`proto`] (edge, still pure): the wire's key expressions and versioned JSON messages.
+//! - [`net`] (edge: Zenoh and tokio): shared flags, session config, open with retry, readiness.
 //!
 //! Dependencies point one way: `model` ← `track` ← `planner` ← `nmpc`, `pure_pursuit` ←
 //! `control`. The binary (`src/main.rs`) parses the command line and prints.
@@ -17,10 +20,13 @@ pub mod control;
 pub mod drive;
 pub mod embedded;
 pub mod model;
+pub mod net;
 pub mod nmpc;
 pub mod planner;
+pub mod proto;
 pub mod pure_pursuit;
 pub mod runner;
 pub mod scenario;
+pub mod sim;
 pub mod stats;
 pub mod track;

@@ -13,6 +13,13 @@ use pitwall::runner::{run_scenario, DriveReport};
 use pitwall::scenario::{load_scenario, parse_scenario, Scenario};
 use pitwall::stats::Summary;
 
+/// `println!` that does not panic when stdout is closed early (`pitwall drive | head`).
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        let _ = writeln!(std::io::stdout(), $($arg)*);
+    }};
+}
+
 #[derive(Parser)]
 #[command(name = "pitwall", version, about = "Race orchestrator for 1:10 autonomous racing cars")]
 struct Cli {
@@ -77,7 +84,7 @@ fn run(cli: Cli) -> Result<()> {
             }
             for path in scenarios {
                 let s = load_scenario(&path)?;
-                println!(
+                say!(
                     "{}: ok ({} on {}, {} laps, {} obstacles, cars: {})",
                     path.display(),
                     s.name,
@@ -116,7 +123,7 @@ fn drive(path: Option<PathBuf>, cars: &[String], json: bool, telemetry: Option<P
         write_telemetry(&path, &rows).with_context(|| format!("writing telemetry to {}", path.display()))?;
     }
     if json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        say!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         print_drive(&report);
     }
@@ -124,14 +131,14 @@ fn drive(path: Option<PathBuf>, cars: &[String], json: bool, telemetry: Option<P
 }
 
 fn print_drive(r: &DriveReport) {
-    println!("{} on {} ({} laps, {} obstacles, Ts = {} s)", r.scenario, r.track, r.laps, r.obstacles, r.ts);
-    println!(
+    say!("{} on {} ({} laps, {} obstacles, Ts = {} s)", r.scenario, r.track, r.laps, r.obstacles, r.ts);
+    say!(
         "{:<14} {:<14} {:>4} {:>16} {:>8} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9}",
         "car", "profile", "laps", "lap times (s)", "limits", "excess", "contacts", "clear(m)", "mean(ms)", "p99(ms)", "max(ms)"
     );
     for c in &r.cars {
         let laps: Vec<String> = c.run.lap_times_s.iter().map(|t| format!("{t:.2}")).collect();
-        println!(
+        say!(
             "{:<14} {:<14} {:>4} {:>16} {:>8} {:>8.3} {:>9} {:>9} {:>9.3} {:>9.3} {:>9.3}",
             c.id,
             c.profile,
@@ -148,7 +155,7 @@ fn print_drive(r: &DriveReport) {
     }
     for c in &r.cars {
         let statuses: Vec<String> = c.run.solver_status.iter().map(|(k, v)| format!("{k} {v}")).collect();
-        println!("  {}: {:?} after {:.2} s; solver: {}", c.id, c.run.outcome, c.run.time_s, statuses.join(", "));
+        say!("  {}: {:?} after {:.2} s; solver: {}", c.id, c.run.outcome, c.run.time_s, statuses.join(", "));
     }
 }
 
@@ -234,16 +241,16 @@ fn bench(paths: &[PathBuf], repeat: usize, json: bool) -> Result<()> {
         }
     }
     if json {
-        println!("{}", serde_json::to_string_pretty(&out)?);
+        say!("{}", serde_json::to_string_pretty(&out)?);
         return Ok(());
     }
-    println!("NMPC step time, per-step minimum over {repeat} runs of each deterministic closed loop (ms)");
-    println!(
+    say!("NMPC step time, per-step minimum over {repeat} runs of each deterministic closed loop (ms)");
+    say!(
         "{:<26} {:<8} {:<7} {:>6} {:>8} {:>8} {:>8} {:>8} {:>7} {:>9}",
         "scenario", "car", "preset", "steps", "mean", "p50", "p99", "max", "inner", "p99/Ts"
     );
     for r in &out {
-        println!(
+        say!(
             "{:<26} {:<8} {:<7} {:>6} {:>8.4} {:>8.4} {:>8.4} {:>8.4} {:>7.1} {:>9.4}",
             r.scenario, r.car, r.preset, r.steps, r.solve_ms.mean, r.solve_ms.p50, r.solve_ms.p99,
             r.solve_ms.max, r.mean_inner_iterations, r.p99_over_ts
@@ -253,7 +260,7 @@ fn bench(paths: &[PathBuf], repeat: usize, json: bool) -> Result<()> {
         let rows: Vec<&BenchRow> = out.iter().filter(|r| r.preset == preset).collect();
         if !rows.is_empty() {
             let mean = rows.iter().map(|r| r.solve_ms.mean).sum::<f64>() / rows.len() as f64;
-            println!("{preset}: mean over scenarios {mean:.4} ms ({:.2}% of Ts)", 100.0 * mean / (scenarios[0].ts * 1e3));
+            say!("{preset}: mean over scenarios {mean:.4} ms ({:.2}% of Ts)", 100.0 * mean / (scenarios[0].ts * 1e3));
         }
     }
     Ok(())

@@ -125,7 +125,9 @@ impl VehicleParams {
     }
 }
 
-/// Intermediate quantities of eqs. (1)–(3) at one point, with their partial derivatives.
+/// Intermediate quantities of eqs. (1)–(3) at one point: what eq. (4) needs, plus the tyre
+/// curves' slopes (which come almost free with the sine). The rest of the derivatives are in
+/// [`SlipPartials`], built only when a Jacobian is.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Forces {
     pub alpha_f: f64,
@@ -133,16 +135,9 @@ pub struct Forces {
     pub ffy: f64,
     pub fry: f64,
     pub fx: f64,
-    /// d alpha_f / d [vx, vy, omega, delta].
-    pub dalpha_f: [f64; 4],
-    /// d alpha_r / d [vx, vy, omega].
-    pub dalpha_r: [f64; 3],
     /// dFfy / d alpha_f, dFry / d alpha_r.
     pub dffy_dalpha: f64,
     pub dfry_dalpha: f64,
-    /// dFx / d vx, dFx / d d.
-    pub dfx_dvx: f64,
-    pub dfx_dd: f64,
     /// sin and cos of phi and delta, shared by eq. (4) and its Jacobians.
     pub sphi: f64,
     pub cphi: f64,
@@ -154,19 +149,20 @@ pub struct Forces {
 /// `vx` is floored at `vx_floor` inside the slip angles only, where eq. (2) divides by it.
 #[inline]
 pub fn forces(p: &VehicleParams, x: &State, u: &Input, vx_floor: f64) -> Forces {
+    forces_with_heading(p, x, u, vx_floor, x[PHI].sin_cos())
+}
+
+/// [`forces`] with `(sin phi, cos phi)` given: a rollout that knows the heading's sine and
+/// cosine from the previous step (see [`Prediction::rollout_heading`]) skips a `sin_cos`.
+#[inline]
+pub fn forces_with_heading(p: &VehicleParams, x: &State, u: &Input, vx_floor: f64, heading: (f64, f64)) -> Forces {
     let (vx, vy, om) = (x[VX], x[VY], x[OMEGA]);
     let (d, delta) = (u[0], u[1]);
     let (vxf, dvxf) = if vx > vx_floor { (vx, 1.0) } else { (vx_floor, 0.0) };
 
-    let a = om * p.lf + vy;
-    let na = vxf * vxf + a * a;
-    let alpha_f = delta - (a / vxf).atan();
-    let dalpha_f = [a / na * dvxf, -vxf / na, -p.lf * vxf / na, 1.0];
-
-    let b = om * p.lr - vy;
-    let nb = vxf * vxf + b * b;
-    let alpha_r = (b / vxf).atan();
-    let dalpha_r = [-b / nb * dvxf, -vxf / nb, p.lr * vxf / nb];
+    let _ = dvxf;
+    let alpha_f = delta - ((om * p.lf + vy) / vxf).atan();
+    let alpha_r = ((om * p.lr - vy) / vxf).atan();
 
     let (ffy, dffy_dalpha) = pacejka(p.bf, p.cf, p.df, alpha_f);
     let (fry, dfry_dalpha) = pacejka(p.br, p.cr, p.dr, alpha_r);
@@ -174,8 +170,8 @@ pub fn forces(p: &VehicleParams, x: &State, u: &Input, vx_floor: f64) -> Forces 
     // Drag as Cm4·vx·|vx|: eq. (3) for vx >= 0, and it still opposes the motion if a
     // prediction strays below zero (where Cm4·vx² would run away).
     let fx = (p.cm1 - p.cm2 * vx) * d - p.cm3 - p.cm4 * vx * vx.abs();
-    let (sphi, cphi) = x[PHI].sin_cos();
-    let (sd, cd) = delta.sin_cos();
+    let (sphi, cphi) = heading;
+    let (sd, cd) = small_sin_cos(delta);
     Forces {
         sphi,
         cphi,
@@ -186,11 +182,36 @@ pub fn forces(p: &VehicleParams, x: &State, u: &Input, vx_floor: f64) -> Forces 
         ffy,
         fry,
         fx,
-        dalpha_f,
-        dalpha_r,
         dffy_dalpha,
         dfry_dalpha,
-        dfx_dvx: -p.cm2 * d - 2.0 * p.cm4 * vx.abs(),
+    }
+}
+
+/// Partial derivatives of the slip angles (eq. 2) and the drive force (eq. 3).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct SlipPartials {
+    /// d alpha_f / d [vx, vy, omega, delta].
+    pub dalpha_f: [f64; 4],
+    /// d alpha_r / d [vx, vy, omega].
+    pub dalpha_r: [f64; 3],
+    /// dFx / d vx, dFx / d d.
+    pub dfx_dvx: f64,
+    pub dfx_dd: f64,
+}
+
+/// [`SlipPartials`] at `(x, u)`, `vx` floored as in [`forces`].
+#[inline]
+pub fn slip_partials(p: &VehicleParams, x: &State, u: &Input, vx_floor: f64) -> SlipPartials {
+    let (vx, vy, om) = (x[VX], x[VY], x[OMEGA]);
+    let (vxf, dvxf) = if vx > vx_floor { (vx, 1.0) } else { (vx_floor, 0.0) };
+    let a = om * p.lf + vy;
+    let ia = 1.0 / (vxf * vxf + a * a);
+    let b = om * p.lr - vy;
+    let ib = 1.0 / (vxf * vxf + b * b);
+    SlipPartials {
+        dalpha_f: [a * ia * dvxf, -vxf * ia, -p.lf * vxf * ia, 1.0],
+        dalpha_r: [-b * ib * dvxf, -vxf * ib, p.lr * vxf * ib],
+        dfx_dvx: -p.cm2 * u[0] - 2.0 * p.cm4 * vx.abs(),
         dfx_dd: p.cm1 - p.cm2 * vx,
     }
 }
@@ -200,8 +221,68 @@ pub fn forces(p: &VehicleParams, x: &State, u: &Input, vx_floor: f64) -> Forces 
 fn pacejka(b: f64, c: f64, d: f64, alpha: f64) -> (f64, f64) {
     let ba = b * alpha;
     let arg = c * ba.atan();
-    let (s, co) = arg.sin_cos();
+    let (s, co) = small_sin_cos(arg);
     (d * s, d * co * c * b / (1.0 + ba * ba))
+}
+
+/// Reciprocals of `(2k)(2k+1)` and `(2k−1)(2k)`: the Horner factors of the Taylor series of
+/// sin (to x²¹) and cos (to x²²).
+const SIN_F: [f64; 10] = {
+    let mut f = [0.0; 10];
+    let mut k = 0;
+    while k < 10 {
+        let n = 2.0 * (k as f64 + 1.0);
+        f[k] = 1.0 / (n * (n + 1.0));
+        k += 1;
+    }
+    f
+};
+const COS_F: [f64; 11] = {
+    let mut f = [0.0; 11];
+    let mut k = 0;
+    while k < 11 {
+        let n = 2.0 * (k as f64 + 1.0);
+        f[k] = 1.0 / ((n - 1.0) * n);
+        k += 1;
+    }
+    f
+};
+
+/// `sin_cos` without range reduction for `|x| <= π/2`, by Taylor series to x²¹ and x²² (the
+/// first term left out is below 2e-18 there), libm's beyond. The prediction's angles (the
+/// Pacejka argument `C atan(B α)`, the steering angle, a heading increment `Ts ω`) all lie
+/// in that range, and libm's range reduction was a fifth of the NMPC's time.
+#[inline]
+pub fn small_sin_cos(x: f64) -> (f64, f64) {
+    let ax = x.abs();
+    if ax > std::f64::consts::FRAC_PI_2 {
+        return x.sin_cos();
+    }
+    // Below 0.3 the series to x¹³ and x¹⁴ already leaves out less than 1e-20.
+    let x2 = x * x;
+    let (mut s, mut c) = (1.0, 1.0);
+    if ax >= 0.3 {
+        for k in (6..10).rev() {
+            s = 1.0 - x2 * SIN_F[k] * s;
+        }
+        for k in (7..11).rev() {
+            c = 1.0 - x2 * COS_F[k] * c;
+        }
+    }
+    s = 1.0 - x2 * SIN_F[5] * s;
+    s = 1.0 - x2 * SIN_F[4] * s;
+    s = 1.0 - x2 * SIN_F[3] * s;
+    s = 1.0 - x2 * SIN_F[2] * s;
+    s = 1.0 - x2 * SIN_F[1] * s;
+    s = 1.0 - x2 * SIN_F[0] * s;
+    c = 1.0 - x2 * COS_F[6] * c;
+    c = 1.0 - x2 * COS_F[5] * c;
+    c = 1.0 - x2 * COS_F[4] * c;
+    c = 1.0 - x2 * COS_F[3] * c;
+    c = 1.0 - x2 * COS_F[2] * c;
+    c = 1.0 - x2 * COS_F[1] * c;
+    c = 1.0 - x2 * COS_F[0] * c;
+    (x * s, c)
 }
 
 /// Right-hand side of eq. (4) given the forces.
@@ -240,30 +321,30 @@ pub fn dynamics_jacobians(p: &VehicleParams, x: &State, u: &Input, vx_floor: f64
 /// needs the slip angles and their derivatives at the same point).
 pub fn linearise(p: &VehicleParams, x: &State, u: &Input, vx_floor: f64) -> (State, JacX, JacU, Forces) {
     let f = forces(p, x, u, vx_floor);
-    let (a, b) = jacobians(p, x, &f);
+    let (a, b) = jacobians(p, x, &f, &slip_partials(p, x, u, vx_floor));
     (rhs(p, x, &f), a, b, f)
 }
 
 /// The Jacobians of eq. (4) at the point whose [`Forces`] are given: arithmetic only, so the
 /// NMPC can build them after a cost-only rollout without another transcendental call.
 #[inline]
-pub fn jacobians(p: &VehicleParams, x: &State, f: &Forces) -> (JacX, JacU) {
+pub fn jacobians(p: &VehicleParams, x: &State, f: &Forces, d: &SlipPartials) -> (JacX, JacU) {
     let (sphi, cphi, sd, cd) = (f.sphi, f.cphi, f.sd, f.cd);
     let (vx, vy, om) = (x[VX], x[VY], x[OMEGA]);
 
     // Partial derivatives of the tyre forces with respect to vx, vy, omega (and delta).
     let ffy_v = [
-        f.dffy_dalpha * f.dalpha_f[0],
-        f.dffy_dalpha * f.dalpha_f[1],
-        f.dffy_dalpha * f.dalpha_f[2],
+        f.dffy_dalpha * d.dalpha_f[0],
+        f.dffy_dalpha * d.dalpha_f[1],
+        f.dffy_dalpha * d.dalpha_f[2],
     ];
-    let ffy_delta = f.dffy_dalpha * f.dalpha_f[3];
+    let ffy_delta = f.dffy_dalpha * d.dalpha_f[3];
     let fry_v = [
-        f.dfry_dalpha * f.dalpha_r[0],
-        f.dfry_dalpha * f.dalpha_r[1],
-        f.dfry_dalpha * f.dalpha_r[2],
+        f.dfry_dalpha * d.dalpha_r[0],
+        f.dfry_dalpha * d.dalpha_r[1],
+        f.dfry_dalpha * d.dalpha_r[2],
     ];
-    let fx_v = [f.dfx_dvx, 0.0, 0.0];
+    let fx_v = [d.dfx_dvx, 0.0, 0.0];
 
     let mut a = [[0.0; NX]; NX];
     a[PX][PHI] = -vx * sphi - vy * cphi;
@@ -285,11 +366,12 @@ pub fn jacobians(p: &VehicleParams, x: &State, f: &Forces) -> (JacX, JacU) {
     a[VY][OMEGA] -= vx;
 
     let mut b = [[0.0; NU]; NX];
-    b[VX][0] = f.dfx_dd * (1.0 + cd) / p.m;
+    let dfx_dd = d.dfx_dd;
+    b[VX][0] = dfx_dd * (1.0 + cd) / p.m;
     b[VX][1] = (-ffy_delta * sd - f.ffy * cd - f.fx * sd) / p.m;
-    b[VY][0] = f.dfx_dd * sd / p.m;
+    b[VY][0] = dfx_dd * sd / p.m;
     b[VY][1] = (ffy_delta * cd - f.ffy * sd + f.fx * cd) / p.m;
-    b[OMEGA][0] = p.lf * f.dfx_dd * sd / p.iz;
+    b[OMEGA][0] = p.lf * dfx_dd * sd / p.iz;
     b[OMEGA][1] = p.lf * (ffy_delta * cd - f.ffy * sd + f.fx * cd) / p.iz;
     (a, b)
 }
@@ -336,7 +418,7 @@ impl Prediction {
     #[inline]
     pub fn step_linearised(&self, x: &State, u: &Input) -> (State, JacX, JacU, Forces) {
         let (xn, f) = self.step_forces(x, u);
-        let (a, b) = self.jacobians_at(x, &f);
+        let (a, b, _) = self.jacobians_at(x, u, &f);
         (xn, a, b, f)
     }
 
@@ -349,10 +431,22 @@ impl Prediction {
         (std::array::from_fn(|i| x[i] + self.ts * xdot[i]), f)
     }
 
+    /// [`Prediction::step_forces`] given the heading's `(sin, cos)`; also returns those of the
+    /// next heading `phi + Ts omega`, by rotating through the small angle `Ts omega`.
+    #[inline]
+    pub fn rollout_heading(&self, x: &State, u: &Input, heading: (f64, f64)) -> (State, Forces, (f64, f64)) {
+        let f = forces_with_heading(&self.params, x, u, self.vx_floor, heading);
+        let xdot = rhs(&self.params, x, &f);
+        let (sw, cw) = small_sin_cos(self.ts * x[OMEGA]);
+        let next = (heading.0 * cw + heading.1 * sw, heading.1 * cw - heading.0 * sw);
+        (std::array::from_fn(|i| x[i] + self.ts * xdot[i]), f, next)
+    }
+
     /// `A_d = I + Ts A`, `B_d = Ts B` at the point `x` with forces `f`.
     #[inline]
-    pub fn jacobians_at(&self, x: &State, f: &Forces) -> (JacX, JacU) {
-        let (mut a, mut b) = jacobians(&self.params, x, f);
+    pub fn jacobians_at(&self, x: &State, u: &Input, f: &Forces) -> (JacX, JacU, SlipPartials) {
+        let d = slip_partials(&self.params, x, u, self.vx_floor);
+        let (mut a, mut b) = jacobians(&self.params, x, f, &d);
         for i in 0..NX {
             for j in 0..NX {
                 a[i][j] *= self.ts;
@@ -362,7 +456,7 @@ impl Prediction {
                 b[i][j] *= self.ts;
             }
         }
-        (a, b)
+        (a, b, d)
     }
 }
 
@@ -524,6 +618,33 @@ mod tests {
                     );
                 }
             }
+        }
+    }
+
+    #[test]
+    fn small_sin_cos_agrees_with_libm() {
+        for i in -20000..=20000 {
+            let x = f64::from(i) * (std::f64::consts::FRAC_PI_2 / 20000.0);
+            let (s, c) = small_sin_cos(x);
+            assert!((s - x.sin()).abs() <= 4.0 * f64::EPSILON * x.abs(), "sin {x}: {s} vs {}", x.sin());
+            assert!((c - x.cos()).abs() <= 4.0 * f64::EPSILON, "cos {x}: {c} vs {}", x.cos());
+        }
+        assert_eq!(small_sin_cos(2.0), 2.0f64.sin_cos());
+    }
+
+    #[test]
+    fn heading_rotation_matches_sin_cos_along_a_rollout() {
+        let pred = Prediction::new(VehicleParams::default(), 0.033);
+        let mut x: State = [0.0, 0.0, 2.9, 3.0, 0.1, 2.5];
+        let mut h = x[PHI].sin_cos();
+        for k in 0..200 {
+            let (xn, _, hn) = pred.rollout_heading(&x, &[0.6, 0.3], h);
+            let plain = pred.step(&x, &[0.6, 0.3]);
+            assert!(xn.iter().zip(&plain).all(|(a, b)| (a - b).abs() < 1e-12), "step {k}");
+            let exact = xn[PHI].sin_cos();
+            assert!((hn.0 - exact.0).abs() < 1e-13 && (hn.1 - exact.1).abs() < 1e-13, "step {k}");
+            x = xn;
+            h = hn;
         }
     }
 

@@ -82,7 +82,7 @@ impl ReferenceGenerator {
         let mut prev = i_star;
         for k in 0..self.horizon {
             if let Some(&pk) = plan.get(k) {
-                let i = track.nearest_index(pk, Some(prev));
+                let i = track.nearest_index_near(pk, prev);
                 // Wrap-aware step in samples, in (−K/2, K/2].
                 let step = (i + k_len - prev) % k_len;
                 if step <= k_len / 2 {

@@ -18,7 +18,7 @@
 use optimization_engine::constraints::Constraint;
 use optimization_engine::{FunctionCallResult, SolverError};
 
-use crate::model::{Forces, Input, JacU, JacX, Prediction, State, NU, NX, PX, PY, VX};
+use crate::model::{Forces, Input, JacU, JacX, Prediction, SlipPartials, State, NU, NX, PX, PY, VX};
 
 /// The ALM set C: a product over the N stages of (2-D ball) × (interval) × (optional box).
 #[derive(Debug, Clone)]
@@ -109,7 +109,15 @@ pub struct Ocp {
     a: Vec<JacX>,
     b: Vec<JacU>,
     forces: Vec<Forces>,
+    partials: Vec<SlipPartials>,
     gx: Vec<State>,
+    /// Residuals of the last [`Ocp::penalties`]: `t − Π_C(t)` per stage, F2 per stage and
+    /// slot, for the rollout numbered `res_rollout` and the multipliers `res_xi`.
+    res: Vec<[f64; 5]>,
+    zs: Vec<f64>,
+    res_rollout: u64,
+    res_xi: Vec<f64>,
+    res_cost: f64,
     /// Number of forward rollouts since construction (a cost/gradient evaluation counter).
     pub rollouts: u64,
 }
@@ -136,7 +144,13 @@ impl Ocp {
             a: vec![[[0.0; NX]; NX]; n],
             b: vec![[[0.0; NU]; NX]; n],
             forces: vec![Forces::default(); n],
+            partials: vec![SlipPartials::default(); n],
             gx: vec![[0.0; NX]; n + 1],
+            res: vec![[0.0; 5]; n],
+            zs: vec![0.0; n * slots.max(1)],
+            res_rollout: u64::MAX,
+            res_xi: Vec::with_capacity(5 * n + 1),
+            res_cost: 0.0,
             rollouts: 0,
         }
     }
@@ -154,6 +168,7 @@ impl Ocp {
     /// Call after changing `x0`, `u_prev`, `p_d`, `centres`, `obstacles` or the set.
     pub fn invalidate(&mut self) {
         self.cache_valid = false;
+        self.res_rollout = u64::MAX;
     }
 
     /// The predicted states x_0..x_N of the last rollout.
@@ -169,12 +184,18 @@ impl Ocp {
         }
         self.rollouts += 1;
         self.jac_valid = false;
-        self.xs[0] = self.x0;
-        for k in 0..self.n {
-            let uk = self.model_input(u, k);
-            let (xn, f) = self.model.step_forces(&self.xs[k], &uk);
-            self.xs[k + 1] = xn;
-            self.forces[k] = f;
+        let (lo, hi) = (self.u_min, self.u_max);
+        let mut x = self.x0;
+        let mut heading = x[crate::model::PHI].sin_cos();
+        self.xs[0] = x;
+        let stages = u.chunks_exact(NU).zip(self.xs[1..].iter_mut()).zip(self.forces.iter_mut());
+        for ((uk, x_next), f_k) in stages {
+            let uk = [uk[0].clamp(lo[0], hi[0]), uk[1].clamp(lo[1], hi[1])];
+            let (xn, f, next) = self.model.rollout_heading(&x, &uk, heading);
+            *x_next = xn;
+            *f_k = f;
+            x = xn;
+            heading = next;
         }
         if !self.xs[self.n].iter().all(|v| v.is_finite()) {
             self.cache_valid = false;
@@ -183,12 +204,6 @@ impl Ocp {
         self.cached_u.copy_from_slice(u);
         self.cache_valid = true;
         Ok(())
-    }
-
-    /// u_k as the model sees it: clamped to the box.
-    #[inline]
-    fn model_input(&self, u: &[f64], k: usize) -> Input {
-        std::array::from_fn(|i| u[NU * k + i].clamp(self.u_min[i], self.u_max[i]))
     }
 
     /// Whether component i of u_k lies outside the box (the model's sensitivity is zero).
@@ -205,11 +220,20 @@ impl Ocp {
             return;
         }
         for k in 0..self.n {
-            let (a, b) = self.model.jacobians_at(&self.xs[k], &self.forces[k]);
+            let uk = self.input_clamped(k);
+            let (a, b, d) = self.model.jacobians_at(&self.xs[k], &uk, &self.forces[k]);
             self.a[k] = a;
             self.b[k] = b;
+            self.partials[k] = d;
         }
         self.jac_valid = true;
+    }
+
+    /// u_k of the cached rollout as the model saw it (clamped).
+    #[inline]
+    fn input_clamped(&self, k: usize) -> Input {
+        let u = &self.cached_u;
+        std::array::from_fn(|i| u[NU * k + i].clamp(self.u_min[i], self.u_max[i]))
     }
 
     #[inline]
@@ -283,38 +307,58 @@ impl Ocp {
     /// ψ(u; ξ) with ξ = (c, y).
     pub fn psi(&mut self, u: &[f64], xi: &[f64]) -> Result<f64, SolverError> {
         self.rollout(u)?;
-        let mut cost = self.cost_f(u);
-        let c = xi.first().copied().unwrap_or(0.0);
-        if c > 0.0 {
-            let s = self.set.stride();
-            let y = &xi[1..];
-            let mut t = [0.0; 5];
-            for j in 0..self.n {
-                self.f1_stage(u, j, &mut t);
-                for i in 0..s {
-                    t[i] += y[j * s + i] / c;
-                }
-                let mut p = t;
-                self.set.project_stage(j, &mut p);
-                for i in 0..s {
-                    let r = t[i] - p[i];
-                    cost += 0.5 * c * r * r;
-                }
-            }
-            for j in 0..self.n {
-                let x = &self.xs[j + 1];
-                for &(po, g2) in &self.obstacles {
-                    let (dx, dy) = (x[PX] - po[0], x[PY] - po[1]);
-                    let z = (g2 - dx * dx - dy * dy).max(0.0);
-                    cost += 0.5 * c * z * z;
-                }
-            }
-        }
+        let cost = self.cost_f(u) + self.penalties(u, xi);
         if cost.is_finite() {
             Ok(cost)
         } else {
             Err(SolverError::NotFiniteComputation("NMPC cost is not finite"))
         }
+    }
+
+    /// The ALM and penalty terms of ψ at the cached rollout, keeping the residuals
+    /// `t − Π_C(t)` and `F2` for the gradient: PANOC asks for the gradient at the point whose
+    /// cost it has just evaluated, with the same ξ.
+    fn penalties(&mut self, u: &[f64], xi: &[f64]) -> f64 {
+        let c = xi.first().copied().unwrap_or(0.0);
+        if c <= 0.0 {
+            return 0.0;
+        }
+        if self.res_rollout == self.rollouts && self.res_xi.as_slice() == xi {
+            return self.res_cost;
+        }
+        let s = self.set.stride();
+        let y = &xi[1..];
+        let inv_c = 1.0 / c;
+        let mut sum = 0.0;
+        let mut t = [0.0; 5];
+        for j in 0..self.n {
+            self.f1_stage(u, j, &mut t);
+            for i in 0..s {
+                t[i] += y[j * s + i] * inv_c;
+            }
+            let mut p = t;
+            self.set.project_stage(j, &mut p);
+            let r = &mut self.res[j];
+            for i in 0..s {
+                r[i] = t[i] - p[i];
+                sum += r[i] * r[i];
+            }
+        }
+        let m = self.obstacles.len();
+        for j in 0..self.n {
+            let x = &self.xs[j + 1];
+            for (o, &(po, g2)) in self.obstacles.iter().enumerate() {
+                let (dx, dy) = (x[PX] - po[0], x[PY] - po[1]);
+                let z = (g2 - dx * dx - dy * dy).max(0.0);
+                self.zs[j * m + o] = z;
+                sum += z * z;
+            }
+        }
+        self.res_rollout = self.rollouts;
+        self.res_xi.clear();
+        self.res_xi.extend_from_slice(xi);
+        self.res_cost = 0.5 * c * sum;
+        self.res_cost
     }
 
     /// ∇ψ(u; ξ): state-gradient accumulation, then one adjoint pass through the cached
@@ -350,51 +394,44 @@ impl Ocp {
         // Slip balance: α_f(x_k, u_k) − α_r(x_k); x_0 is fixed, so only k >= 1 feeds λ.
         if w.slip > 0.0 {
             for k in 0..n {
-                let f = &self.forces[k];
+                let (f, d) = (&self.forces[k], &self.partials[k]);
                 let s2 = 2.0 * w.slip * (f.alpha_f - f.alpha_r);
                 if !self.clamped(u, k, 1) {
-                    g[2 * k + 1] += s2 * f.dalpha_f[3];
+                    g[2 * k + 1] += s2 * d.dalpha_f[3];
                 }
                 for i in 0..3 {
-                    self.gx[k][VX + i] += s2 * (f.dalpha_f[i] - f.dalpha_r[i]);
+                    self.gx[k][VX + i] += s2 * (d.dalpha_f[i] - d.dalpha_r[i]);
                 }
             }
         }
 
         let c = xi.first().copied().unwrap_or(0.0);
         if c > 0.0 {
+            self.penalties(u, xi);
             let s = self.set.stride();
-            let y = &xi[1..];
-            let mut t = [0.0; 5];
             for j in 0..n {
-                self.f1_stage(u, j, &mut t);
-                for i in 0..s {
-                    t[i] += y[j * s + i] / c;
-                }
-                let mut p = t;
-                self.set.project_stage(j, &mut p);
+                let r = self.res[j];
                 let gx = &mut self.gx[j + 1];
-                gx[PX] += c * (t[0] - p[0]);
-                gx[PY] += c * (t[1] - p[1]);
-                gx[VX] += c * (t[2] - p[2]);
+                gx[PX] += c * r[0];
+                gx[PY] += c * r[1];
+                gx[VX] += c * r[2];
                 if s == 5 {
                     for i in 0..NU {
-                        let r = c * (t[3 + i] - p[3 + i]);
-                        g[2 * j + i] += r;
+                        g[2 * j + i] += c * r[3 + i];
                         if j > 0 {
-                            g[2 * (j - 1) + i] -= r;
+                            g[2 * (j - 1) + i] -= c * r[3 + i];
                         }
                     }
                 }
             }
+            let m = self.obstacles.len();
             for j in 0..n {
                 let x = self.xs[j + 1];
-                for &(po, g2) in &self.obstacles {
-                    let (dx, dy) = (x[PX] - po[0], x[PY] - po[1]);
-                    let z = g2 - dx * dx - dy * dy;
+                for (o, &(po, _)) in self.obstacles.iter().enumerate() {
+                    let z = self.zs[j * m + o];
                     if z > 0.0 {
-                        self.gx[j + 1][PX] -= 2.0 * c * z * dx;
-                        self.gx[j + 1][PY] -= 2.0 * c * z * dy;
+                        self.gx[j + 1][PX] -= 2.0 * c * z * (x[PX] - po[0]);
+                        self.gx[j + 1][PY] -= 2.0 * c * z * (x[PY] - po[1]);
                     }
                 }
             }

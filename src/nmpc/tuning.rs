@@ -114,7 +114,7 @@ impl NmpcTuning {
                 preset,
                 vx_min: 0.0,
                 max_outer_iterations: 10,
-                max_inner_iterations: 300,
+                max_inner_iterations: 50,
                 initial_penalty: 100.0,
                 penalty_update_factor: 10.0,
                 tolerance: 1e-4,

@@ -50,6 +50,46 @@ impl Track {
         }
     }
 
+    /// Nearest sample to a point known to be close to the sample `hint` (the next stage of a
+    /// plan, a car one tick later): walks downhill in the distance from `hint`, which is
+    /// O(samples moved) instead of O(window). Where the point is farther than the track's
+    /// half-width plus 1 m from the sample found, the windowed search decides instead.
+    /// Samples examined on each side of the downhill walk's end.
+    const NEAR_SETTLE: usize = 8;
+
+    pub fn nearest_index_near(&self, p: [f64; 2], hint: usize) -> usize {
+        let k = self.len();
+        let mut best = hint % k;
+        let mut best_d2 = dist2(self.points[best], p);
+        for dir in [1, k - 1] {
+            loop {
+                let i = (best + dir) % k;
+                let d2 = dist2(self.points[i], p);
+                if d2 >= best_d2 {
+                    break;
+                }
+                (best, best_d2) = (i, d2);
+            }
+        }
+        // Inside a tight bend the distance is nearly flat along the inner side and has
+        // shallow local minima: settle among the neighbours.
+        let centre = best;
+        for off in 1..=Self::NEAR_SETTLE {
+            for i in [(centre + off) % k, (centre + k - off) % k] {
+                let d2 = dist2(self.points[i], p);
+                if d2 < best_d2 {
+                    (best, best_d2) = (i, d2);
+                }
+            }
+        }
+        let limit = self.max_half_width + 1.0;
+        if best_d2 > limit * limit {
+            self.nearest_index(p, Some(hint))
+        } else {
+            best
+        }
+    }
+
     pub(super) fn nearest_global(&self, p: [f64; 2]) -> usize {
         let mut best = (0, f64::INFINITY);
         for (i, &q) in self.points.iter().enumerate() {

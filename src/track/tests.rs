@@ -277,6 +277,25 @@ fn windowed_search_agrees_with_global_search() {
 }
 
 #[test]
+fn downhill_search_from_a_near_hint_agrees_with_global_search() {
+    for (name, text, ..) in PAPER {
+        let t = load(text);
+        let k = t.len();
+        for i in 0..k {
+            for d in [-1.9, -1.0, 0.0, 1.0, 1.9] {
+                let p = offset(&t, i, d);
+                let global = t.nearest_index(p, None);
+                // Hints as a plan gives them: the previous stage, up to ~0.2 m (2 samples)
+                // behind or ahead, and a far one that must fall back.
+                for hint in [i, (i + 2) % k, (i + k - 2) % k, (i + 30) % k, (i + k / 2) % k] {
+                    assert_eq!(t.nearest_index_near(p, hint), global, "{name} i={i} d={d} hint={hint}");
+                }
+            }
+        }
+    }
+}
+
+#[test]
 fn progress_delta_wraps() {
     let t = load(T1);
     let l = t.length();

@@ -1,0 +1,164 @@
+//! Messages an agent sends: the join request (a query payload), commands and plans
+//! (publications).
+
+use std::f64::consts::FRAC_PI_2;
+
+use serde::{Deserialize, Serialize};
+
+use super::codec::{Message, Version, SMALL_LIMIT};
+use super::keys::CarId;
+use crate::model::Input;
+
+/// Payload of the query on `join/<car>`: an agent claims a car.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JoinRequest {
+    pub v: Version,
+    /// Must equal the `<car>` of the key the query was sent on.
+    pub car: CarId,
+    /// What the scenario (or the race operator) gave this agent to prove it may drive `car`.
+    pub credential: String,
+    /// Free text naming the agent program, for the logs and the report (e.g. `pitwall 0.1.0`).
+    pub agent: String,
+}
+
+impl Message for JoinRequest {
+    const KIND: &'static str = "join request";
+    const MAX_BYTES: usize = SMALL_LIMIT;
+}
+
+/// How the solve that produced a command ended. The wire's own copy of
+/// [`crate::nmpc::SolveStatus`], so that the solver can change without a protocol change.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SolveStatus {
+    Converged,
+    MaxIterations,
+    OutOfTime,
+    Failed,
+}
+
+impl From<crate::nmpc::SolveStatus> for SolveStatus {
+    fn from(s: crate::nmpc::SolveStatus) -> Self {
+        use crate::nmpc::SolveStatus as S;
+        match s {
+            S::Converged => SolveStatus::Converged,
+            S::MaxIterations => SolveStatus::MaxIterations,
+            S::OutOfTime => SolveStatus::OutOfTime,
+            S::Failed => SolveStatus::Failed,
+        }
+    }
+}
+
+/// What the controller did to produce a command, for the telemetry and the solve-time figures.
+/// Controllers without a solver (pure pursuit) report `converged` and zero iterations.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SolveStats {
+    pub status: SolveStatus,
+    /// Wall-clock time of the controller step (ms): what has to fit in `Ts`. Reported, never
+    /// used to decide anything.
+    pub solve_ms: f64,
+    pub inner_iterations: u64,
+    pub outer_iterations: u64,
+}
+
+impl SolveStats {
+    /// From a controller's answer: the whole step's time, the solver's iterations if any.
+    pub fn from_control(c: &crate::control::Command) -> Self {
+        let (inner, outer) =
+            c.solve.map_or((0, 0), |r| (r.inner_iterations as u64, r.outer_iterations as u64));
+        Self {
+            status: c.status().into(),
+            solve_ms: c.compute_s * 1e3,
+            inner_iterations: inner,
+            outer_iterations: outer,
+        }
+    }
+}
+
+/// An agent's command for tick k, published on `car/<car>/cmd`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Command {
+    pub v: Version,
+    /// Must equal the `<car>` of the key it was published on.
+    pub car: CarId,
+    /// The tick this command answers (the [`Tick::tick`](super::Tick::tick) it was computed from).
+    pub tick: u64,
+    /// `[d, delta]`: duty in [0, 1], steering angle in rad.
+    pub input: Input,
+    pub stats: SolveStats,
+    /// Binds the command to the join. For now the `session_key` of the accepted
+    /// [`JoinReply`](super::JoinReply), verbatim; meant to become an HMAC of the command under
+    /// that key, which this field can carry without a message change.
+    pub proof: String,
+}
+
+impl Message for Command {
+    const KIND: &'static str = "command";
+    const MAX_BYTES: usize = SMALL_LIMIT;
+}
+
+/// Why a decoded command cannot be applied.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum InvalidCommand {
+    #[error("command of car {car} for tick {tick}: {name} is not finite ({value})")]
+    NotFinite { car: CarId, tick: u64, name: &'static str, value: f64 },
+    #[error("command of car {car} for tick {tick}: {name} = {value} is outside [{lo}, {hi}]")]
+    OutOfRange { car: CarId, tick: u64, name: &'static str, value: f64, lo: f64, hi: f64 },
+    #[error(
+        "command of car {car} for tick {tick}: solve_ms = {value} is not a finite number >= 0"
+    )]
+    BadSolveTime { car: CarId, tick: u64, value: f64 },
+}
+
+impl Command {
+    /// Duty cycle range: eq. (3) has no reverse.
+    pub const D_RANGE: (f64, f64) = (0.0, 1.0);
+    /// Steering range the protocol admits (rad). A car's own steering limit is tighter and is
+    /// the plant's business.
+    pub const DELTA_RANGE: (f64, f64) = (-FRAC_PI_2, FRAC_PI_2);
+
+    /// Checks that the command can be applied as sent. Out-of-range inputs are **rejected, not
+    /// clamped**: every controller here projects onto its input box, so an input outside the
+    /// protocol's box is a bug or an attack, and the server should treat it like a missing
+    /// command (hold the last valid one, count a miss) rather than silently drive with a value
+    /// the agent never meant. Non-finite solve times are rejected too: they would poison the
+    /// solve-time statistics.
+    pub fn validate(&self) -> Result<(), InvalidCommand> {
+        let (car, tick) = (self.car.clone(), self.tick);
+        let inputs =
+            [("d", self.input[0], Self::D_RANGE), ("delta", self.input[1], Self::DELTA_RANGE)];
+        for (name, value, (lo, hi)) in inputs {
+            if !value.is_finite() {
+                return Err(InvalidCommand::NotFinite { car, tick, name, value });
+            }
+            if !(lo..=hi).contains(&value) {
+                return Err(InvalidCommand::OutOfRange { car, tick, name, value, lo, hi });
+            }
+        }
+        let ms = self.stats.solve_ms;
+        if !ms.is_finite() || ms < 0.0 {
+            return Err(InvalidCommand::BadSolveTime { car, tick, value: ms });
+        }
+        Ok(())
+    }
+}
+
+/// The agent's predicted trajectory from tick k, published on `car/<car>/plan` (optional):
+/// for viewers, and for opponents that want to avoid it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Plan {
+    pub v: Version,
+    pub car: CarId,
+    pub tick: u64,
+    /// Predicted positions `[px, py]`, one per step of the horizon.
+    pub positions: Vec<[f64; 2]>,
+}
+
+impl Message for Plan {
+    const KIND: &'static str = "plan";
+    const MAX_BYTES: usize = SMALL_LIMIT;
+}

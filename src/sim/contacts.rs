@@ -1,0 +1,297 @@
+//! The contact phase of a step: which shapes touched during the tick, and the incidents that
+//! follow from it — edge-triggered, one incident from the moment a contact begins to the
+//! moment it ends, however many ticks that takes (see [`super::collide`] for the geometry).
+//!
+//! Track limits: the body is over the limits while any of its four corners is outside the
+//! track ([`Track::excess`], the track's own definition, as `drive` uses it) or while it
+//! touches an edge polyline (which also catches a body whose side, not a corner, is over the
+//! inner edge of a tight bend, and — swept — a body that crossed an edge between two ticks).
+//! The depth is how far the body reached outside: the largest corner excess, or parry's
+//! penetration into the edge if that is larger.
+//!
+//! Pairs are pruned by bounding circles (body half-diagonal plus the tick's travel plus the
+//! near-miss margin), edges by the CoG's clearance to them.
+
+use parry2d::shape::Shape;
+
+use crate::model::{State, PHI, VX, VY};
+
+use super::collide::{check, clearance, Hit, Motion, Place};
+use super::events::{Event, EventKind};
+use super::results::{Incident, IncidentKind};
+use super::rules::{ContactPolicy, RetireReason};
+use super::world::World;
+
+/// Extra reach (m) before edges are checked: covers the polyline's chord error and the
+/// resampled widths' interpolation, both well under a centimetre.
+const EDGE_MARGIN_M: f64 = 0.05;
+
+#[derive(Debug, Clone, Copy)]
+enum Slot {
+    Pair(usize),
+    Obstacle(usize),
+    Limits(usize),
+}
+
+/// World-frame velocity of a state.
+fn velocity(x: &State) -> [f64; 2] {
+    let (s, c) = x[PHI].sin_cos();
+    [x[VX] * c - x[VY] * s, x[VX] * s + x[VY] * c]
+}
+
+fn dist(a: &Place, b: &Place) -> f64 {
+    (a.x - b.x).hypot(a.y - b.y)
+}
+
+/// Earliest start, latest end and deepest of two contacts with the same car.
+fn merge(a: Option<Hit>, b: Hit) -> Hit {
+    let Some(a) = a else { return b };
+    let last = match (a.last, b.last) {
+        (Some(x), Some(y)) => Some(x.max(y)),
+        _ => None,
+    };
+    let point = if b.first < a.first { b.point } else { a.point };
+    Hit { first: a.first.min(b.first), last, depth: a.depth.max(b.depth), point }
+}
+
+impl World {
+    pub(super) fn contacts(&mut self, t0: f64, events: &mut Vec<Event>) {
+        let (n, m) = (self.cars.len(), self.obstacles.len());
+        let margin = self.rules.near_miss_m;
+        let r = self.shapes.car_radius;
+        let threshold = match self.rules.contact {
+            ContactPolicy::Ghost => f64::INFINITY,
+            ContactPolicy::Retire { threshold_m } => threshold_m,
+        };
+        for i in 0..n {
+            for j in i + 1..n {
+                let key = i * n + j;
+                if !(self.moved[i] && self.moved[j]) {
+                    continue;
+                }
+                let (mi, mj) = (self.motions[i], self.motions[j]);
+                let reach = 2.0 * r + mi.travel() + mj.travel() + margin;
+                if dist(&mi.a, &mj.a) > reach && self.open_pair[key].is_none() {
+                    continue;
+                }
+                let car: &dyn Shape = &self.shapes.car;
+                let gap = clearance(&mi.b, car, &mj.b, car, margin);
+                let hit = check(&mi, car, &mj, car);
+                self.near_miss(i, gap);
+                self.near_miss(j, gap);
+                let (vi, vj) = (velocity(&self.cars[i].prev), velocity(&self.cars[j].prev));
+                let rel = (vi[0] - vj[0]).hypot(vi[1] - vj[1]);
+                let depth = self.update(Slot::Pair(key), hit, (i, Some(j)), None, rel, t0, events);
+                if depth > threshold {
+                    (self.doomed[i], self.doomed[j]) = (true, true);
+                }
+            }
+            if !self.moved[i] {
+                continue;
+            }
+            let mi = self.motions[i];
+            for k in 0..m {
+                let o = self.obstacles[k];
+                let at = Place { x: o.x, y: o.y, phi: 0.0 };
+                let key = i * m + k;
+                let reach = r + o.radius + mi.travel() + margin;
+                if dist(&mi.a, &at) > reach && self.open_obstacle[key].is_none() {
+                    continue;
+                }
+                let still = Motion { a: at, b: at, radius: 0.0 };
+                let (car, ball): (&dyn Shape, &dyn Shape) =
+                    (&self.shapes.car, &self.shapes.obstacles[k]);
+                let gap = clearance(&mi.b, car, &at, ball, margin);
+                let hit = check(&mi, car, &still, ball);
+                self.near_miss(i, gap);
+                let speed = velocity(&self.cars[i].prev);
+                let speed = speed[0].hypot(speed[1]);
+                let depth =
+                    self.update(Slot::Obstacle(key), hit, (i, None), Some(k), speed, t0, events);
+                if depth > threshold {
+                    self.doomed[i] = true;
+                }
+            }
+            self.limits(i, t0, events);
+        }
+        let t1 = self.time();
+        for i in 0..n {
+            if std::mem::take(&mut self.doomed[i]) {
+                self.moved[i] = false;
+                self.retire_at(i, RetireReason::Contact, t1, events);
+            }
+        }
+    }
+
+    fn near_miss(&mut self, i: usize, gap: Option<f64>) {
+        if let Some(g) = gap {
+            let c = &mut self.cars[i].min_clearance;
+            *c = Some(c.map_or(g, |m| m.min(g)));
+        }
+    }
+
+    /// Track limits for car `i` (see the module documentation).
+    fn limits(&mut self, i: usize, t0: f64, events: &mut Vec<Event>) {
+        let mi = self.motions[i];
+        let hint = self.cars[i].hint;
+        let reach = self.shapes.car_radius + mi.travel() + EDGE_MARGIN_M;
+        let clear = -self.track.excess([mi.a.x, mi.a.y], Some(hint));
+        let mut edge: Option<Hit> = None;
+        if clear <= reach || self.open_limits[i].is_some() {
+            let still = Motion::fixed();
+            for e in &self.shapes.edges {
+                if let Some(h) = check(&mi, &self.shapes.car, &still, e) {
+                    edge = Some(merge(edge, h));
+                }
+            }
+        }
+        // Over an edge the projection's hint may be on the wrong side of a thin wall.
+        let lost = edge.is_some();
+        self.cars[i].lost |= lost;
+        let centre = [mi.b.x, mi.b.y];
+        let near = self.track.nearest_index(centre, (!lost).then_some(hint));
+        let (mut excess, mut worst) = (f64::NEG_INFINITY, centre);
+        for c in self.body.corners(mi.b.x, mi.b.y, mi.b.phi) {
+            let e = self.track.excess(c, Some(near));
+            if e > excess {
+                (excess, worst) = (e, c);
+            }
+        }
+        let out = excess > 0.0 || edge.is_some_and(|h| h.last.is_none());
+        let hit = (out || edge.is_some()).then(|| Hit {
+            first: edge.map_or(1.0, |h| h.first),
+            last: if out { None } else { edge.and_then(|h| h.last) },
+            depth: excess.max(edge.map_or(0.0, |h| h.depth)).max(0.0),
+            point: edge.map_or(worst, |h| h.point),
+        });
+        let v = velocity(&self.cars[i].prev);
+        self.update(Slot::Limits(i), hit, (i, None), None, v[0].hypot(v[1]), t0, events);
+    }
+
+    fn slot(&mut self, s: Slot) -> &mut Option<usize> {
+        match s {
+            Slot::Pair(k) => &mut self.open_pair[k],
+            Slot::Obstacle(k) => &mut self.open_obstacle[k],
+            Slot::Limits(k) => &mut self.open_limits[k],
+        }
+    }
+
+    /// Opens, extends or closes the incident of `slot` from this tick's contact; returns the
+    /// tick's depth (0 without contact).
+    #[allow(clippy::too_many_arguments)]
+    fn update(
+        &mut self,
+        slot: Slot,
+        hit: Option<Hit>,
+        (a, b): (usize, Option<usize>),
+        obstacle: Option<usize>,
+        speed: f64,
+        t0: f64,
+        events: &mut Vec<Event>,
+    ) -> f64 {
+        let ts = self.rules.ts;
+        let open = *self.slot(slot);
+        let Some(h) = hit else {
+            if let Some(id) = open {
+                // Touching at the last tick's end but not during this one: f32 disagreeing
+                // with itself at the boundary. It ended at the tick's start.
+                self.close(id, t0, events);
+                *self.slot(slot) = None;
+            }
+            return 0.0;
+        };
+        let id = open.unwrap_or_else(|| {
+            let kind = match (b, obstacle) {
+                (Some(_), _) => IncidentKind::CarCar,
+                (None, Some(_)) => IncidentKind::CarObstacle,
+                (None, None) => IncidentKind::TrackLimits,
+            };
+            self.open(kind, (a, b), obstacle, t0 + h.first * ts, h.point, speed, events)
+        });
+        let inc = &mut self.incidents[id];
+        inc.max_penetration_m = inc.max_penetration_m.max(h.depth);
+        match h.last {
+            Some(l) => {
+                self.close(id, t0 + l * ts, events);
+                *self.slot(slot) = None;
+            }
+            None => *self.slot(slot) = Some(id),
+        }
+        h.depth
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn open(
+        &mut self,
+        kind: IncidentKind,
+        (a, b): (usize, Option<usize>),
+        obstacle: Option<usize>,
+        t: f64,
+        point: [f64; 2],
+        speed: f64,
+        events: &mut Vec<Event>,
+    ) -> usize {
+        let cars: Vec<String> =
+            [Some(a), b].into_iter().flatten().map(|i| self.cars[i].spec.id.clone()).collect();
+        for i in [Some(a), b].into_iter().flatten() {
+            self.cars[i].incidents += 1;
+        }
+        let id = self.incidents.len();
+        let s_m = self.track.project(point, None).s;
+        events.push(Event {
+            t_s: t,
+            kind: EventKind::IncidentStarted {
+                incident: id,
+                kind,
+                cars: cars.clone(),
+                x: point[0],
+                y: point[1],
+            },
+        });
+        self.incidents.push(Incident {
+            kind,
+            cars,
+            obstacle,
+            t_start_s: t,
+            t_end_s: None,
+            x: point[0],
+            y: point[1],
+            s_m,
+            max_penetration_m: 0.0,
+            relative_speed_mps: speed,
+        });
+        id
+    }
+
+    fn close(&mut self, id: usize, t: f64, events: &mut Vec<Event>) {
+        let inc = &mut self.incidents[id];
+        let t = t.max(inc.t_start_s);
+        inc.t_end_s = Some(t);
+        events.push(Event {
+            t_s: t,
+            kind: EventKind::IncidentEnded {
+                incident: id,
+                kind: inc.kind,
+                cars: inc.cars.clone(),
+                duration_s: t - inc.t_start_s,
+                max_penetration_m: inc.max_penetration_m,
+            },
+        });
+    }
+
+    /// Ends, at `at`, every open incident car `i` is part of: it no longer takes part.
+    pub(super) fn leave_track(&mut self, i: usize, at: f64, events: &mut Vec<Event>) {
+        let (n, m) = (self.cars.len(), self.obstacles.len());
+        let slots = (0..n)
+            .filter(|&j| j != i)
+            .map(|j| Slot::Pair(i.min(j) * n + i.max(j)))
+            .chain((0..m).map(|k| Slot::Obstacle(i * m + k)))
+            .chain(std::iter::once(Slot::Limits(i)));
+        let slots: Vec<Slot> = slots.collect();
+        for s in slots {
+            if let Some(id) = self.slot(s).take() {
+                self.close(id, at, events);
+            }
+        }
+    }
+}

@@ -1,0 +1,68 @@
+//! What a step reports, for the event log and the `events` publication. Each event carries the
+//! race time it happened at (interpolated within the tick where that is known), and serialises
+//! flat: `{"t_s": 12.3, "event": "lap_completed", "car": "a", ...}`.
+
+use serde::{Deserialize, Serialize};
+
+use super::results::IncidentKind;
+use super::rules::RetireReason;
+
+/// One thing that happened, at race time `t_s`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Event {
+    pub t_s: f64,
+    #[serde(flatten)]
+    pub kind: EventKind,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum EventKind {
+    LapCompleted {
+        car: String,
+        /// 1-based.
+        lap: u32,
+        lap_time_s: f64,
+        sectors_s: [f64; 3],
+    },
+    IncidentStarted {
+        /// Index into [`super::Results::incidents`].
+        incident: usize,
+        kind: IncidentKind,
+        cars: Vec<String>,
+        x: f64,
+        y: f64,
+    },
+    IncidentEnded {
+        incident: usize,
+        kind: IncidentKind,
+        cars: Vec<String>,
+        duration_s: f64,
+        max_penetration_m: f64,
+    },
+    Retired {
+        car: String,
+        reason: RetireReason,
+    },
+    Finished {
+        car: String,
+        /// Finishing order, 1-based: the final position among finishers.
+        position: u32,
+        total_time_s: f64,
+    },
+    RaceOver {
+        reason: OverReason,
+    },
+}
+
+/// Why the race ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OverReason {
+    /// Every car has finished or retired.
+    NoCarRunning,
+    /// The grace period after the leader's finish ran out.
+    GraceExpired,
+    /// The race's time limit was reached.
+    TimeLimit,
+}

@@ -1,0 +1,43 @@
+//! The race world: several cars on one track, the plant per car, collisions, laps, the rules,
+//! the results. Pure — no clock, no thread, no I/O — so that the race server (which owns the
+//! wall clock and the network) and the in-process runner drive the same world, tick by tick:
+//!
+//! ```text
+//! let mut world = World::new(track, obstacles, plant, rules, cars)?;
+//! while !world.is_over() {
+//!     let x = world.observation(car);          // publish states, collect commands
+//!     world.report_solve(car, solve_ms);       // per car, as reported
+//!     world.report_missed(car);                // for a car whose command did not come
+//!     let events = world.step(&inputs);        // one Ts; log and publish the events
+//! }
+//! let results = world.results();               // leaderboard, incidents, digest
+//! ```
+//!
+//! - [`world`]: [`World`], [`CarSpec`], the step and the caller's reports.
+//! - [`collide`]: parry2d shapes and the continuous check over a tick.
+//! - `contacts`: the contact phase of a step, edge-triggered incidents.
+//! - [`laps`]: start/finish crossings, progress, lap and sector times.
+//! - [`rules`]: [`RaceRules`], [`ContactPolicy`], [`RetireReason`], the grid.
+//! - [`events`]: [`Event`]s of a step.
+//! - [`results`]: [`Results`] as written to `results.json`, the ranking.
+//! - `standings`: results from the world's state; [`render`]: Markdown tables.
+//!
+//! Depends on `model`, `track`, `stats` and `drive::Body` only.
+
+pub mod collide;
+mod contacts;
+pub mod events;
+pub mod laps;
+pub mod render;
+pub mod results;
+pub mod rules;
+mod standings;
+#[cfg(test)]
+mod tests;
+pub mod world;
+
+pub use events::{Event, EventKind, OverReason};
+pub use render::{collisions_md, leaderboard_md};
+pub use results::{rank, CarStatus, Incident, IncidentKind, Results, SolveMs, Standing};
+pub use rules::{grid, ContactPolicy, RaceRules, RetireReason};
+pub use world::{CarSpec, SimError, World};

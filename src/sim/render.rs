@@ -1,0 +1,91 @@
+//! Markdown tables of a race's results, for the run folder and the terminal. Pure: a string in,
+//! nothing written.
+
+use std::fmt::Write;
+
+use super::results::{CarStatus, Results};
+
+fn secs(v: Option<f64>) -> String {
+    v.map_or_else(|| "—".into(), |t| format!("{t:.3}"))
+}
+
+/// The leaderboard as a Markdown table.
+pub fn leaderboard_md(r: &Results) -> String {
+    let mut out = String::new();
+    let laps = r.laps.map_or_else(|| "timed".into(), |n| format!("{n} laps"));
+    let _ = writeln!(out, "## Leaderboard — {} ({laps}, {:.3} s)\n", r.track, r.time_s);
+    out.push_str(
+        "| Pos | Car | Profile | Status | Laps | Time (s) | Best lap (s) | Gap | Incidents \
+         | Solve mean / p99 / max (ms) | Missed | Late |\n",
+    );
+    out.push_str("|---:|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+    for s in &r.leaderboard {
+        let status = match (s.status, s.reason) {
+            (CarStatus::Retired, Some(reason)) => format!("retired ({})", reason.name()),
+            (CarStatus::Retired, None) => "retired".into(),
+            (CarStatus::Finished, _) => "finished".into(),
+            (CarStatus::Running, _) => "running".into(),
+        };
+        let gap = match (s.gap_s, s.laps_down) {
+            _ if s.position == 1 => "—".into(),
+            (Some(g), _) => format!("+{g:.3} s"),
+            (None, Some(0)) => "same lap".into(),
+            (None, Some(1)) => "+1 lap".into(),
+            (None, Some(n)) => format!("+{n} laps"),
+            (None, None) => "—".into(),
+        };
+        let m = s.solve_ms;
+        let _ = writeln!(
+            out,
+            "| {} | {} | {} | {status} | {} | {:.3} | {} | {gap} | {} | {:.2} / {:.2} / {:.2} | {} | {} |",
+            s.position,
+            s.car,
+            s.profile,
+            s.laps,
+            s.total_time_s,
+            secs(s.best_lap_s),
+            s.incidents,
+            m.mean,
+            m.p99,
+            m.max,
+            s.missed_ticks,
+            s.late_ticks,
+        );
+    }
+    out
+}
+
+/// The incidents as a Markdown table, in the order they began.
+pub fn collisions_md(r: &Results) -> String {
+    let mut out = String::from("## Incidents\n\n");
+    if r.incidents.is_empty() {
+        out.push_str("No incidents.\n");
+        return out;
+    }
+    out.push_str(
+        "| # | Kind | Cars | Start (s) | End (s) | Duration (s) | x (m) | y (m) | s (m) \
+         | Max depth (m) | Rel. speed (m/s) |\n",
+    );
+    out.push_str("|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+    for (i, c) in r.incidents.iter().enumerate() {
+        let mut cars = c.cars.join(" × ");
+        if let Some(o) = c.obstacle {
+            let _ = write!(cars, " × obstacle {o}");
+        }
+        let _ = writeln!(
+            out,
+            "| {} | {} | {cars} | {:.3} | {} | {} | {:.2} | {:.2} | {:.1} | {:.3} | {:.2} |",
+            i + 1,
+            c.kind.name(),
+            c.t_start_s,
+            secs(c.t_end_s),
+            c.duration_s().map_or_else(|| "ongoing".into(), |d| format!("{d:.3}")),
+            c.x,
+            c.y,
+            c.s_m,
+            c.max_penetration_m,
+            c.relative_speed_mps,
+        );
+    }
+    out
+}

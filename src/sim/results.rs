@@ -1,0 +1,157 @@
+//! The outcome of a race, as written to `results.json`: the leaderboard, the incidents and a
+//! digest of everything that happened.
+//!
+//! Ranking ([`rank`]): finished cars by total time; then every other car (still running when
+//! the race ended, or retired) by laps, then by progress; ties keep the starting order. The
+//! gap to the leader is in seconds between finished cars, in laps otherwise.
+
+use serde::{Deserialize, Serialize};
+
+use super::events::OverReason;
+use super::rules::RetireReason;
+use crate::stats::Summary;
+
+/// What an incident was.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum IncidentKind {
+    CarCar,
+    CarObstacle,
+    /// Part of the body outside the track.
+    TrackLimits,
+}
+
+impl IncidentKind {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::CarCar => "car_car",
+            Self::CarObstacle => "car_obstacle",
+            Self::TrackLimits => "track_limits",
+        }
+    }
+}
+
+/// One contact, from the moment it began to the moment it ended.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Incident {
+    pub kind: IncidentKind,
+    /// Car ids involved: two for `car_car`, one otherwise.
+    pub cars: Vec<String>,
+    /// Index of the obstacle (in the scenario's order) for `car_obstacle`.
+    pub obstacle: Option<usize>,
+    pub t_start_s: f64,
+    /// None while the contact goes on (or went on until the race ended).
+    pub t_end_s: Option<f64>,
+    /// Where the contact began: the contact point (m).
+    pub x: f64,
+    pub y: f64,
+    /// Arc length of that point along the centre line (m).
+    pub s_m: f64,
+    /// Deepest penetration (m); for track limits, how far the body reached outside.
+    pub max_penetration_m: f64,
+    /// At the start: |v₁ − v₂| between two cars, the car's speed otherwise (m/s).
+    pub relative_speed_mps: f64,
+}
+
+impl Incident {
+    pub fn duration_s(&self) -> Option<f64> {
+        self.t_end_s.map(|t| t - self.t_start_s)
+    }
+}
+
+/// Where a car's race stands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CarStatus {
+    Finished,
+    Running,
+    Retired,
+}
+
+/// [`Summary`] of solve times (ms), in a form that reads back from JSON.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct SolveMs {
+    pub mean: f64,
+    pub p50: f64,
+    pub p99: f64,
+    pub max: f64,
+}
+
+impl From<Summary> for SolveMs {
+    fn from(s: Summary) -> Self {
+        Self { mean: s.mean, p50: s.p50, p99: s.p99, max: s.max }
+    }
+}
+
+/// One row of the leaderboard.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Standing {
+    /// 1-based, after [`rank`].
+    pub position: u32,
+    pub car: String,
+    pub profile: String,
+    pub status: CarStatus,
+    /// Why it retired, for a retired car.
+    pub reason: Option<RetireReason>,
+    pub laps: u32,
+    /// Progress since the start (m): the tie-break between cars on the same lap.
+    pub progress_m: f64,
+    /// Race time at which the car finished, retired, or the race ended (s).
+    pub total_time_s: f64,
+    pub best_lap_s: Option<f64>,
+    pub lap_times_s: Vec<f64>,
+    pub sector_times_s: Vec<[f64; 3]>,
+    /// Behind the leader (s), between finished cars.
+    pub gap_s: Option<f64>,
+    /// Laps behind the leader, for a car that did not finish (or when the leader did not).
+    pub laps_down: Option<u32>,
+    /// Incidents the car was involved in, of every kind.
+    pub incidents: usize,
+    pub solve_ms: SolveMs,
+    pub missed_ticks: u32,
+    pub late_ticks: u32,
+    /// The closest the car came to another car or an obstacle (m, negative: penetration), when
+    /// that was within the near-miss margin.
+    pub min_clearance_m: Option<f64>,
+}
+
+/// Everything a race produced.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Results {
+    pub track: String,
+    pub ts: f64,
+    pub laps: Option<u32>,
+    /// Race time when the results were taken (s).
+    pub time_s: f64,
+    pub ticks: u64,
+    /// None while the race is still on.
+    pub over: Option<OverReason>,
+    pub leaderboard: Vec<Standing>,
+    pub incidents: Vec<Incident>,
+    /// FNV-1a of every car's state at every tick and of every event: same inputs, same digest.
+    pub digest: String,
+}
+
+/// Sorts the standings into race order and fills in position, gap and laps down.
+pub fn rank(standings: &mut [Standing]) {
+    standings.sort_by(|a, b| {
+        let (fa, fb) = (a.status == CarStatus::Finished, b.status == CarStatus::Finished);
+        match (fa, fb) {
+            (true, true) => a.total_time_s.total_cmp(&b.total_time_s),
+            (true, false) => std::cmp::Ordering::Less,
+            (false, true) => std::cmp::Ordering::Greater,
+            (false, false) => b.laps.cmp(&a.laps).then(b.progress_m.total_cmp(&a.progress_m)),
+        }
+    });
+    let Some(leader) = standings.first() else { return };
+    let (finished, time, laps) =
+        (leader.status == CarStatus::Finished, leader.total_time_s, leader.laps);
+    for (i, s) in standings.iter_mut().enumerate() {
+        s.position = i as u32 + 1;
+        if finished && s.status == CarStatus::Finished {
+            (s.gap_s, s.laps_down) = (Some(s.total_time_s - time), None);
+        } else {
+            (s.gap_s, s.laps_down) = (None, Some(laps.saturating_sub(s.laps)));
+        }
+    }
+}

@@ -1,0 +1,57 @@
+//! The live standings and the final results, built from the world's state at any tick: the
+//! server publishes them while the race runs, and writes them when it is over.
+
+use crate::stats::Summary;
+
+use super::results::{rank, CarStatus, Results, SolveMs, Standing};
+use super::world::{Status, World};
+
+impl World {
+    /// The results as they stand now (final once [`World::is_over`]).
+    pub fn results(&self) -> Results {
+        let now = self.time();
+        let mut board: Vec<Standing> = self
+            .cars
+            .iter()
+            .map(|c| {
+                let (status, reason, total) = match c.status {
+                    Status::Running => (CarStatus::Running, None, now),
+                    Status::Finished { at } => (CarStatus::Finished, None, at),
+                    Status::Retired { reason, at } => (CarStatus::Retired, Some(reason), at),
+                };
+                Standing {
+                    position: 0,
+                    car: c.spec.id.clone(),
+                    profile: c.spec.profile.clone(),
+                    status,
+                    reason,
+                    laps: c.laps.laps.len() as u32,
+                    progress_m: c.laps.progress,
+                    total_time_s: total,
+                    best_lap_s: c.laps.best_lap(),
+                    lap_times_s: c.laps.laps.iter().map(|l| l.time_s).collect(),
+                    sector_times_s: c.laps.laps.iter().map(|l| l.sectors_s).collect(),
+                    gap_s: None,
+                    laps_down: None,
+                    incidents: c.incidents,
+                    solve_ms: SolveMs::from(Summary::of(&c.solve_ms)),
+                    missed_ticks: c.missed,
+                    late_ticks: c.late,
+                    min_clearance_m: c.min_clearance,
+                }
+            })
+            .collect();
+        rank(&mut board);
+        Results {
+            track: self.track.name().to_string(),
+            ts: self.rules.ts,
+            laps: self.rules.laps,
+            time_s: now,
+            ticks: self.tick,
+            over: self.over,
+            leaderboard: board,
+            incidents: self.incidents.clone(),
+            digest: self.digest.hex(),
+        }
+    }
+}
