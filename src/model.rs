@@ -447,14 +447,10 @@ impl Prediction {
     pub fn jacobians_at(&self, x: &State, u: &Input, f: &Forces) -> (JacX, JacU, SlipPartials) {
         let d = slip_partials(&self.params, x, u, self.vx_floor);
         let (mut a, mut b) = jacobians(&self.params, x, f, &d);
-        for i in 0..NX {
-            for j in 0..NX {
-                a[i][j] *= self.ts;
-            }
-            a[i][i] += 1.0;
-            for j in 0..NU {
-                b[i][j] *= self.ts;
-            }
+        for (i, (row_a, row_b)) in a.iter_mut().zip(b.iter_mut()).enumerate() {
+            row_a.iter_mut().for_each(|v| *v *= self.ts);
+            row_a[i] += 1.0;
+            row_b.iter_mut().for_each(|v| *v *= self.ts);
         }
         (a, b, d)
     }

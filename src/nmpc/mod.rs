@@ -314,10 +314,6 @@ impl Nmpc {
             optimizer = optimizer.with_max_duration(Duration::from_secs_f64(b));
         }
         let status = optimizer.solve(&mut self.u)?;
-        if std::env::var("PITWALL_DEBUG_ALM").is_ok() {
-            eprintln!("ROLLOUTS {}", ocp.borrow().rollouts);
-            eprintln!("ALM exit {:?} outer {} inner {} c {:e} dy/c {:e} f2 {:e} fpr {:e}", status.exit_status(), status.num_outer_iterations(), status.num_inner_iterations(), status.penalty(), status.delta_y_norm_over_c(), status.f2_norm(), status.last_problem_norm_fpr());
-        }
         // Multipliers of a converged solve estimate the KKT multipliers and carry over; those
         // of an unconverged one may have been pushed by a huge penalty and would poison the
         // next solve.

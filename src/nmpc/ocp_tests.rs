@@ -78,30 +78,3 @@ fn zero_penalty_gives_the_plain_cost() {
     assert_eq!(c0, ocp.psi(&u, &[]).unwrap());
 }
 
-#[test]
-#[ignore]
-fn timing_scratch() {
-    let (mut ocp, u, xi) = problem(None);
-    let mut g = vec![0.0; u.len()];
-    let mut up = u.clone();
-    let t = std::time::Instant::now();
-    let reps = 2000;
-    for r in 0..reps {
-        up[0] = u[0] + 1e-9 * r as f64;
-        ocp.psi(&up, &xi).unwrap();
-    }
-    let psi = t.elapsed().as_secs_f64() / reps as f64;
-    let t = std::time::Instant::now();
-    for r in 0..reps {
-        up[0] = u[0] + 1e-9 * r as f64;
-        ocp.grad(&up, &xi, &mut g).unwrap();
-    }
-    let grad = t.elapsed().as_secs_f64() / reps as f64;
-    let t = std::time::Instant::now();
-    for r in 0..reps {
-        up[0] = u[0] + 1e-9 * r as f64;
-        ocp.rollout(&up).unwrap();
-    }
-    let roll = t.elapsed().as_secs_f64() / reps as f64;
-    eprintln!("N=30: psi {:.2} us, grad(with rollout) {:.2} us, rollout {:.2} us", psi * 1e6, grad * 1e6, roll * 1e6);
-}

@@ -101,7 +101,7 @@ pub fn path_at(text: &str, offset: usize, tables_only: bool) -> Vec<PathSeg> {
     let mut best: Option<(usize, Vec<PathSeg>)> = None;
     let mut path = Vec::new();
     visit(Node::Item(doc.as_item()), &mut path, &mut |p, span, is_table| {
-        let narrower = best.as_ref().map_or(true, |(len, _)| span.len() < *len);
+        let narrower = best.as_ref().is_none_or(|(len, _)| span.len() < *len);
         if span.contains(&offset) && narrower && (is_table || !tables_only) {
             best = Some((span.len(), p.to_vec()));
         }
