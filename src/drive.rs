@@ -1,20 +1,22 @@
-//! The in-process closed loop: one car alone on the track, plant in the loop, from a standing
-//! start. Pure: the caller builds the controller and writes the results.
-//!
-//! Laps are counted from the car's cumulative progress along the centre line (wrap-aware
-//! projection differences), with the crossing time interpolated within the step; a car that
-//! makes no progress for [`STUCK_AFTER_S`] is stopped.
+//! The in-process closed loop of `pitwall drive`: one car alone in a [`World`] (the race
+//! server's world: plant, laps at the start/finish line, stuck rule), from the paper's
+//! standing start on the line. Pure: the caller builds the controller and writes the results.
 
 use std::collections::BTreeMap;
+use std::sync::Arc;
 
 use serde::Serialize;
 
 use crate::control::{Controller, Observation};
-use crate::model::{Input, Plant, State, PHI, PX, PY, VX};
+use crate::model::{Input, Plant, State, OMEGA, PHI, PX, PY, VX, VY};
+use crate::sim::{CarSpec, CarStatus, RaceRules, RetireReason, World};
 use crate::stats::{Digest, Summary};
 use crate::track::{Obstacle, Track};
 
-/// A car that gains less than 0.5 m of progress in this long is stopped (s).
+/// How far behind the start line the car stands at the start (m).
+const START_BEHIND_M: f64 = 0.01;
+
+/// A car that gains less than 0.5 m of progress in this long is retired stuck (s).
 pub const STUCK_AFTER_S: f64 = 10.0;
 
 /// The car body, centred on the CoG: 0.40 m × 0.25 m (DESIGN.md).
@@ -126,21 +128,40 @@ pub fn start_state(track: &Track) -> State {
     [p[0], p[1], track.heading(0), 0.0, 0.0, 0.0]
 }
 
-/// Runs `controller` on the plant from `x0` until `laps` laps, the time limit, or stuck.
+/// Runs `controller` alone in a one-car [`World`] (the race server's world, so one set of
+/// physics, laps and rules) from `x0` until `laps` laps, the time limit, or stuck. On top of
+/// the world's incidents it measures, every step, what a controller study wants: body corners
+/// outside the track, clearance to every obstacle, the solver's status.
 pub fn drive_car(
-    track: &Track,
+    track: &Arc<Track>,
     obstacles: &[Obstacle],
     cfg: &DriveConfig,
     controller: &mut Controller,
     x0: State,
     mut telemetry: Option<&mut Vec<TelemetryRow>>,
 ) -> CarRun {
+    let rules = RaceRules {
+        ts: cfg.ts,
+        laps: Some(cfg.laps),
+        time_limit_s: cfg.time_limit_s,
+        stuck_after_s: STUCK_AFTER_S,
+        ..RaceRules::default()
+    };
+    let spec = CarSpec { id: "car".into(), profile: controller.variant().into() };
+    let mut world = match World::new(track.clone(), obstacles.to_vec(), cfg.plant, rules, vec![spec]) {
+        Ok(w) => w,
+        Err(e) => panic!("a validated scenario builds a world: {e}"),
+    };
+    // The standing start of the paper: on the line, not on a grid slot behind it. The car
+    // stands 1 cm behind it, so that the world sees it cross at once and takes that as the
+    // reference crossing; lap 1 is then timed from the start signal (below).
+    let (s, c) = x0[PHI].sin_cos();
+    let x0 = [x0[PX] - START_BEHIND_M * c, x0[PY] - START_BEHIND_M * s, x0[PHI], x0[VX], x0[VY], x0[OMEGA]];
+    world.place(0, x0);
     let mut x = x0;
     let mut u_prev: Input = [0.0, 0.0];
-    let length = track.length();
     let mut proj = track.project([x[PX], x[PY]], None);
-    let (mut progress, mut t, mut last_cross) = (0.0f64, 0.0f64, 0.0f64);
-    let (mut best_progress, mut best_at) = (0.0f64, 0.0f64);
+    let mut progress = 0.0;
     let mut run = CarRun {
         outcome: Outcome::TimeLimit,
         laps_completed: 0,
@@ -163,31 +184,22 @@ pub fn drive_car(
     let mut digest = Digest::default();
     let mut speed_sum = 0.0;
 
-    while t < cfg.time_limit_s - 1e-9 {
+    while !world.is_over() {
+        let t = world.time();
         let obs = Observation { t, state: x, u_prev, obstacles };
         let cmd = controller.step(&obs);
         let u = cmd.u;
-        x = cfg.plant.advance(&x, &u, cfg.ts);
-        let t_prev = t;
-        t += cfg.ts;
+        world.report_solve(0, cmd.compute_s * 1e3);
+        world.step(&[u]);
+        let Some(next) = world.observation(0) else { break };
+        x = next;
         run.steps += 1;
         for v in x.iter().chain(u.iter()) {
             digest.add_f64(*v);
         }
-
-        // Progress and laps.
-        let next = track.project([x[PX], x[PY]], Some(proj.index));
-        let before = progress;
-        progress += track.progress_delta(proj.s, next.s);
-        proj = next;
-        while progress >= f64::from(run.laps_completed + 1) * length {
-            let target = f64::from(run.laps_completed + 1) * length;
-            let frac = ((target - before) / (progress - before)).clamp(0.0, 1.0);
-            let t_cross = t_prev + frac * cfg.ts;
-            run.lap_times_s.push(t_cross - last_cross);
-            last_cross = t_cross;
-            run.laps_completed += 1;
-        }
+        let p = track.project([x[PX], x[PY]], Some(proj.index));
+        progress += track.progress_delta(proj.s, p.s);
+        proj = p;
 
         // Track limits: any body corner outside.
         let excess = cfg
@@ -220,7 +232,7 @@ pub fn drive_car(
         speed_sum += x[VX];
         if let Some(rows) = telemetry.as_deref_mut() {
             rows.push(TelemetryRow {
-                t,
+                t: world.time(),
                 px: x[0],
                 py: x[1],
                 phi: x[2],
@@ -239,20 +251,25 @@ pub fn drive_car(
             });
         }
         u_prev = u;
-
-        if run.laps_completed >= cfg.laps {
-            run.outcome = Outcome::Finished;
-            break;
-        }
-        if progress > best_progress + 0.5 {
-            best_progress = progress;
-            best_at = t;
-        } else if t - best_at > STUCK_AFTER_S {
-            run.outcome = Outcome::Stuck;
-            break;
+    }
+    let results = world.results();
+    let me = &results.leaderboard[0];
+    run.lap_times_s = me.lap_times_s.clone();
+    // The world times laps line to line; the first from the start signal instead, as a
+    // standing-start lap is timed.
+    if me.status == CarStatus::Finished {
+        let reference = me.total_time_s - me.lap_times_s.iter().sum::<f64>();
+        if let Some(first) = run.lap_times_s.first_mut() {
+            *first += reference.max(0.0);
         }
     }
-    run.time_s = t;
+    run.laps_completed = me.laps;
+    run.outcome = match (me.status, me.reason) {
+        (CarStatus::Finished, _) => Outcome::Finished,
+        (_, Some(RetireReason::Stuck)) => Outcome::Stuck,
+        _ => Outcome::TimeLimit,
+    };
+    run.time_s = world.time();
     run.solve_ms = Summary::of(&solve_ms);
     run.mean_speed_mps = if run.steps > 0 { speed_sum / run.steps as f64 } else { 0.0 };
     run.digest = digest.hex();

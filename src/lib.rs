@@ -10,12 +10,19 @@
 //! - [`pure_pursuit`]: the geometric baseline.
 //! - [`control`]: the controller variants behind one interface.
 //! - [`sim`]: the race world: cars, plants, parry2d collisions, incidents, laps, rules, results.
+//! - [`race`] (edge: files): a race session over one `sim` world and its run folder, and the
+//!   in-process runner; shared by the race server and `pitwall race --in-process`.
 //! - [`proto`] (edge, still pure): the wire's key expressions and versioned JSON messages.
 //! - [`net`] (edge: Zenoh and tokio): shared flags, session config, open with retry, readiness.
+//! - [`server`] (edge): the race server: one task owns the race session and the clock
+//!   (lockstep or realtime), Zenoh queryables and subscribers feed it events.
+//! - [`agent`] (edge): a car agent: joins a race, turns each tick into a controller step and
+//!   a command.
 //!
 //! Dependencies point one way: `model` ← `track` ← `planner` ← `nmpc`, `pure_pursuit` ←
 //! `control`. The binary (`src/main.rs`) parses the command line and prints.
 
+pub mod agent;
 pub mod control;
 pub mod drive;
 pub mod embedded;
@@ -25,8 +32,10 @@ pub mod nmpc;
 pub mod planner;
 pub mod proto;
 pub mod pure_pursuit;
+pub mod race;
 pub mod runner;
 pub mod scenario;
+pub mod server;
 pub mod sim;
 pub mod stats;
 pub mod track;

@@ -7,8 +7,13 @@ use std::process::ExitCode;
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 
+use pitwall::agent::{self, AgentCar, AgentOptions, Ending};
 use pitwall::drive::TelemetryRow;
 use pitwall::embedded;
+use pitwall::net::NetArgs;
+use pitwall::proto::{CarId, CarStatus, RaceId};
+use pitwall::race;
+use pitwall::server::{self, launch, ServerOptions};
 use pitwall::runner::{run_scenario, DriveReport};
 use pitwall::scenario::{load_scenario, parse_scenario, Scenario};
 use pitwall::stats::Summary;
@@ -56,6 +61,69 @@ enum Command {
     },
     /// Load and check scenarios (and the tracks and profiles they name).
     Validate { scenarios: Vec<PathBuf> },
+    /// Race the scenario's cars against each other on one track and write the run folder
+    /// (scenario.toml, events.jsonl, telemetry.csv, results.json, leaderboard.md,
+    /// collisions.md).
+    Race {
+        /// Scenario TOML (default: the paper's track 1 with obstacles, built in).
+        scenario: Option<PathBuf>,
+        /// The run folder, which must not exist or be empty (default: runs/<race id>/, with
+        /// a suffix -2, -3, ... on the default id when that folder exists).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Run every car's controller in this process, lockstep, without a network.
+        #[arg(long)]
+        in_process: bool,
+        /// The race id, `[A-Za-z0-9_-]+` (default: <scenario name>-<seed>).
+        #[arg(long)]
+        race_id: Option<String>,
+    },
+    /// Host one race: own the world and the clock, take the agents' commands over Zenoh,
+    /// write the run folder, print the leaderboard.
+    Server {
+        /// Scenario TOML (default: the paper's track 1 with obstacles, built in).
+        scenario: Option<PathBuf>,
+        /// The run folder, which must not exist or be empty (default: runs/<race id>/).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// The race id agents join with `--race` (default: <scenario name>-<seed>).
+        #[arg(long)]
+        race_id: Option<String>,
+        /// Start without the cars that have no agent after this long (s); they are retired.
+        #[arg(long, value_name = "S", default_value_t = 60.0)]
+        join_timeout_s: f64,
+        /// Hold a car whose agent is lost this long (s) before retiring it (agent_lost).
+        #[arg(long, value_name = "S", default_value_t = 2.0)]
+        lost_grace_s: f64,
+        #[command(flatten)]
+        net: NetArgs,
+    },
+    /// Drive one or more cars of a race: state in, command out (pairs of --car and --profile).
+    Agent {
+        /// The race id the server runs.
+        #[arg(long)]
+        race: String,
+        /// A car to drive (repeatable; the n-th --car runs the n-th --profile).
+        #[arg(long = "car", value_name = "CAR", required = true)]
+        cars: Vec<String>,
+        /// The agent profile of the car given at the same position.
+        #[arg(long = "profile", value_name = "FILE", required = true)]
+        profiles: Vec<PathBuf>,
+        /// A car's credential, if its scenario sets one (repeatable). Also read from the
+        /// environment variable PITWALL_CREDENTIALS, one CAR=SECRET per line, which other
+        /// users cannot read the way they can read a command line.
+        #[arg(long = "credential", value_name = "CAR=SECRET")]
+        credentials: Vec<String>,
+        /// Give up if the server and its race cannot be reached within this long (s).
+        #[arg(long, value_name = "S", default_value_t = 30.0)]
+        connect_timeout_s: f64,
+        /// Test knob: busy-wait this long (ms) in every controller step, to make the agent
+        /// deterministically slower (e.g. slower than Ts in a realtime race).
+        #[arg(long, value_name = "MS", default_value_t = 0.0)]
+        extra_compute_ms: f64,
+        #[command(flatten)]
+        net: NetArgs,
+    },
 }
 
 fn main() -> ExitCode {
@@ -78,6 +146,18 @@ fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Drive { scenario, cars, json, telemetry } => drive(scenario, &cars, json, telemetry),
         Command::Bench { scenarios, repeat, json } => bench(&scenarios, repeat, json),
+        Command::Race { scenario, out, in_process, race_id } => {
+            race(scenario.as_deref(), out.as_deref(), in_process, race_id.as_deref())
+        }
+        Command::Server { scenario, out, race_id, join_timeout_s, lost_grace_s, net } => {
+            let timeouts = (seconds("--join-timeout-s", join_timeout_s)?, seconds("--lost-grace-s", lost_grace_s)?);
+            serve(scenario.as_deref(), out.as_deref(), race_id.as_deref(), timeouts, net)
+        }
+        Command::Agent { race, cars, profiles, credentials, connect_timeout_s, extra_compute_ms, net } => {
+            let connect = seconds("--connect-timeout-s", connect_timeout_s)?;
+            let extra = seconds("--extra-compute-ms", extra_compute_ms / 1e3)?;
+            drive_agent(&race, &cars, profiles, &credentials, connect, extra, net)
+        }
         Command::Validate { scenarios } => {
             if scenarios.is_empty() {
                 bail!("name at least one scenario file");
@@ -108,6 +188,219 @@ fn load(path: Option<&Path>) -> Result<Scenario> {
             Ok(parse_scenario(p, &embedded::read(p)?, embedded::read)?)
         }
     }
+}
+
+fn race(path: Option<&Path>, out: Option<&Path>, in_process: bool, race_id: Option<&str>) -> Result<()> {
+    let scenario = load(path)?;
+    let (race_id, dir) = race::run_folder(&scenario, race_id, out)?;
+    if !in_process {
+        return race_networked(&scenario, path, &race_id, &dir);
+    }
+    eprintln!(
+        "race {race_id}: {} on {}, {} laps, {} cars, lockstep, in process",
+        scenario.name,
+        scenario.track.name(),
+        scenario.laps,
+        scenario.cars.len()
+    );
+    let results = race::run_in_process(&scenario, &race_id, &dir, |p| {
+        let state = if p.over { "over" } else { "racing" };
+        eprintln!(
+            "[{:>7.1} s] leader {} lap {}/{}; {} running, {} finished, {} retired ({state})",
+            p.t_s, p.leader, p.leader_laps, p.laps, p.running, p.finished, p.retired
+        );
+    })?;
+    say!("{}", race::results::leaderboard_page(&results));
+    say!("run folder: {}", dir.display());
+    Ok(())
+}
+
+/// A duration flag, refused when negative or not finite.
+fn seconds(flag: &str, s: f64) -> Result<std::time::Duration> {
+    std::time::Duration::try_from_secs_f64(s).map_err(|_| anyhow::anyhow!("{flag} must be a finite number >= 0 (got {s})"))
+}
+
+/// The multi-thread runtime Zenoh needs.
+fn runtime() -> Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread().enable_all().build().context("starting the async runtime")
+}
+
+/// Resolves on ctrl-c or SIGTERM: the server then aborts the race and still writes its run
+/// folder. If a handler cannot be installed, that signal simply never arrives.
+async fn stop_signal() {
+    let ctrl_c = async {
+        if tokio::signal::ctrl_c().await.is_err() {
+            std::future::pending::<()>().await;
+        }
+    };
+    #[cfg(unix)]
+    let term = async {
+        use tokio::signal::unix::{signal, SignalKind};
+        match signal(SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {}
+        _ = term => {}
+    }
+}
+
+/// `pitwall race` without `--in-process`: a server and one agent per car as child processes.
+fn race_networked(scenario: &Scenario, path: Option<&Path>, race_id: &str, dir: &Path) -> Result<()> {
+    let exe = std::env::current_exe().context("finding the pitwall binary to start the server and agents")?;
+    eprintln!(
+        "race {race_id}: {} on {}, {} laps, {} cars, {}, networked",
+        scenario.name,
+        scenario.track.name(),
+        scenario.laps,
+        scenario.cars.len(),
+        scenario.clock.name()
+    );
+    // A built-in scenario is written out for the children, and removed afterwards.
+    let scratch = std::env::temp_dir().join(format!("pitwall-race-{}", std::process::id()));
+    let (scenario_path, materialized) = match path {
+        Some(p) => (p.to_owned(), None),
+        None => {
+            let p = launch::materialize_builtin(scenario, &scratch)?;
+            // Loaded again from there, so that the agents get the profiles' paths on disk.
+            (p.clone(), Some(load_scenario(&p)?))
+        }
+    };
+    let scenario = materialized.as_ref().unwrap_or(scenario);
+    let l = launch::Launch {
+        exe,
+        scenario_path,
+        race_id: race_id.to_owned(),
+        out_dir: dir.to_owned(),
+        server_args: Vec::new(),
+    };
+    let outcome = runtime()?.block_on(launch::launch(scenario, &l, stop_signal()));
+    if path.is_none() {
+        let _ = std::fs::remove_dir_all(&scratch);
+    }
+    // An interrupted race still has its (aborted) leaderboard.
+    if let Ok(board) = std::fs::read_to_string(dir.join("leaderboard.md")) {
+        say!("{board}");
+        say!("run folder: {}", dir.display());
+    }
+    Ok(outcome?)
+}
+
+fn serve(
+    path: Option<&Path>,
+    out: Option<&Path>,
+    race_id: Option<&str>,
+    (join_timeout, lost_grace): (std::time::Duration, std::time::Duration),
+    net: NetArgs,
+) -> Result<()> {
+    let scenario = load(path)?;
+    let (id, dir) = race::run_folder(&scenario, race_id, out)?;
+    let listen = if net.listen.is_empty() { vec![pitwall::net::DEFAULT_ROUTER_LISTEN.to_owned()] } else { net.listen.clone() };
+    let mut opts = ServerOptions::new(RaceId::new(id.clone())?, dir.clone(), net);
+    (opts.join_timeout, opts.lost_grace) = (join_timeout, lost_grace);
+    let ready = launch::ready_line(&id, &listen);
+    opts.on_ready = Some(Box::new(move || eprintln!("{ready}")));
+    let (start_id, cars) = (id.clone(), scenario.cars.len());
+    opts.on_start = Some(Box::new(move |n| eprintln!("race {start_id}: started with {n} of {cars} cars")));
+    opts.progress = Some(Box::new(|p: &race::Progress| {
+        let state = if p.over { "over" } else { "racing" };
+        eprintln!(
+            "[{:>7.1} s] leader {} lap {}/{}; {} running, {} finished, {} retired ({state})",
+            p.t_s, p.leader, p.leader_laps, p.laps, p.running, p.finished, p.retired
+        );
+    }));
+    eprintln!(
+        "race {id}: {} on {}, {} laps, {} cars ({}), {}; opening {}",
+        scenario.name,
+        scenario.track.name(),
+        scenario.laps,
+        scenario.cars.len(),
+        scenario.cars.iter().map(|c| c.id.as_str()).collect::<Vec<_>>().join(", "),
+        scenario.clock.name(),
+        listen.join(", ")
+    );
+    let results = runtime()?.block_on(server::run(&scenario, opts, stop_signal()))?;
+    say!("{}", race::results::leaderboard_page(&results));
+    eprintln!("run folder: {}", dir.display());
+    if results.aborted {
+        bail!("race {id} was stopped before its end; the run folder has the standings of that moment");
+    }
+    Ok(())
+}
+
+/// `CAR=SECRET` pairs from the flags, then from PITWALL_CREDENTIALS (flags win).
+fn credentials(flags: &[String]) -> Result<Vec<(String, String)>> {
+    let mut out = Vec::new();
+    for f in flags {
+        let (car, secret) = f.split_once('=').with_context(|| format!("--credential {f:?}: write it as CAR=SECRET"))?;
+        out.push((car.to_owned(), secret.to_owned()));
+    }
+    if let Ok(env) = std::env::var(launch::CREDENTIALS_ENV) {
+        for line in env.lines().filter(|l| !l.trim().is_empty()) {
+            let (car, secret) = line
+                .split_once('=')
+                .with_context(|| format!("{}: a line is not CAR=SECRET", launch::CREDENTIALS_ENV))?;
+            if !out.iter().any(|(c, _)| c == car) {
+                out.push((car.to_owned(), secret.to_owned()));
+            }
+        }
+    }
+    Ok(out)
+}
+
+fn drive_agent(
+    race: &str,
+    cars: &[String],
+    profiles: Vec<PathBuf>,
+    credential_flags: &[String],
+    connect_within: std::time::Duration,
+    extra_compute: std::time::Duration,
+    net: NetArgs,
+) -> Result<()> {
+    if cars.len() != profiles.len() {
+        bail!("give one --profile per --car, in the same order (got {} cars and {} profiles)", cars.len(), profiles.len());
+    }
+    let race = RaceId::new(race).context("--race")?;
+    let creds = credentials(credential_flags)?;
+    for f in credential_flags {
+        let car = f.split_once('=').map_or(f.as_str(), |(c, _)| c);
+        if !cars.iter().any(|c| c == car) {
+            bail!("--credential names car {car:?}, which this agent does not drive");
+        }
+    }
+    let cars = cars
+        .iter()
+        .zip(profiles)
+        .map(|(c, profile)| {
+            let credential = creds.iter().find(|(car, _)| car == c).map(|(_, s)| s.clone());
+            Ok(AgentCar { car: CarId::new(c.as_str()).with_context(|| format!("--car {c:?}"))?, profile, credential })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let opts = AgentOptions { race, cars, net, connect_within, extra_compute };
+    let report = runtime()?.block_on(agent::run(opts, stop_signal()))?;
+    for (car, status, sent) in &report.cars {
+        let status = match status {
+            Some(CarStatus::Running) | None => "still running".to_owned(),
+            Some(CarStatus::Finished) => "finished".to_owned(),
+            Some(CarStatus::Retired { reason }) => format!("retired ({reason})"),
+        };
+        eprintln!("car {car}: {status}; {sent} commands sent");
+    }
+    eprintln!(
+        "{}",
+        match report.ending {
+            Ending::RaceOver => "the race is over",
+            Ending::CarsOut => "all my cars are out of the race",
+            Ending::Shutdown => "stopped",
+        }
+    );
+    Ok(())
 }
 
 fn drive(path: Option<PathBuf>, cars: &[String], json: bool, telemetry: Option<PathBuf>) -> Result<()> {

@@ -4,11 +4,13 @@
 //!   penalty 1, tolerance 1e-4, `|Δd| <= 0.5` and `|Δδ| <= 0.025` per step, `vx ∈ [1, 5]`, and
 //!   a slip-balance term `(α_f − α_r)²` of weight 1. The constraints stay soft.
 //! - [`Preset::Strict`]: problem (7) as the paper writes it, with its constraints enforced:
-//!   up to 10 outer iterations of at most 50 PANOC iterations, initial penalty 100 (×10 per
-//!   outer iteration), constraint tolerance 1e-3, `vx ∈ [0, 5]`, no rate limits (Q2 still
+//!   up to 6 outer iterations of at most 50 PANOC iterations, initial penalty 100 (×10 per
+//!   outer iteration, so at most 1e7), constraint tolerance 1e-3, `vx ∈ [0, 5]`, no rate limits (Q2 still
 //!   weighs the rates), multipliers warm-started. The 50-iteration cap keeps the worst steps
 //!   short: the slow ones are those where a large penalty makes PANOC crawl, and the next
-//!   outer iteration (with updated multipliers) does better than more inner ones.
+//!   outer iteration (with updated multipliers) does better than more inner ones. With 10
+//!   outer iterations the penalty reached 1e11 on hard steps and the ill-conditioned solves
+//!   sent a car from an offset grid slot into track 3's second obstacle.
 
 use serde::{Deserialize, Serialize};
 
@@ -116,7 +118,7 @@ impl NmpcTuning {
             Preset::Strict => Self {
                 preset,
                 vx_min: 0.0,
-                max_outer_iterations: 10,
+                max_outer_iterations: 6,
                 max_inner_iterations: 50,
                 initial_penalty: 100.0,
                 penalty_update_factor: 10.0,

@@ -10,11 +10,15 @@
 //! so that a scenario folder can be moved or run from any working directory. Reading the files
 //! a scenario names is this module's only I/O, and it stays in the `load_*` functions: the
 //! `parse_*` functions take the reader as an argument so that tests run on strings.
+//!
+//! The race keys (`clock`, `[rules]`, `cars[].credential`; all optional) are checked in
+//! `rules`, which also maps them onto the world's [`crate::sim::RaceRules`].
 
 mod error;
 pub mod locate;
 mod profile;
 pub mod raw;
+mod rules;
 mod validate;
 
 use std::io;
@@ -23,12 +27,14 @@ use std::sync::Arc;
 
 pub use error::{ConfigError, Location};
 pub use profile::{load_profile, parse_profile, ControllerConfig, Profile};
+pub use rules::{Clock, Credential, RulesConfig, DEFAULT_CONTACT_THRESHOLD_M};
 
 use crate::model::VehicleParams;
 use crate::track::{Obstacle, Track};
 
-/// A validated race definition.
-#[derive(Debug, Clone)]
+/// A validated race definition. Its `Debug` leaves out the source text, which may hold the
+/// cars' credentials.
+#[derive(Clone)]
 pub struct Scenario {
     pub name: String,
     pub description: String,
@@ -50,6 +56,31 @@ pub struct Scenario {
     /// In the order written: the starting order.
     pub cars: Vec<CarEntry>,
     pub plant: PlantConfig,
+    pub clock: Clock,
+    /// The `[rules]` table; [`Scenario::race_rules`] gives the world's [`crate::sim::RaceRules`].
+    pub rules: RulesConfig,
+}
+
+impl std::fmt::Debug for Scenario {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Scenario")
+            .field("name", &self.name)
+            .field("description", &self.description)
+            .field("path", &self.path)
+            .field("source", &format_args!("<{} bytes>", self.source.len()))
+            .field("track_path", &self.track_path)
+            .field("track", &self.track.name())
+            .field("laps", &self.laps)
+            .field("ts", &self.ts)
+            .field("time_limit_s", &self.time_limit_s)
+            .field("seed", &self.seed)
+            .field("obstacles", &self.obstacles)
+            .field("cars", &self.cars)
+            .field("plant", &self.plant)
+            .field("clock", &self.clock)
+            .field("rules", &self.rules)
+            .finish()
+    }
 }
 
 /// One car of a scenario and the profile its agent runs.
@@ -60,6 +91,8 @@ pub struct CarEntry {
     /// The profile file, resolved against the scenario's folder.
     pub profile_path: PathBuf,
     pub profile: Profile,
+    /// What the car's agent must present to join; none: any agent may drive it.
+    pub credential: Option<Credential>,
 }
 
 /// How the server simulates the cars.

@@ -7,7 +7,10 @@ use serde::Deserialize;
 use crate::model::VehicleParams;
 use crate::nmpc::tuning::TuningOverrides;
 use crate::pure_pursuit::PurePursuitTuning;
+use crate::sim::RaceRules;
 use crate::track::Obstacle;
+
+use super::rules::Clock;
 
 /// A scenario file as read.
 #[derive(Debug, Clone, Deserialize)]
@@ -37,6 +40,11 @@ pub struct RawScenario {
     pub cars: Vec<RawCar>,
     #[serde(default)]
     pub plant: RawPlant,
+    /// `"lockstep"` (the default: reproducible) or `"realtime"`.
+    #[serde(default)]
+    pub clock: Clock,
+    #[serde(default)]
+    pub rules: RawRules,
 }
 
 /// One `[[cars]]` entry.
@@ -46,6 +54,71 @@ pub struct RawCar {
     pub id: String,
     /// Agent profile, relative to the scenario file.
     pub profile: String,
+    /// What an agent must present to drive this car; none: any agent may.
+    #[serde(default)]
+    pub credential: Option<String>,
+}
+
+/// What contact costs, as written in `[rules]`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ContactMode {
+    /// Contacts are recorded, never penalised: for comparing controllers.
+    #[default]
+    Ghost,
+    /// Penetration beyond `contact_threshold_m` retires the car (both cars, car on car).
+    Retire,
+}
+
+/// The `[rules]` table; the defaults are the world's ([`RaceRules::default`]).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawRules {
+    #[serde(default)]
+    pub contact: ContactMode,
+    /// Only with `contact = "retire"`; default [`super::rules::DEFAULT_CONTACT_THRESHOLD_M`].
+    #[serde(default)]
+    pub contact_threshold_m: Option<f64>,
+    #[serde(default = "default_grace_s")]
+    pub grace_s: f64,
+    #[serde(default = "default_max_missed_ticks")]
+    pub max_missed_ticks: u32,
+    #[serde(default = "default_stuck_after_s")]
+    pub stuck_after_s: f64,
+    /// Lockstep: wall-clock wait for a command before the last one is held (ms).
+    #[serde(default = "default_tick_timeout_ms")]
+    pub tick_timeout_ms: u64,
+}
+
+impl Default for RawRules {
+    fn default() -> Self {
+        Self {
+            contact: ContactMode::default(),
+            contact_threshold_m: None,
+            grace_s: default_grace_s(),
+            max_missed_ticks: default_max_missed_ticks(),
+            stuck_after_s: default_stuck_after_s(),
+            tick_timeout_ms: default_tick_timeout_ms(),
+        }
+    }
+}
+
+fn default_grace_s() -> f64 {
+    RaceRules::default().grace_s
+}
+
+fn default_max_missed_ticks() -> u32 {
+    RaceRules::default().max_missed_ticks
+}
+
+fn default_stuck_after_s() -> f64 {
+    RaceRules::default().stuck_after_s
+}
+
+/// Two seconds: far above any solve the paper's controllers need (a few ms), short enough
+/// that a hung agent does not stall a race for long before it is counted missing.
+fn default_tick_timeout_ms() -> u64 {
+    2000
 }
 
 /// The `[plant]` table: how the server simulates the cars.

@@ -92,3 +92,69 @@ fn a_missing_required_key_in_a_profile_is_named() {
     let e = parse_profile(Path::new("p.toml"), "name = \"x\"\n").unwrap_err().to_string();
     assert!(e.contains("controller: missing field `controller`"), "{e}");
 }
+
+#[test]
+fn race_keys_default_to_a_lockstep_ghost_race_with_the_worlds_rules() {
+    let track = circle();
+    let read = files(&[
+        ("races/../tracks/c.csv", &track),
+        ("races/../agents/p.toml", "controller = \"nmpc\""),
+    ]);
+    let s = parse_scenario(Path::new("races/s.toml"), SCENARIO, read).unwrap();
+    assert_eq!(s.clock, Clock::Lockstep);
+    assert_eq!(s.cars[0].credential, None);
+    let world = crate::sim::RaceRules::default();
+    let rules = s.race_rules();
+    assert_eq!(rules.contact, crate::sim::ContactPolicy::Ghost);
+    assert_eq!((rules.ts, rules.laps, rules.time_limit_s), (0.033, Some(1), 600.0));
+    assert_eq!(
+        (rules.grace_s, rules.max_missed_ticks, rules.stuck_after_s),
+        (world.grace_s, world.max_missed_ticks, world.stuck_after_s)
+    );
+    assert_eq!(s.rules.tick_timeout_ms, 2000);
+}
+
+#[test]
+fn race_keys_reach_the_rules() {
+    let track = circle();
+    let read = files(&[("c.csv", &track), ("p.toml", "controller = \"nmpc\"")]);
+    let text = "track = \"c.csv\"\nclock = \"realtime\"\n[rules]\ncontact = \"retire\"\n\
+                grace_s = 0\nmax_missed_ticks = 3\nstuck_after_s = 4.5\ntick_timeout_ms = 50\n\
+                [[cars]]\nid = \"a\"\nprofile = \"p.toml\"\ncredential = \"k-1\"\n";
+    let s = parse_scenario(Path::new("s.toml"), text, read).unwrap();
+    assert_eq!(s.clock, Clock::Realtime);
+    let r = s.race_rules();
+    let threshold_m = DEFAULT_CONTACT_THRESHOLD_M;
+    assert_eq!(r.contact, crate::sim::ContactPolicy::Retire { threshold_m });
+    assert_eq!((r.grace_s, r.max_missed_ticks, r.stuck_after_s), (0.0, 3, 4.5));
+    assert_eq!(s.rules.tick_timeout_ms, 50);
+    let credential = s.cars[0].credential.as_ref().expect("a credential");
+    assert_eq!(credential.as_str(), "k-1");
+    // Logging a scenario must not print what lets an agent drive a car.
+    assert!(!format!("{s:?}").contains("k-1"));
+}
+
+#[test]
+fn a_stuck_timer_of_zero_is_refused_at_its_key() {
+    let track = circle();
+    let read = files(&[("c.csv", &track), ("p.toml", "controller = \"nmpc\"")]);
+    let text = "track = \"c.csv\"\n[rules]\nstuck_after_s = 0\n[[cars]]\nid = \"a\"\n\
+                profile = \"p.toml\"\n";
+    let e = parse_scenario(Path::new("s.toml"), text, read).unwrap_err().to_string();
+    assert!(e.starts_with("s.toml:3:17: rules.stuck_after_s: must be a finite number"), "{e}");
+}
+
+#[test]
+fn the_redacted_source_keeps_everything_but_the_credentials() {
+    let track = circle();
+    let read = files(&[("c.csv", &track), ("p.toml", "controller = \"nmpc\"")]);
+    let text = "track = \"c.csv\"\n[[cars]]\nid = \"a\"\nprofile = \"p.toml\"\n\
+                credential = \"k-1\"  # the agent's key\n[[cars]]\nid = \"b\"\nprofile = \"p.toml\"\n";
+    let s = parse_scenario(Path::new("s.toml"), text, &read).unwrap();
+    let out = s.redacted_source();
+    assert_eq!(out, text.replace("\"k-1\"", "\"<redacted>\""));
+    let inline =
+        "track = \"c.csv\"\ncars = [{ id = \"a\", profile = \"p.toml\", credential = \"k-2\" }]\n";
+    let s = parse_scenario(Path::new("s.toml"), inline, &read).unwrap();
+    assert!(!s.redacted_source().contains("k-2"), "{}", s.redacted_source());
+}

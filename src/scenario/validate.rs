@@ -10,6 +10,7 @@ use super::error::{ConfigError, Doc};
 use super::locate::{field_name, keys, PathSeg};
 use super::profile::{file_stem, parse_profile_for, validate_vehicle};
 use super::raw::{RawCar, RawScenario};
+use super::rules;
 use super::{CarEntry, PlantConfig, Scenario};
 use crate::track::{Obstacle, Track};
 
@@ -52,6 +53,13 @@ pub(super) fn scenario(path: &Path, text: &str, read: Read<'_>) -> Result<Scenar
         check_obstacle(&doc, i, o)?;
     }
     check_car_ids(&doc, &raw.cars)?;
+    let race_rules = rules::rules(&doc, &raw.rules)?;
+    let credentials = raw
+        .cars
+        .iter()
+        .enumerate()
+        .map(|(i, car)| rules::credential(&doc, i, car.credential.as_deref()))
+        .collect::<Result<Vec<_>, _>>()?;
 
     let base = path.parent().unwrap_or(Path::new(""));
     let (track_path, track) = load_track(&doc, base, &raw.track, read)?;
@@ -59,9 +67,10 @@ pub(super) fn scenario(path: &Path, text: &str, read: Read<'_>) -> Result<Scenar
         .cars
         .iter()
         .enumerate()
-        .map(|(i, car)| load_car(&doc, base, i, car, ts, read))
+        .zip(credentials)
+        .map(|((i, car), credential)| load_car(&doc, base, i, car, ts, read, credential))
         .collect::<Result<_, _>>()?;
-    Ok(Scenario {
+    let scenario = Scenario {
         name,
         description: raw.description,
         path: path.to_owned(),
@@ -75,7 +84,20 @@ pub(super) fn scenario(path: &Path, text: &str, read: Read<'_>) -> Result<Scenar
         obstacles: raw.obstacles,
         cars,
         plant: PlantConfig { substep_s: substep, vehicle: raw.plant.vehicle },
-    })
+        clock: raw.clock,
+        rules: race_rules,
+    };
+    // The checks above are meant to catch everything; the world's own check is the backstop,
+    // so that a scenario that loads always builds a world.
+    scenario.race_rules().validate().map_err(|(field, msg)| {
+        let key: Vec<PathSeg> = match field {
+            "ts" | "laps" | "time_limit_s" => keys![field].to_vec(),
+            "contact.threshold_m" => keys!["rules", "contact_threshold_m"].to_vec(),
+            other => keys!["rules", other].to_vec(),
+        };
+        doc.invalid(&key, msg)
+    })?;
+    Ok(scenario)
 }
 
 /// Obstacles may stand anywhere (beside the track is legitimate), but not at NaN.
@@ -192,6 +214,7 @@ fn load_car(
     car: &RawCar,
     ts: f64,
     read: Read<'_>,
+    credential: Option<rules::Credential>,
 ) -> Result<CarEntry, ConfigError> {
     let key = keys!["cars", i, "profile"];
     let (profile_path, text) = read_named(doc, &key, base, &car.profile, read)?;
@@ -203,5 +226,5 @@ fn load_car(
             error: Box::new(error),
         }
     })?;
-    Ok(CarEntry { id: car.id.clone(), profile_path, profile })
+    Ok(CarEntry { id: car.id.clone(), profile_path, profile, credential })
 }

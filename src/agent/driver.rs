@@ -1,0 +1,70 @@
+//! One car of an agent: its controller, built from a profile and the server's track, and the
+//! step from a tick's state to a wire command.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use crate::control::{Controller, Observation};
+use crate::model::{Input, State};
+use crate::proto::{CarId, Command, SolveStats, Version};
+use crate::scenario::{ControllerConfig, Profile};
+use crate::track::{Obstacle, Track};
+
+/// The controller a profile asks for, believing the profile's vehicle parameters: the same
+/// construction as [`crate::runner::controller_for`], from the pieces an agent has (its own
+/// profile file, the track and `Ts` the server sent) rather than from a scenario it never saw.
+pub fn controller_from_profile(profile: &Profile, track: Arc<Track>, ts: f64) -> Controller {
+    match &profile.controller {
+        ControllerConfig::Nmpc(t) => Controller::nmpc(t.clone(), profile.vehicle, track, ts),
+        ControllerConfig::PurePursuit(t) => {
+            Controller::pure_pursuit(t.clone(), profile.vehicle, track)
+        }
+    }
+}
+
+/// A car this agent drives: the controller, what it last sent, and the proof of its join.
+pub struct Driver {
+    pub car: CarId,
+    controller: Controller,
+    /// The input sent for the previous tick: the `u(t_{i-1})` the controller starts from. In
+    /// lockstep it is what the server applied; in realtime it is the agent's best knowledge.
+    u_prev: Input,
+    /// The session key of the accepted join, sent back as every command's proof.
+    proof: String,
+    /// Test knob: a deterministic busy wait added to every step (see [`super::AgentOptions`]).
+    extra_compute: Duration,
+    /// Commands computed so far, for the exit message.
+    pub steps: u64,
+}
+
+impl Driver {
+    pub fn new(car: CarId, controller: Controller, proof: String, extra_compute: Duration) -> Self {
+        Self { car, controller, u_prev: [0.0, 0.0], proof, extra_compute, steps: 0 }
+    }
+
+    /// The command for tick `tick` at race time `t`, from the car's state.
+    ///
+    /// CPU-bound (an NMPC solve takes milliseconds): call it off the async runtime.
+    pub fn step(&mut self, tick: u64, t: f64, state: State, obstacles: &[Obstacle]) -> Command {
+        let start = Instant::now();
+        let obs = Observation { t, state, u_prev: self.u_prev, obstacles };
+        let c = self.controller.step(&obs);
+        // Spinning, not sleeping: the knob stands for a slower solver, which keeps a core
+        // busy, and a sleep's wake-up would add the scheduler's jitter on top.
+        while start.elapsed() < self.extra_compute {
+            std::hint::spin_loop();
+        }
+        let mut stats = SolveStats::from_control(&c);
+        stats.solve_ms = start.elapsed().as_secs_f64() * 1e3;
+        self.u_prev = c.u;
+        self.steps += 1;
+        Command {
+            v: Version,
+            car: self.car.clone(),
+            tick,
+            input: c.u,
+            stats,
+            proof: self.proof.clone(),
+        }
+    }
+}

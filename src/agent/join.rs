@@ -1,0 +1,116 @@
+//! Getting into a race: the race info (asked again until the server answers), the track built
+//! from it, and the claim of each car.
+
+use std::time::{Duration, Instant};
+
+use zenoh::Session;
+
+use super::AgentError;
+use crate::net::{self, NetError};
+use crate::proto::{keys, CarId, JoinOutcome, JoinReply, JoinRequest, RaceId, RaceInfo, Version};
+
+/// How long one `info` or `join` query waits for its reply. Loopback answers in about a
+/// millisecond; the slack is for a server still busy loading its scenario.
+const QUERY_TIMEOUT: Duration = Duration::from_secs(2);
+/// Pause between two `info` queries while the server's queryable is not up yet.
+const RETRY_PAUSE: Duration = Duration::from_millis(100);
+
+/// Waits until a queryable on `key` is known to this session (a querier's matching status:
+/// Zenoh's own signal, no polling), or `deadline`.
+pub async fn wait_for_queryable(
+    session: &Session,
+    key: &str,
+    deadline: Instant,
+) -> Result<(), NetError> {
+    let zerr = |what: String| move |source| NetError::Zenoh { what, source };
+    let querier = session
+        .declare_querier(key)
+        .await
+        .map_err(zerr(format!("declaring a querier on {key}")))?;
+    let listener = querier
+        .matching_listener()
+        .await
+        .map_err(zerr(format!("declaring a matching listener on {key}")))?;
+    let status = querier
+        .matching_status()
+        .await
+        .map_err(zerr(format!("reading the matching status of {key}")))?;
+    if status.matching() {
+        return Ok(());
+    }
+    let what = format!("waiting for the server's queryable {key}");
+    let wait = async {
+        loop {
+            match listener.recv_async().await {
+                Ok(s) if s.matching() => return Ok(()),
+                Ok(_) => continue,
+                Err(_) => return Err(NetError::Closed { what: what.clone() }),
+            }
+        }
+    };
+    let left = deadline.saturating_duration_since(Instant::now());
+    net::within(&what, left, wait).await?
+}
+
+/// The race info, once the server's `info` queryable is there (a session can be open, the
+/// router up, before the server has declared its queryables). Asked again if a reply is
+/// lost, until `deadline`.
+pub async fn race_info(
+    session: &Session,
+    race: &RaceId,
+    deadline: Instant,
+) -> Result<RaceInfo, AgentError> {
+    let key = keys::info(race);
+    wait_for_queryable(session, &key, deadline)
+        .await
+        .map_err(|e| AgentError::NoServer { race: race.clone(), last: e.to_string() })?;
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        let timeout = QUERY_TIMEOUT.min(left).max(Duration::from_millis(100));
+        match net::query_json::<RaceInfo>(session, &key, timeout).await {
+            Ok(info) if &info.race == race => return Ok(info),
+            Ok(info) => {
+                return Err(AgentError::Protocol(format!(
+                    "the server on {key} answered for race {:?}, not {race:?}",
+                    info.race.as_str()
+                )))
+            }
+            // A reply that does not decode will not decode next time either.
+            Err(e @ NetError::Decode { .. }) => return Err(e.into()),
+            Err(e) => {
+                if Instant::now() + RETRY_PAUSE >= deadline {
+                    return Err(AgentError::NoServer { race: race.clone(), last: e.to_string() });
+                }
+                tracing::debug!(error = %e, "no race info yet, asking again");
+                tokio::time::sleep(RETRY_PAUSE).await;
+            }
+        }
+    }
+}
+
+/// Claims `car`: the session key to prove every command with, or the server's reason.
+pub async fn claim(
+    session: &Session,
+    race: &RaceId,
+    car: &CarId,
+    credential: Option<&str>,
+) -> Result<String, AgentError> {
+    let request = JoinRequest {
+        v: Version,
+        car: car.clone(),
+        credential: credential.unwrap_or_default().to_string(),
+        agent: format!("pitwall {}", env!("CARGO_PKG_VERSION")),
+    };
+    let key = keys::join(race, car);
+    let reply: JoinReply = net::query_json_with(session, &key, &request, QUERY_TIMEOUT).await?;
+    if &reply.car != car {
+        return Err(AgentError::Protocol(format!(
+            "asked to join car {car}, the server answered about car {}",
+            reply.car
+        )));
+    }
+    match reply.outcome {
+        JoinOutcome::Accepted { session_key } => Ok(session_key),
+        JoinOutcome::Refused { reason } => Err(AgentError::Refused { car: car.clone(), reason }),
+    }
+}

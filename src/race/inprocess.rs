@@ -1,0 +1,107 @@
+//! The race with every agent a plain controller in this process: no network, no threads, the
+//! same [`Session`] (one world, one set of rules) as the networked server drives.
+//!
+//! Lockstep by construction: each tick every running car's controller is called in turn on
+//! the snapshot, and the world steps once all have answered. A slow solve stalls the race
+//! instead of missing its tick, so `rules.tick_timeout_ms` has nothing to time here and no
+//! tick is ever missed or late: the race depends on the scenario alone, and the same scenario
+//! gives the same digest on any machine.
+
+use std::path::Path;
+
+use serde::Serialize;
+
+use super::results::RaceResults;
+use super::session::{CarCommand, Session};
+use super::RaceError;
+use crate::control::{Controller, Observation};
+use crate::runner::controller_for;
+use crate::scenario::{Clock, Scenario};
+use crate::sim::CarStatus;
+
+/// Simulated time between two progress reports (s).
+pub const PROGRESS_EVERY_S: f64 = 5.0;
+
+/// How the race stands, for a progress line.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Progress {
+    /// Ticks stepped so far.
+    pub tick: u64,
+    /// Race time (s).
+    pub t_s: f64,
+    /// The car in first place, and its laps.
+    pub leader: String,
+    pub leader_laps: u32,
+    /// Laps to finish.
+    pub laps: u32,
+    pub running: usize,
+    pub finished: usize,
+    pub retired: usize,
+    /// The last report: the race is over.
+    pub over: bool,
+}
+
+/// Runs `scenario` to its end with every car's controller in process, lockstep, writing the
+/// run folder `out_dir` (see [`Session::new`]). `progress` is called every
+/// [`PROGRESS_EVERY_S`] of simulated time and once at the end.
+pub fn run_in_process(
+    scenario: &Scenario,
+    race_id: &str,
+    out_dir: &Path,
+    mut progress: impl FnMut(&Progress),
+) -> Result<RaceResults, RaceError> {
+    if scenario.clock == Clock::Realtime {
+        return Err(RaceError::RealtimeInProcess);
+    }
+    let mut session = Session::new(scenario, race_id, out_dir)?;
+    let mut controllers: Vec<Controller> =
+        scenario.cars.iter().map(|car| controller_for(car, scenario)).collect();
+    let mut commands = vec![CarCommand::default(); controllers.len()];
+    let mut next_report = PROGRESS_EVERY_S;
+    while !session.is_over() {
+        let snapshot = session.observations();
+        for ((car, controller), command) in
+            snapshot.cars.iter().zip(&mut controllers).zip(&mut commands)
+        {
+            *command = CarCommand::default();
+            if car.status != CarStatus::Running {
+                continue;
+            }
+            let obs = Observation {
+                t: snapshot.t_s,
+                state: car.state,
+                u_prev: car.input,
+                obstacles: &scenario.obstacles,
+            };
+            let c = controller.step(&obs);
+            command.input = Some(c.u);
+            command.solve_ms = Some(c.compute_s * 1e3);
+            command.status = Some(c.status().name().to_owned());
+        }
+        session.step(&commands)?;
+        if session.observations().t_s >= next_report - 1e-9 {
+            next_report += PROGRESS_EVERY_S;
+            progress(&standing(&session, scenario.laps));
+        }
+    }
+    progress(&standing(&session, scenario.laps));
+    session.finish(false)
+}
+
+fn standing(session: &Session, laps: u32) -> Progress {
+    let results = session.world().results();
+    let cars = &session.observations().cars;
+    let count = |s: CarStatus| cars.iter().filter(|c| c.status == s).count();
+    let leader = results.leaderboard.first();
+    Progress {
+        tick: results.ticks,
+        t_s: results.time_s,
+        leader: leader.map_or_else(String::new, |s| s.car.clone()),
+        leader_laps: leader.map_or(0, |s| s.laps),
+        laps,
+        running: count(CarStatus::Running),
+        finished: count(CarStatus::Finished),
+        retired: count(CarStatus::Retired),
+        over: session.is_over(),
+    }
+}

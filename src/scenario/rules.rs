@@ -1,0 +1,197 @@
+//! The race keys of a scenario: the clock (`clock`), the `[rules]` table and the cars'
+//! credentials, checked into the values `sim::RaceRules` and the race session take.
+//!
+//! Every key is optional, so that the paper's six scenarios (written before races existed) run
+//! as they are: lockstep, contacts recorded but never retiring a car, and the world's defaults
+//! for the grace period, missed ticks and stuck cars.
+
+use std::fmt;
+
+use serde::{Deserialize, Serialize};
+
+use super::error::{ConfigError, Doc};
+use super::locate::keys;
+use super::raw::{ContactMode, RawRules};
+use super::Scenario;
+use crate::sim::{ContactPolicy, RaceRules};
+
+/// How the server's clock runs (DESIGN.md, "The clock").
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Clock {
+    /// Tick k waits until every running car's command for tick k is in, or until
+    /// `rules.tick_timeout_ms` of wall-clock time have passed: then the car's last command is
+    /// held for the tick and a missed tick is counted. Nothing that decides the race depends
+    /// on the wall clock unless a timeout fires, so the same scenario gives the same race.
+    #[default]
+    Lockstep,
+    /// A tick every Ts of wall-clock time, whoever is ready. A tick for which no new command
+    /// has arrived holds the car's last command and counts a missed tick; a command computed
+    /// for an earlier tick that arrives later is applied at the next tick and counted late
+    /// (the race does not go back in time for it). A solve that takes 1.5 Ts therefore costs
+    /// one missed tick and one late one. Measures whether a controller keeps up, as the
+    /// paper's 30 Hz loop had to; not reproducible.
+    Realtime,
+}
+
+impl Clock {
+    pub fn name(self) -> &'static str {
+        match self {
+            Clock::Lockstep => "lockstep",
+            Clock::Realtime => "realtime",
+        }
+    }
+}
+
+/// The scenario's `[rules]`, checked.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RulesConfig {
+    pub contact: ContactPolicy,
+    /// After the leader finishes, the others have this long to finish (s).
+    pub grace_s: f64,
+    /// A car with more missed ticks than this in a row is retired.
+    pub max_missed_ticks: u32,
+    /// A car that gains less than half a metre of progress in this long (s) is retired.
+    pub stuck_after_s: f64,
+    /// Lockstep only: how long (ms of wall-clock time) the server waits for a car's command
+    /// before it holds the last one and counts a miss.
+    pub tick_timeout_ms: u64,
+}
+
+/// The longest lockstep wait allowed (ms): ten minutes is already a stalled race, and a bound
+/// keeps the value convertible into any timer.
+const MAX_TICK_TIMEOUT_MS: u64 = 600_000;
+
+/// The key that says who may drive a car (issue 7 checks it at `join/<car>`). Its `Debug`
+/// does not print it, so that logging a scenario does not leak it.
+#[derive(Clone, PartialEq, Eq)]
+pub struct Credential(String);
+
+impl Credential {
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+impl fmt::Debug for Credential {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("Credential(<redacted>)")
+    }
+}
+
+pub(super) fn rules(doc: &Doc<'_>, raw: &RawRules) -> Result<RulesConfig, ConfigError> {
+    let contact = match (raw.contact, raw.contact_threshold_m) {
+        (ContactMode::Ghost, Some(_)) => {
+            let msg = "a contact threshold is only read with contact = \"retire\", and these \
+                       rules say contact = \"ghost\" (the default): remove it or set \
+                       contact = \"retire\"";
+            return Err(doc.invalid(&keys!["rules", "contact_threshold_m"], msg));
+        }
+        (ContactMode::Ghost, None) => ContactPolicy::Ghost,
+        (ContactMode::Retire, t) => {
+            let threshold_m = t.unwrap_or(DEFAULT_CONTACT_THRESHOLD_M);
+            if !(threshold_m.is_finite() && threshold_m >= 0.0) {
+                let msg = format!(
+                    "must be a finite penetration depth in metres >= 0 (got {threshold_m}); \
+                     0 retires a car at the first touch"
+                );
+                return Err(doc.invalid(&keys!["rules", "contact_threshold_m"], msg));
+            }
+            ContactPolicy::Retire { threshold_m }
+        }
+    };
+    for (key, v) in [("grace_s", raw.grace_s), ("stuck_after_s", raw.stuck_after_s)] {
+        let ok = v.is_finite() && if key == "grace_s" { v >= 0.0 } else { v > 0.0 };
+        if !ok {
+            let bound = if key == "grace_s" { ">= 0" } else { "> 0" };
+            let msg = format!("must be a finite number of seconds {bound} (got {v})");
+            return Err(doc.invalid(&keys!["rules", key], msg));
+        }
+    }
+    let timeout = raw.tick_timeout_ms;
+    if !(1..=MAX_TICK_TIMEOUT_MS).contains(&timeout) {
+        let msg = format!(
+            "must be between 1 and {MAX_TICK_TIMEOUT_MS} ms (got {timeout}); the default, \
+             2000, lets a slow agent stall a lockstep race for 2 s before a miss is counted"
+        );
+        return Err(doc.invalid(&keys!["rules", "tick_timeout_ms"], msg));
+    }
+    Ok(RulesConfig {
+        contact,
+        grace_s: raw.grace_s,
+        max_missed_ticks: raw.max_missed_ticks,
+        stuck_after_s: raw.stuck_after_s,
+        tick_timeout_ms: timeout,
+    })
+}
+
+/// Penetration (m) beyond which contact retires a car under `contact = "retire"`, when the
+/// scenario does not say: 2 cm, deeper than the collision geometry's numerical noise, shallow
+/// enough that any real touch counts.
+pub const DEFAULT_CONTACT_THRESHOLD_M: f64 = 0.02;
+
+/// A credential as written: refused when empty or padded, which is surely a typo that would
+/// lock the car's own agent out.
+pub(super) fn credential(
+    doc: &Doc<'_>,
+    car: usize,
+    written: Option<&str>,
+) -> Result<Option<Credential>, ConfigError> {
+    let Some(c) = written else { return Ok(None) };
+    if c.is_empty() || c.trim() != c || c.chars().any(char::is_control) {
+        let msg = "must be a non-empty string without surrounding spaces or control \
+                   characters (or leave it out for a car anyone may drive)";
+        return Err(doc.invalid(&keys!["cars", car, "credential"], msg));
+    }
+    Ok(Some(Credential(c.to_owned())))
+}
+
+impl Scenario {
+    /// The source text with every `cars[].credential` replaced by `"<redacted>"`, comments and
+    /// layout kept: the scenario as run, fit for a run folder that others will read.
+    pub fn redacted_source(&self) -> String {
+        if self.cars.iter().all(|c| c.credential.is_none()) {
+            return self.source.clone();
+        }
+        let Ok(mut doc) = self.source.parse::<toml_edit::DocumentMut>() else {
+            // It parsed when it was loaded; if it somehow does not now, leak nothing.
+            return "# scenario text withheld: it holds credentials\n".to_owned();
+        };
+        let redact = |t: &mut dyn toml_edit::TableLike| {
+            if let Some(v) = t.get_mut("credential") {
+                let decor = v.as_value().map(|v| v.decor().clone());
+                *v = toml_edit::value("<redacted>");
+                if let (Some(d), Some(v)) = (decor, v.as_value_mut()) {
+                    *v.decor_mut() = d;
+                }
+            }
+        };
+        match doc.get_mut("cars") {
+            Some(toml_edit::Item::ArrayOfTables(a)) => a.iter_mut().for_each(|t| redact(t)),
+            Some(toml_edit::Item::Value(toml_edit::Value::Array(a))) => {
+                for v in a.iter_mut() {
+                    if let Some(t) = v.as_inline_table_mut() {
+                        redact(t);
+                    }
+                }
+            }
+            _ => {}
+        }
+        doc.to_string()
+    }
+
+    /// The world's rules for this scenario: its length, time limit and `[rules]`; the rest
+    /// (stuck progress, steering stop, near-miss margin) at the world's defaults.
+    pub fn race_rules(&self) -> RaceRules {
+        RaceRules {
+            ts: self.ts,
+            laps: Some(self.laps),
+            time_limit_s: self.time_limit_s,
+            grace_s: self.rules.grace_s,
+            contact: self.rules.contact,
+            max_missed_ticks: self.rules.max_missed_ticks,
+            stuck_after_s: self.rules.stuck_after_s,
+            ..RaceRules::default()
+        }
+    }
+}

@@ -1,0 +1,244 @@
+//! The command desk: every byte that arrives on `car/<car>/cmd` is checked here before it can
+//! reach the race, and each car's latest good command waits here for its tick.
+//!
+//! A command is dropped, and counted against its car, when it does not decode (malformed JSON,
+//! unknown fields, trailing bytes, too large; or another protocol version), names another car
+//! than its key, carries a proof that is not the car's session key, has inputs outside the
+//! protocol's box (see [`Command::validate`]: rejected, not clamped), or answers a tick it
+//! cannot answer (lockstep: any but the tick being waited for; realtime: a future tick, or one
+//! older than a command already taken). Nothing here panics on any input.
+
+use serde::Serialize;
+
+use super::roster::Roster;
+use crate::proto::{decode, CarId, Command, DecodeError, SolveStatus};
+use crate::race::CarCommand;
+use crate::scenario::Clock;
+
+/// What the desk did with one car's commands, as written to `wire.json`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct WireCounts {
+    /// Passed every check and kept for a tick.
+    pub accepted: u64,
+    /// Did not decode as a command, or named another car than its key.
+    pub malformed: u64,
+    /// Spoke another protocol version.
+    pub wrong_version: u64,
+    /// Proof was not the car's session key (or the car is not claimed).
+    pub bad_proof: u64,
+    /// Inputs or solve time outside the protocol's ranges.
+    pub out_of_range: u64,
+    /// For a tick that cannot be answered any more, or not yet.
+    pub wrong_tick: u64,
+}
+
+/// A good command, waiting for its tick.
+#[derive(Debug, Clone, PartialEq)]
+struct Received {
+    tick: u64,
+    input: [f64; 2],
+    solve_ms: f64,
+    status: &'static str,
+}
+
+#[derive(Debug, Default)]
+struct Slot {
+    pending: Option<Received>,
+    /// The tick of the last command applied (realtime: older ones are stale).
+    applied: Option<u64>,
+    counts: WireCounts,
+}
+
+/// The desk of one race: a slot per car, in starting order.
+#[derive(Debug)]
+pub struct Desk {
+    clock: Clock,
+    slots: Vec<Slot>,
+}
+
+/// Why a command was dropped (the counter it went to), for the log.
+pub type Dropped = (&'static str, String);
+
+impl Desk {
+    pub fn new(clock: Clock, cars: usize) -> Self {
+        Self { clock, slots: (0..cars).map(|_| Slot::default()).collect() }
+    }
+
+    pub fn counts(&self, i: usize) -> WireCounts {
+        self.slots[i].counts
+    }
+
+    /// Checks the bytes received on car `i`'s command key (`key_car`) while tick `current`
+    /// is the one published; keeps the command or says why it was dropped.
+    pub fn receive(
+        &mut self,
+        i: usize,
+        key_car: &CarId,
+        bytes: &[u8],
+        roster: &Roster,
+        current: u64,
+    ) -> Result<(), Dropped> {
+        let clock = self.clock;
+        let slot = &mut self.slots[i];
+        let c = &mut slot.counts;
+        let cmd = match decode::<Command>(bytes) {
+            Ok(cmd) => cmd,
+            Err(e @ DecodeError::Version { .. }) => {
+                c.wrong_version += 1;
+                return Err(("wrong_version", e.to_string()));
+            }
+            Err(e) => {
+                c.malformed += 1;
+                return Err(("malformed", e.to_string()));
+            }
+        };
+        if &cmd.car != key_car {
+            c.malformed += 1;
+            return Err(("malformed", format!("a command for car {} on the key of {key_car}", cmd.car)));
+        }
+        if !roster.proves(i, &cmd.proof) {
+            c.bad_proof += 1;
+            return Err(("bad_proof", format!("car {key_car}: the proof is not the session key")));
+        }
+        if let Err(e) = cmd.validate() {
+            c.out_of_range += 1;
+            return Err(("out_of_range", e.to_string()));
+        }
+        let answerable = match clock {
+            Clock::Lockstep => cmd.tick == current,
+            Clock::Realtime => {
+                let newer = |t: Option<u64>| t.is_none_or(|t| cmd.tick > t);
+                cmd.tick <= current
+                    && newer(slot.applied)
+                    && newer(slot.pending.as_ref().map(|p| p.tick))
+            }
+        };
+        if !answerable {
+            c.wrong_tick += 1;
+            return Err((
+                "wrong_tick",
+                format!("car {key_car}: a command for tick {} while tick {current} is on", cmd.tick),
+            ));
+        }
+        c.accepted += 1;
+        slot.pending = Some(Received {
+            tick: cmd.tick,
+            input: cmd.input,
+            solve_ms: cmd.stats.solve_ms,
+            status: status_name(cmd.stats.status),
+        });
+        Ok(())
+    }
+
+    /// Whether car `i`'s command for tick `k` is in (lockstep's wait).
+    pub fn has(&self, i: usize, k: u64) -> bool {
+        self.slots[i].pending.as_ref().is_some_and(|p| p.tick == k)
+    }
+
+    /// What car `i` gets for tick `k`: its command if one came (in realtime, marked late if
+    /// it was computed for an earlier tick), else nothing, counted as a miss if `count_miss`.
+    pub fn take(&mut self, i: usize, k: u64, count_miss: bool) -> CarCommand {
+        let slot = &mut self.slots[i];
+        let usable = match self.clock {
+            Clock::Lockstep => slot.pending.take().filter(|p| p.tick == k),
+            Clock::Realtime => slot.pending.take(),
+        };
+        match usable {
+            Some(p) => {
+                slot.applied = Some(p.tick);
+                CarCommand {
+                    input: Some(p.input),
+                    solve_ms: Some(p.solve_ms),
+                    status: Some(p.status.to_owned()),
+                    missed: false,
+                    late: p.tick < k,
+                }
+            }
+            None => CarCommand { missed: count_miss, ..CarCommand::default() },
+        }
+    }
+}
+
+/// The solver status as the telemetry writes it (the solver's own names).
+fn status_name(s: SolveStatus) -> &'static str {
+    match s {
+        SolveStatus::Converged => "converged",
+        SolveStatus::MaxIterations => "max_iterations",
+        SolveStatus::OutOfTime => "out_of_time",
+        SolveStatus::Failed => "failed",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::proto::{encode, RaceId, SolveStats, Version};
+
+    fn setup(clock: Clock) -> (Desk, Roster, CarId, String) {
+        let car = CarId::new("a").unwrap();
+        let mut roster = Roster::new(RaceId::new("r").unwrap(), vec![(car.clone(), None)]);
+        let ask = crate::proto::JoinRequest {
+            v: Version,
+            car: car.clone(),
+            credential: String::new(),
+            agent: "t".into(),
+        };
+        let key = roster.join(&car, &ask, super::super::roster::Phase::Racing, true).unwrap();
+        (Desk::new(clock, 1), roster, car, key)
+    }
+
+    fn cmd(car: &CarId, tick: u64, proof: &str, d: f64) -> Vec<u8> {
+        let stats = SolveStats {
+            status: SolveStatus::Converged,
+            solve_ms: 1.5,
+            inner_iterations: 3,
+            outer_iterations: 1,
+        };
+        encode(&Command { v: Version, car: car.clone(), tick, input: [d, 0.1], stats, proof: proof.into() })
+    }
+
+    #[test]
+    fn bad_commands_are_dropped_and_counted_by_kind() {
+        let (mut desk, roster, car, key) = setup(Clock::Lockstep);
+        let other = CarId::new("b").unwrap();
+        let bad: Vec<(Vec<u8>, &str)> = vec![
+            (b"{not json".to_vec(), "malformed"),
+            (Vec::new(), "malformed"),
+            (br#"{"v":99,"car":"a"}"#.to_vec(), "wrong_version"),
+            (cmd(&other, 0, &key, 0.5), "malformed"),
+            (cmd(&car, 0, "guess", 0.5), "bad_proof"),
+            (cmd(&car, 0, &key, 7.0), "out_of_range"),
+            (cmd(&car, 0, &key, f64::NAN), "malformed"),
+            (cmd(&car, 1, &key, 0.5), "wrong_tick"),
+        ];
+        for (bytes, kind) in &bad {
+            let err = desk.receive(0, &car, bytes, &roster, 0).unwrap_err();
+            assert_eq!(err.0, *kind, "{}", err.1);
+        }
+        let c = desk.counts(0);
+        assert_eq!((c.malformed, c.wrong_version, c.bad_proof, c.out_of_range, c.wrong_tick), (4, 1, 1, 1, 1));
+        assert!(!desk.has(0, 0));
+        assert!(desk.take(0, 0, true).missed);
+        desk.receive(0, &car, &cmd(&car, 0, &key, 0.5), &roster, 0).unwrap();
+        assert!(desk.has(0, 0));
+        let got = desk.take(0, 0, true);
+        assert_eq!((got.input, got.missed, got.late), (Some([0.5, 0.1]), false, false));
+        assert_eq!(got.status.as_deref(), Some("converged"));
+    }
+
+    #[test]
+    fn realtime_applies_a_late_command_at_the_next_tick_and_refuses_stale_ones() {
+        let (mut desk, roster, car, key) = setup(Clock::Realtime);
+        assert!(desk.take(0, 0, true).missed);
+        desk.receive(0, &car, &cmd(&car, 0, &key, 0.5), &roster, 1).unwrap();
+        let got = desk.take(0, 1, true);
+        assert!(got.late && !got.missed && got.input.is_some());
+        // Tick 0 was applied: another answer to it is stale; a future tick is refused too.
+        assert_eq!(desk.receive(0, &car, &cmd(&car, 0, &key, 0.4), &roster, 2).unwrap_err().0, "wrong_tick");
+        assert_eq!(desk.receive(0, &car, &cmd(&car, 3, &key, 0.4), &roster, 2).unwrap_err().0, "wrong_tick");
+        desk.receive(0, &car, &cmd(&car, 2, &key, 0.4), &roster, 2).unwrap();
+        let got = desk.take(0, 2, true);
+        assert!(!got.late && !got.missed);
+        assert!(!desk.take(0, 3, false).missed);
+    }
+}

@@ -1,0 +1,250 @@
+//! The one-command race (`pitwall race`): a server and one agent per car, each a child process
+//! of this same binary, on a loopback endpoint with a free port.
+//!
+//! Real processes rather than tasks, so that the race a user starts with one command is the
+//! race several machines would run: the same wire, the same clock, the same failure modes.
+//! Children are killed if the launcher fails or is dropped (`kill_on_drop`); on ctrl-c the
+//! terminal signals the whole process group, so the server aborts the race and writes its run
+//! folder, and the launcher only cleans up what is left.
+
+use std::future::Future;
+use std::path::{Path, PathBuf};
+use std::process::{ExitStatus, Stdio};
+use std::time::Duration;
+
+use tokio::io::{AsyncBufReadExt, BufReader};
+use tokio::process::{Child, Command};
+
+use crate::net::{self, loopback_endpoint, NetError, FAST_LEASE_MS};
+use crate::scenario::Scenario;
+
+/// The environment variable an agent reads `CAR=SECRET` lines from: the launcher passes
+/// credentials there rather than on the command line, which any user can read in `ps`.
+pub const CREDENTIALS_ENV: &str = "PITWALL_CREDENTIALS";
+
+/// How long the launcher waits for children to exit on their own before it kills them.
+const EXIT_WITHIN: Duration = Duration::from_secs(5);
+/// How long the launcher waits for the server's ready line (it loads the scenario first).
+const READY_WITHIN: Duration = Duration::from_secs(60);
+
+/// The line `pitwall server` prints on stderr once it listens (see
+/// [`super::ServerOptions::on_ready`]): the launcher, and the tests, start the agents when
+/// they read it instead of letting them knock on a port that is not open yet.
+pub fn ready_line(race_id: &str, endpoints: &[String]) -> String {
+    format!("race {race_id}: ready on {}", endpoints.join(", "))
+}
+
+/// Whether `line` is the ready line of race `race_id`.
+pub fn is_ready_line(line: &str, race_id: &str) -> bool {
+    line.strip_prefix("race ")
+        .and_then(|l| l.strip_prefix(race_id))
+        .is_some_and(|l| l.starts_with(": ready on "))
+}
+
+/// What to launch.
+#[derive(Debug, Clone)]
+pub struct Launch {
+    /// The `pitwall` binary (`std::env::current_exe()`).
+    pub exe: PathBuf,
+    /// A scenario file the children can read (see [`materialize_builtin`]).
+    pub scenario_path: PathBuf,
+    pub race_id: String,
+    pub out_dir: PathBuf,
+    /// More flags for `pitwall server` (e.g. `--join-timeout-s 30`).
+    pub server_args: Vec<String>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum LaunchError {
+    #[error(transparent)]
+    Net(#[from] NetError),
+    #[error("starting {what}: {error}")]
+    Spawn {
+        what: String,
+        error: std::io::Error,
+    },
+    #[error("waiting for {what}: {error}")]
+    Wait {
+        what: String,
+        error: std::io::Error,
+    },
+    #[error("the server exited with {0} (its error is above)")]
+    ServerFailed(ExitStatus),
+    #[error("the server did not report ready within {0:?}")]
+    NotReady(Duration),
+    #[error("interrupted; the server was stopped")]
+    Interrupted,
+    #[error("writing the built-in scenario's files to {}: {error}", path.display())]
+    Materialize {
+        path: PathBuf,
+        error: std::io::Error,
+    },
+}
+
+/// The children of one race; killed when dropped, whatever state they are in.
+struct Children {
+    server: Child,
+    agents: Vec<(String, Child)>,
+}
+
+impl Children {
+    /// Waits a little for every agent to exit, then kills the rest.
+    async fn reap_agents(&mut self) {
+        for (car, child) in &mut self.agents {
+            match tokio::time::timeout(EXIT_WITHIN, child.wait()).await {
+                Ok(Ok(status)) if !status.success() => {
+                    eprintln!("agent {car} exited with {status}");
+                }
+                Ok(_) => {}
+                Err(_) => {
+                    eprintln!("agent {car} did not exit; killing it");
+                    let _ = child.kill().await;
+                }
+            }
+        }
+    }
+}
+
+/// Runs the race: starts the server and one agent per car, forwards the agents' messages to
+/// stderr prefixed with their car, waits for the server to finish. `shutdown` (ctrl-c) stops
+/// the server if it is still running after [`EXIT_WITHIN`].
+pub async fn launch(
+    scenario: &Scenario,
+    l: &Launch,
+    shutdown: impl Future<Output = ()>,
+) -> Result<(), LaunchError> {
+    let port = net::free_loopback_port()?;
+    let endpoint = loopback_endpoint(port);
+    let lease = FAST_LEASE_MS.to_string();
+    let common = ["--no-multicast-scouting", "--lease-ms", lease.as_str()];
+
+    let mut server = Command::new(&l.exe);
+    server
+        .arg("server")
+        .arg(&l.scenario_path)
+        .args(["--race-id", &l.race_id, "--listen", &endpoint])
+        .arg("--out")
+        .arg(&l.out_dir)
+        .args(common)
+        .args(&l.server_args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .kill_on_drop(true);
+    let mut server = server
+        .spawn()
+        .map_err(|error| LaunchError::Spawn { what: "the race server".into(), error })?;
+    // The server's lines go through unchanged (its progress); its ready line starts the agents.
+    let (ready_tx, ready_rx) = tokio::sync::oneshot::channel();
+    if let Some(err) = server.stderr.take() {
+        let race_id = l.race_id.clone();
+        tokio::spawn(async move {
+            let mut ready_tx = Some(ready_tx);
+            let mut lines = BufReader::new(err).lines();
+            while let Ok(Some(line)) = lines.next_line().await {
+                eprintln!("{line}");
+                if is_ready_line(&line, &race_id) {
+                    if let Some(tx) = ready_tx.take() {
+                        let _ = tx.send(());
+                    }
+                }
+            }
+        });
+    }
+    let mut children = Children { server, agents: Vec::new() };
+    let mut shutdown = std::pin::pin!(shutdown);
+    tokio::select! {
+        r = ready_rx => if r.is_err() {
+            // The reader ended without the line: the server exited (its error is above).
+            let status = children.server.wait().await
+                .map_err(|error| LaunchError::Wait { what: "the server".into(), error })?;
+            return Err(LaunchError::ServerFailed(status));
+        },
+        _ = tokio::time::sleep(READY_WITHIN) => return Err(LaunchError::NotReady(READY_WITHIN)),
+        _ = &mut shutdown => return Err(LaunchError::Interrupted),
+    }
+
+    for car in &scenario.cars {
+        let mut agent = Command::new(&l.exe);
+        agent
+            .arg("agent")
+            .args(["--race", &l.race_id, "--car", &car.id, "--connect", &endpoint])
+            .arg("--profile")
+            .arg(&car.profile_path)
+            .args(common)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .kill_on_drop(true);
+        match &car.credential {
+            Some(c) => agent.env(CREDENTIALS_ENV, format!("{}={}", car.id, c.as_str())),
+            None => agent.env_remove(CREDENTIALS_ENV),
+        };
+        let mut child = agent.spawn().map_err(|error| LaunchError::Spawn {
+            what: format!("the agent of car {}", car.id),
+            error,
+        })?;
+        if let Some(err) = child.stderr.take() {
+            let car = car.id.clone();
+            tokio::spawn(async move {
+                let mut lines = BufReader::new(err).lines();
+                while let Ok(Some(line)) = lines.next_line().await {
+                    eprintln!("[{car}] {line}");
+                }
+            });
+        }
+        children.agents.push((car.id.clone(), child));
+    }
+    eprintln!(
+        "race {}: {} agent process(es) started, connecting to {endpoint}",
+        l.race_id,
+        children.agents.len()
+    );
+
+    let status = tokio::select! {
+        s = children.server.wait() => Some(s),
+        _ = &mut shutdown => None,
+    };
+    let status = match status {
+        Some(s) => s.map_err(|error| LaunchError::Wait { what: "the server".into(), error })?,
+        None => {
+            // The server got the same ctrl-c and is writing its aborted run folder.
+            if tokio::time::timeout(EXIT_WITHIN, children.server.wait()).await.is_err() {
+                let _ = children.server.kill().await;
+            }
+            children.reap_agents().await;
+            return Err(LaunchError::Interrupted);
+        }
+    };
+    children.reap_agents().await;
+    if !status.success() {
+        return Err(LaunchError::ServerFailed(status));
+    }
+    Ok(())
+}
+
+/// Writes a built-in scenario (see [`crate::embedded`]) and the files it names under `dir`,
+/// at the same relative places, so that child processes can load it from disk; returns the
+/// scenario's path there.
+pub fn materialize_builtin(scenario: &Scenario, dir: &Path) -> Result<PathBuf, LaunchError> {
+    let write = |rel: &Path, text: &str| -> Result<PathBuf, LaunchError> {
+        let path = dir.join(rel);
+        let fail = |error| LaunchError::Materialize { path: path.clone(), error };
+        if let Some(parent) = path.parent() {
+            std::fs::create_dir_all(parent).map_err(fail)?;
+        }
+        std::fs::write(&path, text).map_err(fail)?;
+        Ok(path)
+    };
+    let embedded = |rel: &Path| {
+        crate::embedded::read(rel)
+            .map_err(|error| LaunchError::Materialize { path: rel.to_owned(), error })
+    };
+    // The scenario first: the other paths go through its folder (`scenarios/../tracks`).
+    let path = write(&scenario.path, &scenario.source)?;
+    write(&scenario.track_path, &embedded(&scenario.track_path)?)?;
+    for car in &scenario.cars {
+        write(&car.profile_path, &embedded(&car.profile_path)?)?;
+    }
+    Ok(path)
+}

@@ -1,0 +1,136 @@
+//! The race as the wire shows it: the session's snapshot, the world's events and standings,
+//! and the race info, turned into [`crate::proto`] messages. Pure.
+
+use std::path::Path;
+
+use crate::proto::{
+    self, CarId, CarSlot, CarStatus, CarTick, ClockMode, RaceId, RaceInfo, Standings, Tick,
+    TrackInfo, Version,
+};
+use crate::race::Snapshot;
+use crate::scenario::{Clock, Scenario};
+use crate::sim::{self, Event};
+
+use super::roster::Roster;
+
+/// The track's CSV text, as the agents must rebuild it: the file the scenario names, or, for a
+/// built-in scenario, the embedded copy of that file.
+pub fn track_csv(scenario: &Scenario) -> std::io::Result<String> {
+    match std::fs::read_to_string(&scenario.track_path) {
+        Ok(text) => Ok(text),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            crate::embedded::read(Path::new(&scenario.track_path))
+        }
+        Err(e) => Err(e),
+    }
+}
+
+pub fn clock_mode(clock: Clock) -> ClockMode {
+    match clock {
+        Clock::Lockstep => ClockMode::Lockstep,
+        Clock::Realtime => ClockMode::Realtime,
+    }
+}
+
+/// The answer of `info`, with each car's `taken` flag as the roster has it now.
+pub fn race_info(race: &RaceId, scenario: &Scenario, csv: &str, roster: &Roster) -> RaceInfo {
+    RaceInfo {
+        v: Version,
+        race: race.clone(),
+        track: TrackInfo { name: scenario.track.name().to_owned(), csv: csv.to_owned() },
+        obstacles: scenario.obstacles.clone(),
+        laps: scenario.laps,
+        ts: scenario.ts,
+        time_limit_s: scenario.time_limit_s,
+        clock: clock_mode(scenario.clock),
+        cars: scenario
+            .cars
+            .iter()
+            .enumerate()
+            .map(|(i, c)| CarSlot {
+                id: roster.car(i).clone(),
+                profile: c.profile.name.clone(),
+                taken: roster.is_taken(i),
+            })
+            .collect(),
+    }
+}
+
+/// The `tick` message of a snapshot; `ids` are the cars' wire ids, in starting order.
+pub fn tick(snapshot: &Snapshot, ids: &[CarId]) -> Tick {
+    let cars = snapshot
+        .cars
+        .iter()
+        .zip(ids)
+        .map(|(c, id)| CarTick {
+            id: id.clone(),
+            state: c.state,
+            status: match c.status {
+                sim::CarStatus::Running => CarStatus::Running,
+                sim::CarStatus::Finished => CarStatus::Finished,
+                sim::CarStatus::Retired => CarStatus::Retired {
+                    reason: c.reason.map_or("retired", |r| r.name()).to_owned(),
+                },
+            },
+            laps: c.laps,
+        })
+        .collect();
+    Tick { v: Version, tick: snapshot.tick, t: snapshot.t_s, cars }
+}
+
+/// A world event on the wire: its `event` tag as the kind, its time, the other fields as data.
+pub fn event(e: &Event) -> proto::Event {
+    let mut data = serde_json::to_value(e).unwrap_or_default();
+    let kind = match data.as_object_mut() {
+        Some(map) => {
+            map.remove("t_s");
+            match map.remove("event") {
+                Some(serde_json::Value::String(s)) => s,
+                _ => "unknown".to_owned(),
+            }
+        }
+        None => "unknown".to_owned(),
+    };
+    proto::Event { v: Version, kind, t: e.t_s, data }
+}
+
+/// The kind of the event the server sends when it stops a race before its end (the world's
+/// own end is its `race_over` event): agents leave on either.
+pub fn aborted(t: f64, why: &str) -> proto::Event {
+    proto::Event {
+        v: Version,
+        kind: "race_over".to_owned(),
+        t,
+        data: serde_json::json!({ "reason": "aborted", "why": why }),
+    }
+}
+
+/// The live standings: the world's leaderboard as it stands.
+pub fn standings(world: &sim::World) -> Standings {
+    let results = world.results();
+    let data = serde_json::json!({
+        "ticks": results.ticks,
+        "over": results.over,
+        "leaderboard": results.leaderboard,
+    });
+    Standings { v: Version, t: results.time_s, data }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::{EventKind, RetireReason};
+
+    #[test]
+    fn world_events_keep_their_fields_under_their_kind() {
+        let e = Event {
+            t_s: 1.5,
+            kind: EventKind::Retired { car: "a".into(), reason: RetireReason::AgentLost },
+        };
+        let w = event(&e);
+        assert_eq!((w.kind.as_str(), w.t), ("retired", 1.5));
+        assert_eq!(w.data, serde_json::json!({"car": "a", "reason": "agent_lost"}));
+        let bytes = proto::encode(&w);
+        assert_eq!(proto::decode::<proto::Event>(&bytes).unwrap(), w);
+    }
+}

@@ -1,0 +1,408 @@
+//! The race loop: the one task that owns the race session, the roster and the command desk,
+//! and mutates them without locks as inputs arrive. Phases: gathering (until every car has
+//! an agent, or the join timeout), racing under one of the two clocks, and leaving (the final
+//! messages, then a bounded wait for the agents to go).
+
+use std::future::Future;
+use std::pin::Pin;
+use std::time::{Duration, Instant};
+
+use tokio::sync::mpsc;
+
+use super::desk::Desk;
+use super::publish;
+use super::roster::{Phase, Roster};
+use super::wire::{Input, Presence, Wire};
+use super::{ServerError, ServerOptions};
+use crate::net;
+use crate::proto::{CarId, JoinOutcome, JoinReply, JoinRequest, RaceId, Version};
+use crate::race::inprocess::PROGRESS_EVERY_S;
+use crate::race::{CarCommand, Progress, Session};
+use crate::scenario::{Clock, Scenario};
+use crate::sim::{CarStatus, Event, RetireReason};
+
+/// How long lockstep waits for a tick's commands before it publishes the tick again.
+pub const REPUBLISH_EVERY: Duration = Duration::from_millis(100);
+
+/// What woke the loop.
+enum Next {
+    Input(Input),
+    Presence(Presence),
+    Deadline,
+    Shutdown,
+}
+
+/// How a racing phase ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Flow {
+    Over,
+    Shutdown,
+}
+
+pub struct Referee<'a> {
+    pub session: Session,
+    pub wire: Wire,
+    pub roster: Roster,
+    pub desk: Desk,
+    pub ids: Vec<CarId>,
+    pub race: RaceId,
+    pub scenario: &'a Scenario,
+    pub csv: String,
+    pub opts: ServerOptions,
+    pub inputs: mpsc::Receiver<Input>,
+    pub presence: mpsc::UnboundedReceiver<Presence>,
+    pub shutdown: Pin<Box<dyn Future<Output = ()> + Send + 'a>>,
+    pub phase: Phase,
+    /// Publish the current tick again: an agent came (back) while the clock waited for it,
+    /// and a publication it did not subscribe in time for would stall lockstep until the
+    /// timeout.
+    republish: bool,
+    last_standings: Instant,
+    next_progress_s: f64,
+    /// The tick of the last progress report, so that the end is not reported twice.
+    progress_tick: Option<u64>,
+}
+
+impl<'a> Referee<'a> {
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        session: Session,
+        wire: Wire,
+        roster: Roster,
+        scenario: &'a Scenario,
+        csv: String,
+        opts: ServerOptions,
+        inputs: mpsc::Receiver<Input>,
+        presence: mpsc::UnboundedReceiver<Presence>,
+        shutdown: Pin<Box<dyn Future<Output = ()> + Send + 'a>>,
+    ) -> Self {
+        let ids = (0..roster.len()).map(|i| roster.car(i).clone()).collect();
+        Self {
+            desk: Desk::new(scenario.clock, roster.len()),
+            race: opts.race_id.clone(),
+            session,
+            wire,
+            roster,
+            ids,
+            scenario,
+            csv,
+            opts,
+            inputs,
+            presence,
+            shutdown,
+            phase: Phase::Gathering,
+            republish: false,
+            last_standings: Instant::now(),
+            next_progress_s: PROGRESS_EVERY_S,
+            progress_tick: None,
+        }
+    }
+
+    /// Waits for the next input, the deadline (if any) or the shutdown. The shutdown wins
+    /// ties, then presence (a lost agent changes how long to wait), then the rest.
+    async fn next(&mut self, until: Option<Instant>) -> Next {
+        let sleep = async {
+            match until {
+                Some(t) => tokio::time::sleep_until(t.into()).await,
+                None => std::future::pending().await,
+            }
+        };
+        tokio::select! {
+            biased;
+            _ = &mut self.shutdown => Next::Shutdown,
+            Some(p) = self.presence.recv() => Next::Presence(p),
+            Some(i) = self.inputs.recv() => Next::Input(i),
+            _ = sleep => Next::Deadline,
+        }
+    }
+
+    /// Handles what woke the loop; true on shutdown.
+    async fn wake(&mut self, next: Next) -> bool {
+        match next {
+            Next::Input(i) => self.input(i).await,
+            Next::Presence(p) => self.arrived_or_left(p),
+            Next::Deadline => {}
+            Next::Shutdown => return true,
+        }
+        false
+    }
+
+    async fn input(&mut self, input: Input) {
+        match input {
+            Input::Command { car, bytes } => {
+                let Some(i) = self.roster.index(&car) else { return };
+                let current = self.session.observations().tick;
+                if let Err((kind, why)) = self.desk.receive(i, &car, &bytes, &self.roster, current) {
+                    // The first of each kind is worth a line; the rest are in wire.json.
+                    let counts = self.desk.counts(i);
+                    let first = match kind {
+                        "malformed" => counts.malformed == 1,
+                        "wrong_version" => counts.wrong_version == 1,
+                        "bad_proof" => counts.bad_proof == 1,
+                        "out_of_range" => counts.out_of_range == 1,
+                        _ => counts.wrong_tick == 1,
+                    };
+                    if first {
+                        tracing::warn!(car = %car, kind, "dropping a command: {why}");
+                    }
+                }
+            }
+            Input::Info(q) => {
+                let info = publish::race_info(&self.race, self.scenario, &self.csv, &self.roster);
+                self.wire.reply(&q, &info).await;
+            }
+            Input::Standings(q) => {
+                let s = publish::standings(self.session.world());
+                self.wire.reply(&q, &s).await;
+            }
+            Input::Join { car, query } => {
+                let outcome = match net::decode_query::<JoinRequest>(&query) {
+                    Err(e) => Err(format!("the join request does not decode: {e}")),
+                    Ok(req) => {
+                        let running = self
+                            .roster
+                            .index(&car)
+                            .is_none_or(|i| self.session.observations().cars[i].status == CarStatus::Running);
+                        self.roster.join(&car, &req, self.phase, running)
+                    }
+                };
+                let outcome = match outcome {
+                    Ok(session_key) => {
+                        tracing::info!(car = %car, "join accepted");
+                        JoinOutcome::Accepted { session_key }
+                    }
+                    Err(reason) => {
+                        tracing::info!(car = %car, %reason, "join refused");
+                        JoinOutcome::Refused { reason }
+                    }
+                };
+                self.wire.reply(&query, &JoinReply { v: Version, car, outcome }).await;
+            }
+        }
+    }
+
+    fn arrived_or_left(&mut self, p: Presence) {
+        let Some(i) = self.roster.index(&p.car) else { return };
+        if self.roster.presence(i, p.alive, Instant::now()) {
+            tracing::info!(car = %p.car, alive = p.alive, "agent presence changed");
+            if p.alive && self.phase == Phase::Racing {
+                self.republish = true;
+            }
+        }
+    }
+
+    fn running(&self, i: usize) -> bool {
+        self.session.observations().cars[i].status == CarStatus::Running
+    }
+
+    /// Until every car has an agent, or the join timeout: then the cars without one are
+    /// retired (`agent_lost`) and the race starts. `Some` when it ends before it starts.
+    pub async fn gather(&mut self) -> Result<Option<Flow>, ServerError> {
+        let deadline = Instant::now() + self.opts.join_timeout;
+        while !self.roster.all_ready() && Instant::now() < deadline {
+            let next = self.next(Some(deadline)).await;
+            if self.wake(next).await {
+                return Ok(Some(Flow::Shutdown));
+            }
+        }
+        for i in 0..self.roster.len() {
+            if !self.roster.is_ready(i) {
+                tracing::warn!(car = %self.ids[i], "no agent joined in time: retired");
+                let events = self.session.retire(self.ids[i].as_str(), RetireReason::AgentLost)?;
+                self.publish_events(&events).await;
+            }
+        }
+        self.phase = Phase::Racing;
+        self.republish = false;
+        let ready = (0..self.roster.len()).filter(|&i| self.roster.is_ready(i)).count();
+        if let Some(start) = self.opts.on_start.take() {
+            start(ready);
+        }
+        Ok(self.session.is_over().then_some(Flow::Over))
+    }
+
+    /// Lockstep: publish tick k, wait until every running car's command for k is in (or its
+    /// wait is over: `tick_timeout_ms` for a present agent, the end of the hold for one whose
+    /// token is gone), step. While it waits, tick k is published again every
+    /// [`REPUBLISH_EVERY`]: ticks and commands go with congestion control `Drop`, and a lost
+    /// one would otherwise cost a whole timeout and a miss (agents answer a repeated tick with
+    /// the command they already sent), which would make the race depend on the network.
+    pub async fn lockstep(&mut self) -> Result<Flow, ServerError> {
+        let timeout = Duration::from_millis(self.scenario.rules.tick_timeout_ms);
+        let grace = self.opts.lost_grace;
+        while !self.session.is_over() {
+            let k = self.session.observations().tick;
+            self.publish_tick().await;
+            let tick_deadline = Instant::now() + timeout;
+            let mut republish_at = Instant::now() + REPUBLISH_EVERY;
+            loop {
+                let now = Instant::now();
+                if std::mem::take(&mut self.republish) || now >= republish_at {
+                    self.publish_tick().await;
+                    republish_at = now + REPUBLISH_EVERY;
+                }
+                let until = (0..self.ids.len())
+                    .filter(|&i| self.running(i) && !self.desk.has(i, k))
+                    .map(|i| self.roster.hold_ends(i, grace).unwrap_or(tick_deadline))
+                    .filter(|&d| d > now)
+                    .min();
+                let Some(until) = until else { break };
+                let next = self.next(Some(until.min(republish_at))).await;
+                if self.wake(next).await {
+                    return Ok(Flow::Shutdown);
+                }
+            }
+            self.retire_lost().await?;
+            let commands: Vec<CarCommand> =
+                (0..self.ids.len()).map(|i| self.desk.take(i, k, true)).collect();
+            self.step(&commands).await?;
+        }
+        Ok(Flow::Over)
+    }
+
+    /// Realtime: a tick every Ts of wall-clock time. What arrived since the last tick applies
+    /// (late if computed for an earlier tick); nothing new is a miss, except for a car whose
+    /// agent is held, which the hold's end decides. A server that falls behind starts the
+    /// next period from now: no burst of catch-up ticks no agent could answer.
+    pub async fn realtime(&mut self) -> Result<Flow, ServerError> {
+        let ts = Duration::from_secs_f64(self.scenario.ts);
+        let grace = self.opts.lost_grace;
+        self.publish_tick().await;
+        let mut deadline = Instant::now() + ts;
+        while !self.session.is_over() {
+            match self.next(Some(deadline)).await {
+                Next::Deadline => {}
+                next => {
+                    if self.wake(next).await {
+                        return Ok(Flow::Shutdown);
+                    }
+                    continue;
+                }
+            }
+            self.retire_lost().await?;
+            let k = self.session.observations().tick;
+            let commands: Vec<CarCommand> = (0..self.ids.len())
+                .map(|i| {
+                    let held = self.roster.hold_ends(i, grace).is_some();
+                    self.desk.take(i, k, !held)
+                })
+                .collect();
+            self.step(&commands).await?;
+            if self.session.is_over() {
+                break;
+            }
+            self.publish_tick().await;
+            let now = Instant::now();
+            deadline += ts;
+            if deadline <= now {
+                deadline = now + ts;
+            }
+        }
+        Ok(Flow::Over)
+    }
+
+    /// Retires the running cars whose hold has ended.
+    async fn retire_lost(&mut self) -> Result<(), ServerError> {
+        let now = Instant::now();
+        for i in 0..self.ids.len() {
+            let ended = self.roster.hold_ends(i, self.opts.lost_grace).is_some_and(|t| t <= now);
+            if ended && self.running(i) {
+                tracing::warn!(car = %self.ids[i], "agent lost: retired after the grace");
+                let events = self.session.retire(self.ids[i].as_str(), RetireReason::AgentLost)?;
+                self.publish_events(&events).await;
+            }
+        }
+        Ok(())
+    }
+
+    async fn step(&mut self, commands: &[CarCommand]) -> Result<(), ServerError> {
+        let events = self.session.step(commands)?;
+        self.publish_events(&events).await;
+        let t = self.session.observations().t_s;
+        if self.last_standings.elapsed() >= self.opts.standings_every {
+            self.publish_standings().await;
+        }
+        if t >= self.next_progress_s - 1e-9 {
+            self.next_progress_s += PROGRESS_EVERY_S;
+            self.report_progress();
+        }
+        Ok(())
+    }
+
+    async fn publish_tick(&mut self) {
+        let tick = publish::tick(self.session.observations(), &self.ids);
+        self.wire.put(&self.wire.tick, &tick).await;
+    }
+
+    async fn publish_events(&mut self, events: &[Event]) {
+        for e in events {
+            self.wire.put(&self.wire.events, &publish::event(e)).await;
+        }
+    }
+
+    pub async fn publish_standings(&mut self) {
+        self.last_standings = Instant::now();
+        let s = publish::standings(self.session.world());
+        self.wire.put(&self.wire.standings, &s).await;
+    }
+
+    /// The race stopped before its end: agents are told, as they would be by the world's own
+    /// `race_over`.
+    pub async fn publish_aborted(&mut self, why: &str) {
+        let e = publish::aborted(self.session.observations().t_s, why);
+        self.wire.put(&self.wire.events, &e).await;
+    }
+
+    pub fn report_progress(&mut self) {
+        let p = progress(&self.session, self.scenario.laps);
+        if self.progress_tick.replace(p.tick) == Some(p.tick) {
+            return;
+        }
+        if let Some(f) = self.opts.progress.as_mut() {
+            f(&p);
+        }
+    }
+
+    /// After the finish: answers queries (joins are refused: the race is over) until every
+    /// agent's token is gone or `limit` passes, so that the last messages reach the agents
+    /// before the router closes.
+    pub async fn leave(&mut self, limit: Duration) {
+        self.phase = Phase::Over;
+        let deadline = Instant::now() + limit;
+        while (0..self.ids.len()).any(|i| self.roster.is_ready(i)) && Instant::now() < deadline {
+            let next = self.next(Some(deadline)).await;
+            if self.wake(next).await {
+                return;
+            }
+        }
+    }
+}
+
+/// How the race stands, for a progress line (the in-process runner's [`Progress`]).
+pub fn progress(session: &Session, laps: u32) -> Progress {
+    let results = session.world().results();
+    let cars = &session.observations().cars;
+    let count = |s: CarStatus| cars.iter().filter(|c| c.status == s).count();
+    let leader = results.leaderboard.first();
+    Progress {
+        tick: results.ticks,
+        t_s: results.time_s,
+        leader: leader.map_or_else(String::new, |s| s.car.clone()),
+        leader_laps: leader.map_or(0, |s| s.laps),
+        laps,
+        running: count(CarStatus::Running),
+        finished: count(CarStatus::Finished),
+        retired: count(CarStatus::Retired),
+        over: session.is_over(),
+    }
+}
+
+impl Referee<'_> {
+    /// Runs the racing phase of the scenario's clock.
+    pub async fn race(&mut self) -> Result<Flow, ServerError> {
+        match self.scenario.clock {
+            Clock::Lockstep => self.lockstep().await,
+            Clock::Realtime => self.realtime().await,
+        }
+    }
+}
