@@ -398,6 +398,7 @@ fn drive_agent(
             Ending::RaceOver => "the race is over",
             Ending::CarsOut => "all my cars are out of the race",
             Ending::Shutdown => "stopped",
+            Ending::ServerGone => "the server is gone before the end of the race; stopping",
         }
     );
     Ok(())

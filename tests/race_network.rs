@@ -22,7 +22,10 @@ use serde_json::Value;
 const LIMIT: Duration = Duration::from_secs(180);
 
 fn repo(rel: &str) -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join(rel).display().to_string()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join(rel)
+        .display()
+        .to_string()
 }
 
 /// A scenario on the paper's track 1 written into `dir`; `cars` are `(id, profile file)`.
@@ -32,15 +35,21 @@ fn scenario(dir: &Path, name: &str, keys: &str, cars: &[(&str, &str)]) -> PathBu
         repo("tracks/paper-track1.csv")
     );
     for (id, profile) in cars {
-        text += &format!("\n[[cars]]\nid = \"{id}\"\nprofile = {:?}\n", repo(&format!("agents/{profile}")));
+        text += &format!(
+            "\n[[cars]]\nid = \"{id}\"\nprofile = {:?}\n",
+            repo(&format!("agents/{profile}"))
+        );
     }
     let path = dir.join(format!("{name}.toml"));
     std::fs::write(&path, text).expect("writing the scenario");
     path
 }
 
-const THREE: [(&str, &str); 3] =
-    [("paper", "nmpc-paper.toml"), ("strict", "nmpc-strict.toml"), ("pp", "pure-pursuit.toml")];
+const THREE: [(&str, &str); 3] = [
+    ("paper", "nmpc-paper.toml"),
+    ("strict", "nmpc-strict.toml"),
+    ("pp", "pure-pursuit.toml"),
+];
 
 /// A child process whose stderr is read line by line (and kept, for failure messages); killed
 /// when dropped, so that a failing test leaves no process behind.
@@ -83,12 +92,21 @@ impl Proc {
             let _ = out.read_to_string(&mut s);
             s
         }));
-        Proc { name: name.to_owned(), child, lines, log, stdout }
+        Proc {
+            name: name.to_owned(),
+            child,
+            lines,
+            log,
+            stdout,
+        }
     }
 
     /// Everything the process printed on stdout; call after it exited.
     fn stdout(&mut self) -> String {
-        self.stdout.take().and_then(|t| t.join().ok()).unwrap_or_default()
+        self.stdout
+            .take()
+            .and_then(|t| t.join().ok())
+            .unwrap_or_default()
     }
 
     fn log(&self) -> String {
@@ -104,10 +122,18 @@ impl Proc {
                 Ok(line) if pred(&line) => return,
                 Ok(_) => continue,
                 Err(RecvTimeoutError::Timeout) => {
-                    panic!("{}: no {what} within {LIMIT:?}; stderr:\n{}", self.name, self.log())
+                    panic!(
+                        "{}: no {what} within {LIMIT:?}; stderr:\n{}",
+                        self.name,
+                        self.log()
+                    )
                 }
                 Err(RecvTimeoutError::Disconnected) => {
-                    panic!("{}: exited before {what}; stderr:\n{}", self.name, self.log())
+                    panic!(
+                        "{}: exited before {what}; stderr:\n{}",
+                        self.name,
+                        self.log()
+                    )
                 }
             }
         }
@@ -122,7 +148,11 @@ impl Proc {
                 Ok(_) => continue,
                 Err(RecvTimeoutError::Disconnected) => break,
                 Err(RecvTimeoutError::Timeout) => {
-                    panic!("{}: did not exit within {LIMIT:?}; stderr:\n{}", self.name, self.log())
+                    panic!(
+                        "{}: did not exit within {LIMIT:?}; stderr:\n{}",
+                        self.name,
+                        self.log()
+                    )
                 }
             }
         }
@@ -131,7 +161,12 @@ impl Proc {
 
     fn succeeds(&mut self) {
         let status = self.exit();
-        assert!(status.success(), "{} exited with {status}; stderr:\n{}", self.name, self.log());
+        assert!(
+            status.success(),
+            "{} exited with {status}; stderr:\n{}",
+            self.name,
+            self.log()
+        );
     }
 }
 
@@ -142,19 +177,29 @@ fn strings(args: &[&str]) -> Vec<String> {
 /// `pitwall server` on `listen`, once it says it is ready.
 fn server(scenario: &Path, race: &str, out: &Path, listen: &[String], extra: &[&str]) -> Proc {
     let mut args = strings(&["server", &scenario.display().to_string(), "--race-id", race]);
-    args.extend(strings(&["--out", &out.display().to_string(), "--no-multicast-scouting"]));
+    args.extend(strings(&[
+        "--out",
+        &out.display().to_string(),
+        "--no-multicast-scouting",
+    ]));
     for l in listen {
         args.extend(strings(&["--listen", l]));
     }
     args.extend(strings(extra));
     let p = Proc::spawn("server", &args);
-    p.wait_line("ready line", |l| pitwall::server::launch::is_ready_line(l, race));
+    p.wait_line("ready line", |l| {
+        pitwall::server::launch::is_ready_line(l, race)
+    });
     p
 }
 
 fn agent(race: &str, car: &str, profile: &str, connect: &str, extra: &[&str]) -> Proc {
     let mut args = strings(&["agent", "--race", race, "--car", car, "--profile"]);
-    args.extend(strings(&[&repo(&format!("agents/{profile}")), "--connect", connect]));
+    args.extend(strings(&[
+        &repo(&format!("agents/{profile}")),
+        "--connect",
+        connect,
+    ]));
     args.extend(strings(&["--no-multicast-scouting"]));
     args.extend(strings(extra));
     Proc::spawn(&format!("agent {car}"), &args)
@@ -170,7 +215,10 @@ fn board(results: &Value) -> &Vec<Value> {
 }
 
 fn car<'a>(results: &'a Value, id: &str) -> &'a Value {
-    board(results).iter().find(|s| s["car"] == id).unwrap_or_else(|| panic!("no {id}: {results}"))
+    board(results)
+        .iter()
+        .find(|s| s["car"] == id)
+        .unwrap_or_else(|| panic!("no {id}: {results}"))
 }
 
 /// Every car finished, or retired with a reason.
@@ -186,12 +234,19 @@ fn everyone_accounted_for(results: &Value) {
 #[test]
 fn a_server_and_three_agent_processes_race_one_lap_to_the_finish_in_lockstep() {
     let tmp = tempfile::tempdir().unwrap();
-    let path = scenario(tmp.path(), "lockstep-three", "laps = 1\ntime_limit_s = 60", &THREE);
+    let path = scenario(
+        tmp.path(),
+        "lockstep-three",
+        "laps = 1\ntime_limit_s = 60",
+        &THREE,
+    );
     let (race, out) = ("lockstep-three", tmp.path().join("run"));
     let endpoint = loopback_endpoint(free_loopback_port().unwrap());
     let mut srv = server(&path, race, &out, std::slice::from_ref(&endpoint), &[]);
-    let mut agents: Vec<Proc> =
-        THREE.iter().map(|(car, profile)| agent(race, car, profile, &endpoint, &[])).collect();
+    let mut agents: Vec<Proc> = THREE
+        .iter()
+        .map(|(car, profile)| agent(race, car, profile, &endpoint, &[]))
+        .collect();
     srv.succeeds();
     for a in &mut agents {
         a.succeeds();
@@ -200,9 +255,16 @@ fn a_server_and_three_agent_processes_race_one_lap_to_the_finish_in_lockstep() {
     let results = json(&out.join("results.json"));
     everyone_accounted_for(&results);
     assert_eq!(results["clock"], "lockstep");
-    assert_eq!(results["over"], "no_car_running", "all three finish one lap: {results}");
+    assert_eq!(
+        results["over"], "no_car_running",
+        "all three finish one lap: {results}"
+    );
     for s in board(&results) {
-        assert_eq!((s["missed_ticks"].as_u64(), s["late_ticks"].as_u64()), (Some(0), Some(0)), "{s}");
+        assert_eq!(
+            (s["missed_ticks"].as_u64(), s["late_ticks"].as_u64()),
+            (Some(0), Some(0)),
+            "{s}"
+        );
     }
     // Every command went through the desk, none was dropped.
     let wire = json(&out.join("wire.json"));
@@ -213,7 +275,10 @@ fn a_server_and_three_agent_processes_race_one_lap_to_the_finish_in_lockstep() {
         }
     }
     let stdout = srv.stdout();
-    assert!(stdout.contains("# Race lockstep-three") && stdout.contains("| paper |"), "{stdout}");
+    assert!(
+        stdout.contains("# Race lockstep-three") && stdout.contains("| paper |"),
+        "{stdout}"
+    );
 }
 
 #[test]
@@ -223,28 +288,46 @@ fn lockstep_races_repeat_to_the_same_digest_which_is_the_in_process_digest() {
     let mut digests = Vec::new();
     for n in 1..=2 {
         let out = tmp.path().join(format!("run{n}"));
-        let args = strings(&["race", &path.display().to_string(), "--out", &out.display().to_string()]);
+        let args = strings(&[
+            "race",
+            &path.display().to_string(),
+            "--out",
+            &out.display().to_string(),
+        ]);
         let mut race = Proc::spawn(&format!("pitwall race #{n}"), &args);
         race.succeeds();
         let stdout = race.stdout();
-        assert!(stdout.contains("run folder:") && stdout.contains("## Leaderboard"), "{stdout}");
+        assert!(
+            stdout.contains("run folder:") && stdout.contains("## Leaderboard"),
+            "{stdout}"
+        );
         let results = json(&out.join("results.json"));
         everyone_accounted_for(&results);
         assert_eq!(results["over"], "no_car_running");
         digests.push(results["digest"].as_str().unwrap().to_owned());
     }
-    assert_eq!(digests[0], digests[1], "same scenario, same seed, same race");
+    assert_eq!(
+        digests[0], digests[1],
+        "same scenario, same seed, same race"
+    );
 
     // The in-process race drives the same Session with the same controllers: same bytes.
     let s = load_scenario(&path).unwrap();
     let r = run_in_process(&s, "twice-in-process", &tmp.path().join("run3"), |_| {}).unwrap();
-    assert_eq!(r.results.digest, digests[0], "networked lockstep equals in-process lockstep");
+    assert_eq!(
+        r.results.digest, digests[0],
+        "networked lockstep equals in-process lockstep"
+    );
 }
 
 #[test]
 fn agents_on_the_server_s_second_endpoint_join_the_same_race() {
     let tmp = tempfile::tempdir().unwrap();
-    let cars = [("one", "pure-pursuit.toml"), ("two", "pure-pursuit.toml"), ("three", "nmpc-paper.toml")];
+    let cars = [
+        ("one", "pure-pursuit.toml"),
+        ("two", "pure-pursuit.toml"),
+        ("three", "nmpc-paper.toml"),
+    ];
     let path = scenario(tmp.path(), "two-doors", "time_limit_s = 5", &cars);
     let (race, out) = ("two-doors", tmp.path().join("run"));
     let first = loopback_endpoint(free_loopback_port().unwrap());
@@ -261,10 +344,17 @@ fn agents_on_the_server_s_second_endpoint_join_the_same_race() {
         a.succeeds();
     }
     let results = json(&out.join("results.json"));
-    assert_eq!((results["aborted"].as_bool(), results["over"].as_str()), (Some(false), Some("time_limit")));
+    assert_eq!(
+        (results["aborted"].as_bool(), results["over"].as_str()),
+        (Some(false), Some("time_limit"))
+    );
     for id in ["one", "two", "three"] {
         let s = car(&results, id);
-        assert_eq!((s["status"].as_str(), s["missed_ticks"].as_u64()), (Some("running"), Some(0)), "{s}");
+        assert_eq!(
+            (s["status"].as_str(), s["missed_ticks"].as_u64()),
+            (Some("running"), Some(0)),
+            "{s}"
+        );
         assert!(s["progress_m"].as_f64().unwrap() > 1.0, "{s}");
     }
 }
@@ -280,14 +370,27 @@ async fn joins_for_an_unknown_car_or_a_taken_car_are_refused_with_their_reasons(
     let (race, out) = ("doorman", tmp.path().join("run"));
     let port = free_loopback_port().unwrap();
     // Nobody holds a token: after the join timeout both cars are retired and the race ends.
-    let mut srv = server(&path, race, &out, &[loopback_endpoint(port)], &["--join-timeout-s", "6"]);
+    let mut srv = server(
+        &path,
+        race,
+        &out,
+        &[loopback_endpoint(port)],
+        &["--join-timeout-s", "6"],
+    );
 
     let config = NetArgs::loopback_client(port).config(Mode::Client).unwrap();
-    let session = net::open_with_retry(config, Instant::now() + LIMIT).await.unwrap();
+    let session = net::open_with_retry(config, Instant::now() + LIMIT)
+        .await
+        .unwrap();
     let r = RaceId::new(race).unwrap();
-    let info = agent::race_info(&session, &r, Instant::now() + LIMIT).await.unwrap();
+    let info = agent::race_info(&session, &r, Instant::now() + LIMIT)
+        .await
+        .unwrap();
     assert_eq!(info.cars.len(), 2);
-    assert!(info.track.csv.lines().count() > 1000, "the track travels with the info");
+    assert!(
+        info.track.csv.lines().count() > 1000,
+        "the track travels with the info"
+    );
     let id = |s: &str| CarId::new(s).unwrap();
     let refused = |r: Result<String, AgentError>| match r {
         Err(AgentError::Refused { reason, .. }) => reason,
@@ -295,17 +398,27 @@ async fn joins_for_an_unknown_car_or_a_taken_car_are_refused_with_their_reasons(
     };
 
     let reason = refused(agent::claim(&session, &r, &id("ghost"), None).await);
-    assert!(reason.contains("no car ghost") && reason.contains("a, b"), "{reason}");
-    let key = agent::claim(&session, &r, &id("a"), None).await.expect("car a is free");
+    assert!(
+        reason.contains("no car ghost") && reason.contains("a, b"),
+        "{reason}"
+    );
+    let key = agent::claim(&session, &r, &id("a"), None)
+        .await
+        .expect("car a is free");
     let reason = refused(agent::claim(&session, &r, &id("a"), None).await);
     assert!(reason.contains("car a is taken"), "{reason}");
     let reason = refused(agent::claim(&session, &r, &id("b"), Some("guess")).await);
     assert!(reason.contains("wrong credential"), "{reason}");
-    agent::claim(&session, &r, &id("b"), Some("s3cret")).await.expect("the right credential");
+    agent::claim(&session, &r, &id("b"), Some("s3cret"))
+        .await
+        .expect("the right credential");
 
     // A command with a forged proof, and bytes that are no command: dropped and counted. The
     // info query after them, on the same link at the same priority, arrives after them.
-    let publisher = session.declare_publisher(keys::cmd(&r, &id("a"))).await.unwrap();
+    let publisher = session
+        .declare_publisher(keys::cmd(&r, &id("a")))
+        .await
+        .unwrap();
     net::wait_for_subscribers(&publisher, LIMIT).await.unwrap();
     let forged = proto::Command {
         v: proto::Version,
@@ -321,20 +434,39 @@ async fn joins_for_an_unknown_car_or_a_taken_car_are_refused_with_their_reasons(
         proof: format!("{key}x"),
     };
     publisher.put(proto::encode(&forged)).await.unwrap();
-    publisher.put(b"{\"v\": 1, \"car\": \"a\", \"tick\": }".to_vec()).await.unwrap();
-    let again = agent::race_info(&session, &r, Instant::now() + LIMIT).await.unwrap();
+    publisher
+        .put(b"{\"v\": 1, \"car\": \"a\", \"tick\": }".to_vec())
+        .await
+        .unwrap();
+    let again = agent::race_info(&session, &r, Instant::now() + LIMIT)
+        .await
+        .unwrap();
     assert!(again.cars.iter().all(|c| c.taken), "{:?}", again.cars);
     drop(publisher);
     session.close().await.unwrap();
 
-    tokio::task::spawn_blocking(move || srv.succeeds()).await.unwrap();
+    tokio::task::spawn_blocking(move || srv.succeeds())
+        .await
+        .unwrap();
     let wire = json(&out.join("wire.json"));
     let a = &wire["cars"][0];
-    assert_eq!((a["car"].as_str(), a["bad_proof"].as_u64(), a["malformed"].as_u64()), (Some("a"), Some(1), Some(1)), "{wire}");
+    assert_eq!(
+        (
+            a["car"].as_str(),
+            a["bad_proof"].as_u64(),
+            a["malformed"].as_u64()
+        ),
+        (Some("a"), Some(1), Some(1)),
+        "{wire}"
+    );
     let results = json(&out.join("results.json"));
     for id in ["a", "b"] {
         let s = car(&results, id);
-        assert_eq!((s["status"].as_str(), s["reason"].as_str()), (Some("retired"), Some("agent_lost")), "{s}");
+        assert_eq!(
+            (s["status"].as_str(), s["reason"].as_str()),
+            (Some("retired"), Some("agent_lost")),
+            "{s}"
+        );
     }
 }
 
@@ -343,19 +475,36 @@ async fn joins_for_an_unknown_car_or_a_taken_car_are_refused_with_their_reasons(
 #[test]
 fn a_slow_agent_in_a_realtime_race_is_counted_late_and_the_race_goes_on() {
     let tmp = tempfile::tempdir().unwrap();
-    let cars = [("quick", "pure-pursuit.toml"), ("slow", "pure-pursuit.toml")];
-    let path = scenario(tmp.path(), "realtime", "clock = \"realtime\"\nts = 0.033\ntime_limit_s = 4", &cars);
+    let cars = [
+        ("quick", "pure-pursuit.toml"),
+        ("slow", "pure-pursuit.toml"),
+    ];
+    let path = scenario(
+        tmp.path(),
+        "realtime",
+        "clock = \"realtime\"\nts = 0.033\ntime_limit_s = 4",
+        &cars,
+    );
     let (race, out) = ("realtime", tmp.path().join("run"));
     let endpoint = loopback_endpoint(free_loopback_port().unwrap());
     let mut srv = server(&path, race, &out, std::slice::from_ref(&endpoint), &[]);
     let mut quick = agent(race, "quick", "pure-pursuit.toml", &endpoint, &[]);
-    let mut slow = agent(race, "slow", "pure-pursuit.toml", &endpoint, &["--extra-compute-ms", "50"]);
+    let mut slow = agent(
+        race,
+        "slow",
+        "pure-pursuit.toml",
+        &endpoint,
+        &["--extra-compute-ms", "50"],
+    );
     srv.succeeds();
     quick.succeeds();
     slow.succeeds();
 
     let results = json(&out.join("results.json"));
-    assert_eq!((results["clock"].as_str(), results["over"].as_str()), (Some("realtime"), Some("time_limit")));
+    assert_eq!(
+        (results["clock"].as_str(), results["over"].as_str()),
+        (Some("realtime"), Some("time_limit"))
+    );
     let ticks = results["ticks"].as_u64().unwrap();
     let s = car(&results, "slow");
     let late = s["late_ticks"].as_u64().unwrap();

@@ -39,7 +39,14 @@ pub struct Driver {
 
 impl Driver {
     pub fn new(car: CarId, controller: Controller, proof: String, extra_compute: Duration) -> Self {
-        Self { car, controller, u_prev: [0.0, 0.0], proof, extra_compute, steps: 0 }
+        Self {
+            car,
+            controller,
+            u_prev: [0.0, 0.0],
+            proof,
+            extra_compute,
+            steps: 0,
+        }
     }
 
     /// The command for tick `tick` at race time `t`, from the car's state.
@@ -47,7 +54,12 @@ impl Driver {
     /// CPU-bound (an NMPC solve takes milliseconds): call it off the async runtime.
     pub fn step(&mut self, tick: u64, t: f64, state: State, obstacles: &[Obstacle]) -> Command {
         let start = Instant::now();
-        let obs = Observation { t, state, u_prev: self.u_prev, obstacles };
+        let obs = Observation {
+            t,
+            state,
+            u_prev: self.u_prev,
+            obstacles,
+        };
         let c = self.controller.step(&obs);
         // Spinning, not sleeping: the knob stands for a slower solver, which keeps a core
         // busy, and a sleep's wake-up would add the scheduler's jitter on top.

@@ -61,7 +61,10 @@ pub type Dropped = (&'static str, String);
 
 impl Desk {
     pub fn new(clock: Clock, cars: usize) -> Self {
-        Self { clock, slots: (0..cars).map(|_| Slot::default()).collect() }
+        Self {
+            clock,
+            slots: (0..cars).map(|_| Slot::default()).collect(),
+        }
     }
 
     pub fn counts(&self, i: usize) -> WireCounts {
@@ -94,11 +97,17 @@ impl Desk {
         };
         if &cmd.car != key_car {
             c.malformed += 1;
-            return Err(("malformed", format!("a command for car {} on the key of {key_car}", cmd.car)));
+            return Err((
+                "malformed",
+                format!("a command for car {} on the key of {key_car}", cmd.car),
+            ));
         }
         if !roster.proves(i, &cmd.proof) {
             c.bad_proof += 1;
-            return Err(("bad_proof", format!("car {key_car}: the proof is not the session key")));
+            return Err((
+                "bad_proof",
+                format!("car {key_car}: the proof is not the session key"),
+            ));
         }
         if let Err(e) = cmd.validate() {
             c.out_of_range += 1;
@@ -117,7 +126,10 @@ impl Desk {
             c.wrong_tick += 1;
             return Err((
                 "wrong_tick",
-                format!("car {key_car}: a command for tick {} while tick {current} is on", cmd.tick),
+                format!(
+                    "car {key_car}: a command for tick {} while tick {current} is on",
+                    cmd.tick
+                ),
             ));
         }
         c.accepted += 1;
@@ -154,7 +166,10 @@ impl Desk {
                     late: p.tick < k,
                 }
             }
-            None => CarCommand { missed: count_miss, ..CarCommand::default() },
+            None => CarCommand {
+                missed: count_miss,
+                ..CarCommand::default()
+            },
         }
     }
 }
@@ -183,7 +198,9 @@ mod tests {
             credential: String::new(),
             agent: "t".into(),
         };
-        let key = roster.join(&car, &ask, super::super::roster::Phase::Racing, true).unwrap();
+        let key = roster
+            .join(&car, &ask, super::super::roster::Phase::Racing, true)
+            .unwrap();
         (Desk::new(clock, 1), roster, car, key)
     }
 
@@ -194,7 +211,14 @@ mod tests {
             inner_iterations: 3,
             outer_iterations: 1,
         };
-        encode(&Command { v: Version, car: car.clone(), tick, input: [d, 0.1], stats, proof: proof.into() })
+        encode(&Command {
+            v: Version,
+            car: car.clone(),
+            tick,
+            input: [d, 0.1],
+            stats,
+            proof: proof.into(),
+        })
     }
 
     #[test]
@@ -216,13 +240,26 @@ mod tests {
             assert_eq!(err.0, *kind, "{}", err.1);
         }
         let c = desk.counts(0);
-        assert_eq!((c.malformed, c.wrong_version, c.bad_proof, c.out_of_range, c.wrong_tick), (4, 1, 1, 1, 1));
+        assert_eq!(
+            (
+                c.malformed,
+                c.wrong_version,
+                c.bad_proof,
+                c.out_of_range,
+                c.wrong_tick
+            ),
+            (4, 1, 1, 1, 1)
+        );
         assert!(!desk.has(0, 0));
         assert!(desk.take(0, 0, true).missed);
-        desk.receive(0, &car, &cmd(&car, 0, &key, 0.5), &roster, 0).unwrap();
+        desk.receive(0, &car, &cmd(&car, 0, &key, 0.5), &roster, 0)
+            .unwrap();
         assert!(desk.has(0, 0));
         let got = desk.take(0, 0, true);
-        assert_eq!((got.input, got.missed, got.late), (Some([0.5, 0.1]), false, false));
+        assert_eq!(
+            (got.input, got.missed, got.late),
+            (Some([0.5, 0.1]), false, false)
+        );
         assert_eq!(got.status.as_deref(), Some("converged"));
     }
 
@@ -230,13 +267,25 @@ mod tests {
     fn realtime_applies_a_late_command_at_the_next_tick_and_refuses_stale_ones() {
         let (mut desk, roster, car, key) = setup(Clock::Realtime);
         assert!(desk.take(0, 0, true).missed);
-        desk.receive(0, &car, &cmd(&car, 0, &key, 0.5), &roster, 1).unwrap();
+        desk.receive(0, &car, &cmd(&car, 0, &key, 0.5), &roster, 1)
+            .unwrap();
         let got = desk.take(0, 1, true);
         assert!(got.late && !got.missed && got.input.is_some());
         // Tick 0 was applied: another answer to it is stale; a future tick is refused too.
-        assert_eq!(desk.receive(0, &car, &cmd(&car, 0, &key, 0.4), &roster, 2).unwrap_err().0, "wrong_tick");
-        assert_eq!(desk.receive(0, &car, &cmd(&car, 3, &key, 0.4), &roster, 2).unwrap_err().0, "wrong_tick");
-        desk.receive(0, &car, &cmd(&car, 2, &key, 0.4), &roster, 2).unwrap();
+        assert_eq!(
+            desk.receive(0, &car, &cmd(&car, 0, &key, 0.4), &roster, 2)
+                .unwrap_err()
+                .0,
+            "wrong_tick"
+        );
+        assert_eq!(
+            desk.receive(0, &car, &cmd(&car, 3, &key, 0.4), &roster, 2)
+                .unwrap_err()
+                .0,
+            "wrong_tick"
+        );
+        desk.receive(0, &car, &cmd(&car, 2, &key, 0.4), &roster, 2)
+            .unwrap();
         let got = desk.take(0, 2, true);
         assert!(!got.late && !got.missed);
         assert!(!desk.take(0, 3, false).missed);

@@ -59,15 +59,9 @@ pub enum LaunchError {
     #[error(transparent)]
     Net(#[from] NetError),
     #[error("starting {what}: {error}")]
-    Spawn {
-        what: String,
-        error: std::io::Error,
-    },
+    Spawn { what: String, error: std::io::Error },
     #[error("waiting for {what}: {error}")]
-    Wait {
-        what: String,
-        error: std::io::Error,
-    },
+    Wait { what: String, error: std::io::Error },
     #[error("the server exited with {0} (its error is above)")]
     ServerFailed(ExitStatus),
     #[error("the server did not report ready within {0:?}")]
@@ -107,7 +101,7 @@ impl Children {
 
 /// Runs the race: starts the server and one agent per car, forwards the agents' messages to
 /// stderr prefixed with their car, waits for the server to finish. `shutdown` (ctrl-c) stops
-/// the server if it is still running after [`EXIT_WITHIN`].
+/// the server if it is still running a few seconds later.
 pub async fn launch(
     scenario: &Scenario,
     l: &Launch,
@@ -131,9 +125,10 @@ pub async fn launch(
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .kill_on_drop(true);
-    let mut server = server
-        .spawn()
-        .map_err(|error| LaunchError::Spawn { what: "the race server".into(), error })?;
+    let mut server = server.spawn().map_err(|error| LaunchError::Spawn {
+        what: "the race server".into(),
+        error,
+    })?;
     // The server's lines go through unchanged (its progress); its ready line starts the agents.
     let (ready_tx, ready_rx) = tokio::sync::oneshot::channel();
     if let Some(err) = server.stderr.take() {
@@ -151,7 +146,10 @@ pub async fn launch(
             }
         });
     }
-    let mut children = Children { server, agents: Vec::new() };
+    let mut children = Children {
+        server,
+        agents: Vec::new(),
+    };
     let mut shutdown = std::pin::pin!(shutdown);
     tokio::select! {
         r = ready_rx => if r.is_err() {
@@ -168,7 +166,14 @@ pub async fn launch(
         let mut agent = Command::new(&l.exe);
         agent
             .arg("agent")
-            .args(["--race", &l.race_id, "--car", &car.id, "--connect", &endpoint])
+            .args([
+                "--race",
+                &l.race_id,
+                "--car",
+                &car.id,
+                "--connect",
+                &endpoint,
+            ])
             .arg("--profile")
             .arg(&car.profile_path)
             .args(common)
@@ -206,10 +211,16 @@ pub async fn launch(
         _ = &mut shutdown => None,
     };
     let status = match status {
-        Some(s) => s.map_err(|error| LaunchError::Wait { what: "the server".into(), error })?,
+        Some(s) => s.map_err(|error| LaunchError::Wait {
+            what: "the server".into(),
+            error,
+        })?,
         None => {
             // The server got the same ctrl-c and is writing its aborted run folder.
-            if tokio::time::timeout(EXIT_WITHIN, children.server.wait()).await.is_err() {
+            if tokio::time::timeout(EXIT_WITHIN, children.server.wait())
+                .await
+                .is_err()
+            {
                 let _ = children.server.kill().await;
             }
             children.reap_agents().await;
@@ -229,7 +240,10 @@ pub async fn launch(
 pub fn materialize_builtin(scenario: &Scenario, dir: &Path) -> Result<PathBuf, LaunchError> {
     let write = |rel: &Path, text: &str| -> Result<PathBuf, LaunchError> {
         let path = dir.join(rel);
-        let fail = |error| LaunchError::Materialize { path: path.clone(), error };
+        let fail = |error| LaunchError::Materialize {
+            path: path.clone(),
+            error,
+        };
         if let Some(parent) = path.parent() {
             std::fs::create_dir_all(parent).map_err(fail)?;
         }
@@ -237,8 +251,10 @@ pub fn materialize_builtin(scenario: &Scenario, dir: &Path) -> Result<PathBuf, L
         Ok(path)
     };
     let embedded = |rel: &Path| {
-        crate::embedded::read(rel)
-            .map_err(|error| LaunchError::Materialize { path: rel.to_owned(), error })
+        crate::embedded::read(rel).map_err(|error| LaunchError::Materialize {
+            path: rel.to_owned(),
+            error,
+        })
     };
     // The scenario first: the other paths go through its folder (`scenarios/../tracks`).
     let path = write(&scenario.path, &scenario.source)?;

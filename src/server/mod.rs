@@ -65,6 +65,9 @@ pub const STANDINGS_EVERY: Duration = Duration::from_secs(1);
 /// After the finish, how long the server waits for the agents to leave before it closes.
 const LEAVE_WITHIN: Duration = Duration::from_secs(3);
 
+/// What [`ServerOptions::progress`] calls.
+pub type ProgressFn = Box<dyn FnMut(&Progress) + Send>;
+
 /// How to run one race.
 pub struct ServerOptions {
     pub race_id: RaceId,
@@ -78,7 +81,7 @@ pub struct ServerOptions {
     pub lost_grace: Duration,
     pub standings_every: Duration,
     /// Called every few seconds of race time and at the end.
-    pub progress: Option<Box<dyn FnMut(&Progress) + Send>>,
+    pub progress: Option<ProgressFn>,
     /// Called once the server listens and can be heard: agents started after it find their
     /// race at the first attempt.
     pub on_ready: Option<Box<dyn FnOnce() + Send>>,
@@ -160,11 +163,17 @@ pub async fn run(
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<RaceResults, ServerError> {
     let race = opts.race_id.clone();
-    let csv = track_csv(scenario)
-        .map_err(|error| ServerError::TrackText { path: scenario.track_path.clone(), error })?;
+    let csv = track_csv(scenario).map_err(|error| ServerError::TrackText {
+        path: scenario.track_path.clone(),
+        error,
+    })?;
     let rebuilt = Track::from_csv_str(scenario.track.name(), &csv, Track::DEFAULT_SPACING);
-    if rebuilt.map_or(true, |t| t.len() != scenario.track.len() || t.length() != scenario.track.length()) {
-        return Err(ServerError::TrackChanged { path: scenario.track_path.clone() });
+    if rebuilt.map_or(true, |t| {
+        t.len() != scenario.track.len() || t.length() != scenario.track.length()
+    }) {
+        return Err(ServerError::TrackChanged {
+            path: scenario.track_path.clone(),
+        });
     }
     let roster = Roster::of(race.clone(), scenario)?;
     let ids = (0..roster.len()).map(|i| roster.car(i).clone()).collect();
@@ -172,8 +181,12 @@ pub async fn run(
 
     opts.net.lease_ms.get_or_insert(FAST_LEASE_MS);
     let config = opts.net.config(Mode::Router)?;
-    let endpoints = config.get_json("listen/endpoints").unwrap_or_else(|_| "?".into());
-    let zenoh = zenoh::open(config).await.map_err(|error| ServerError::Listen { endpoints, error })?;
+    let endpoints = config
+        .get_json("listen/endpoints")
+        .unwrap_or_else(|_| "?".into());
+    let zenoh = zenoh::open(config)
+        .await
+        .map_err(|error| ServerError::Listen { endpoints, error })?;
     let (wire, inputs, presence) = Wire::declare(zenoh, &race, ids).await?;
     tracing::info!(race = %race, "server up");
     if let Some(ready) = opts.on_ready.take() {
@@ -203,12 +216,21 @@ pub async fn run(
     if flow == Flow::Over {
         referee.leave(LEAVE_WITHIN).await;
     }
-    let Referee { session, wire, desk, ids, .. } = referee;
+    let Referee {
+        session,
+        wire,
+        desk,
+        ids,
+        ..
+    } = referee;
     let report = WireReport {
         cars: ids
             .iter()
             .enumerate()
-            .map(|(i, c)| CarWire { car: c.as_str(), counts: desk.counts(i) })
+            .map(|(i, c)| CarWire {
+                car: c.as_str(),
+                counts: desk.counts(i),
+            })
             .collect(),
         overflow: wire.dropped.overflow.load(Ordering::Relaxed),
         unknown_car: wire.dropped.unknown_car.load(Ordering::Relaxed),

@@ -37,7 +37,10 @@ pub fn race_info(race: &RaceId, scenario: &Scenario, csv: &str, roster: &Roster)
     RaceInfo {
         v: Version,
         race: race.clone(),
-        track: TrackInfo { name: scenario.track.name().to_owned(), csv: csv.to_owned() },
+        track: TrackInfo {
+            name: scenario.track.name().to_owned(),
+            csv: csv.to_owned(),
+        },
         obstacles: scenario.obstacles.clone(),
         laps: scenario.laps,
         ts: scenario.ts,
@@ -75,7 +78,12 @@ pub fn tick(snapshot: &Snapshot, ids: &[CarId]) -> Tick {
             laps: c.laps,
         })
         .collect();
-    Tick { v: Version, tick: snapshot.tick, t: snapshot.t_s, cars }
+    Tick {
+        v: Version,
+        tick: snapshot.tick,
+        t: snapshot.t_s,
+        cars,
+    }
 }
 
 /// A world event on the wire: its `event` tag as the kind, its time, the other fields as data.
@@ -91,7 +99,12 @@ pub fn event(e: &Event) -> proto::Event {
         }
         None => "unknown".to_owned(),
     };
-    proto::Event { v: Version, kind, t: e.t_s, data }
+    proto::Event {
+        v: Version,
+        kind,
+        t: e.t_s,
+        data,
+    }
 }
 
 /// The kind of the event the server sends when it stops a race before its end (the world's
@@ -113,7 +126,11 @@ pub fn standings(world: &sim::World) -> Standings {
         "over": results.over,
         "leaderboard": results.leaderboard,
     });
-    Standings { v: Version, t: results.time_s, data }
+    Standings {
+        v: Version,
+        t: results.time_s,
+        data,
+    }
 }
 
 #[cfg(test)]
@@ -125,11 +142,17 @@ mod tests {
     fn world_events_keep_their_fields_under_their_kind() {
         let e = Event {
             t_s: 1.5,
-            kind: EventKind::Retired { car: "a".into(), reason: RetireReason::AgentLost },
+            kind: EventKind::Retired {
+                car: "a".into(),
+                reason: RetireReason::AgentLost,
+            },
         };
         let w = event(&e);
         assert_eq!((w.kind.as_str(), w.t), ("retired", 1.5));
-        assert_eq!(w.data, serde_json::json!({"car": "a", "reason": "agent_lost"}));
+        assert_eq!(
+            w.data,
+            serde_json::json!({"car": "a", "reason": "agent_lost"})
+        );
         let bytes = proto::encode(&w);
         assert_eq!(proto::decode::<proto::Event>(&bytes).unwrap(), w);
     }

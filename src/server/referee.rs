@@ -130,20 +130,27 @@ impl<'a> Referee<'a> {
     async fn input(&mut self, input: Input) {
         match input {
             Input::Command { car, bytes } => {
-                let Some(i) = self.roster.index(&car) else { return };
+                let Some(i) = self.roster.index(&car) else {
+                    return;
+                };
                 let current = self.session.observations().tick;
-                if let Err((kind, why)) = self.desk.receive(i, &car, &bytes, &self.roster, current) {
-                    // The first of each kind is worth a line; the rest are in wire.json.
+                if let Err((kind, why)) = self.desk.receive(i, &car, &bytes, &self.roster, current)
+                {
+                    // The first of each kind is worth a line; the rest are in wire.json. Stale
+                    // ticks are routine (a late realtime answer, a command sent twice after a
+                    // republished tick), so they only go to the debug log.
                     let counts = self.desk.counts(i);
                     let first = match kind {
                         "malformed" => counts.malformed == 1,
                         "wrong_version" => counts.wrong_version == 1,
                         "bad_proof" => counts.bad_proof == 1,
                         "out_of_range" => counts.out_of_range == 1,
-                        _ => counts.wrong_tick == 1,
+                        _ => false,
                     };
                     if first {
                         tracing::warn!(car = %car, kind, "dropping a command: {why}");
+                    } else {
+                        tracing::debug!(car = %car, kind, "dropping a command: {why}");
                     }
                 }
             }
@@ -159,10 +166,9 @@ impl<'a> Referee<'a> {
                 let outcome = match net::decode_query::<JoinRequest>(&query) {
                     Err(e) => Err(format!("the join request does not decode: {e}")),
                     Ok(req) => {
-                        let running = self
-                            .roster
-                            .index(&car)
-                            .is_none_or(|i| self.session.observations().cars[i].status == CarStatus::Running);
+                        let running = self.roster.index(&car).is_none_or(|i| {
+                            self.session.observations().cars[i].status == CarStatus::Running
+                        });
                         self.roster.join(&car, &req, self.phase, running)
                     }
                 };
@@ -176,13 +182,24 @@ impl<'a> Referee<'a> {
                         JoinOutcome::Refused { reason }
                     }
                 };
-                self.wire.reply(&query, &JoinReply { v: Version, car, outcome }).await;
+                self.wire
+                    .reply(
+                        &query,
+                        &JoinReply {
+                            v: Version,
+                            car,
+                            outcome,
+                        },
+                    )
+                    .await;
             }
         }
     }
 
     fn arrived_or_left(&mut self, p: Presence) {
-        let Some(i) = self.roster.index(&p.car) else { return };
+        let Some(i) = self.roster.index(&p.car) else {
+            return;
+        };
         if self.roster.presence(i, p.alive, Instant::now()) {
             tracing::info!(car = %p.car, alive = p.alive, "agent presence changed");
             if p.alive && self.phase == Phase::Racing {
@@ -208,13 +225,17 @@ impl<'a> Referee<'a> {
         for i in 0..self.roster.len() {
             if !self.roster.is_ready(i) {
                 tracing::warn!(car = %self.ids[i], "no agent joined in time: retired");
-                let events = self.session.retire(self.ids[i].as_str(), RetireReason::AgentLost)?;
+                let events = self
+                    .session
+                    .retire(self.ids[i].as_str(), RetireReason::AgentLost)?;
                 self.publish_events(&events).await;
             }
         }
         self.phase = Phase::Racing;
         self.republish = false;
-        let ready = (0..self.roster.len()).filter(|&i| self.roster.is_ready(i)).count();
+        let ready = (0..self.roster.len())
+            .filter(|&i| self.roster.is_ready(i))
+            .count();
         if let Some(start) = self.opts.on_start.take() {
             start(ready);
         }
@@ -253,8 +274,9 @@ impl<'a> Referee<'a> {
                 }
             }
             self.retire_lost().await?;
-            let commands: Vec<CarCommand> =
-                (0..self.ids.len()).map(|i| self.desk.take(i, k, true)).collect();
+            let commands: Vec<CarCommand> = (0..self.ids.len())
+                .map(|i| self.desk.take(i, k, true))
+                .collect();
             self.step(&commands).await?;
         }
         Ok(Flow::Over)
@@ -305,10 +327,15 @@ impl<'a> Referee<'a> {
     async fn retire_lost(&mut self) -> Result<(), ServerError> {
         let now = Instant::now();
         for i in 0..self.ids.len() {
-            let ended = self.roster.hold_ends(i, self.opts.lost_grace).is_some_and(|t| t <= now);
+            let ended = self
+                .roster
+                .hold_ends(i, self.opts.lost_grace)
+                .is_some_and(|t| t <= now);
             if ended && self.running(i) {
                 tracing::warn!(car = %self.ids[i], "agent lost: retired after the grace");
-                let events = self.session.retire(self.ids[i].as_str(), RetireReason::AgentLost)?;
+                let events = self
+                    .session
+                    .retire(self.ids[i].as_str(), RetireReason::AgentLost)?;
                 self.publish_events(&events).await;
             }
         }

@@ -27,9 +27,15 @@ const INPUT_CAPACITY: usize = 4096;
 pub enum Input {
     /// Bytes on `car/<car>/cmd`; the car comes from the key (checked against the payload by
     /// the desk).
-    Command { car: CarId, bytes: Vec<u8> },
+    Command {
+        car: CarId,
+        bytes: Vec<u8>,
+    },
     Info(Query),
-    Join { car: CarId, query: Query },
+    Join {
+        car: CarId,
+        query: Query,
+    },
     Standings(Query),
 }
 
@@ -75,7 +81,14 @@ impl Wire {
         session: Session,
         race: &RaceId,
         cars: Vec<CarId>,
-    ) -> Result<(Wire, mpsc::Receiver<Input>, mpsc::UnboundedReceiver<Presence>), NetError> {
+    ) -> Result<
+        (
+            Wire,
+            mpsc::Receiver<Input>,
+            mpsc::UnboundedReceiver<Presence>,
+        ),
+        NetError,
+    > {
         let (tx, inputs) = mpsc::channel(INPUT_CAPACITY);
         let (ptx, presence) = mpsc::unbounded_channel();
         let dropped = Arc::new(Dropped::default());
@@ -94,21 +107,29 @@ impl Wire {
         let (r, c, h, d) = (race.clone(), cars.clone(), hand.clone(), dropped.clone());
         let commands = session
             .declare_subscriber(&key)
-            .callback(move |sample: Sample| match known(&r, &c, sample.key_expr().as_str()) {
-                Some(car) => {
-                    let bytes = sample.payload().to_bytes();
-                    // Size-checked here too, so an oversized payload is not copied into the
-                    // queue (the desk's decode would refuse it anyway).
-                    if bytes.len() <= crate::proto::Command::MAX_BYTES {
-                        h(Input::Command { car, bytes: bytes.into_owned() });
-                    } else {
-                        h(Input::Command { car, bytes: Vec::new() });
+            .callback(
+                move |sample: Sample| match known(&r, &c, sample.key_expr().as_str()) {
+                    Some(car) => {
+                        let bytes = sample.payload().to_bytes();
+                        // Size-checked here too, so an oversized payload is not copied into the
+                        // queue (the desk's decode would refuse it anyway).
+                        if bytes.len() <= crate::proto::Command::MAX_BYTES {
+                            h(Input::Command {
+                                car,
+                                bytes: bytes.into_owned(),
+                            });
+                        } else {
+                            h(Input::Command {
+                                car,
+                                bytes: Vec::new(),
+                            });
+                        }
                     }
-                }
-                None => {
-                    d.unknown_car.fetch_add(1, Ordering::Relaxed);
-                }
-            })
+                    None => {
+                        d.unknown_car.fetch_add(1, Ordering::Relaxed);
+                    }
+                },
+            )
             .await
             .map_err(zerr(format!("subscribing to {key}")))?;
 
@@ -118,15 +139,17 @@ impl Wire {
             .liveliness()
             .declare_subscriber(&key)
             .history(true)
-            .callback(move |sample: Sample| match known(&r, &c, sample.key_expr().as_str()) {
-                Some(car) => {
-                    let alive = sample.kind() == SampleKind::Put;
-                    let _ = ptx.send(Presence { car, alive });
-                }
-                None => {
-                    d.unknown_car.fetch_add(1, Ordering::Relaxed);
-                }
-            })
+            .callback(
+                move |sample: Sample| match known(&r, &c, sample.key_expr().as_str()) {
+                    Some(car) => {
+                        let alive = sample.kind() == SampleKind::Put;
+                        let _ = ptx.send(Presence { car, alive });
+                    }
+                    None => {
+                        d.unknown_car.fetch_add(1, Ordering::Relaxed);
+                    }
+                },
+            )
             .await
             .map_err(zerr(format!("subscribing to the liveliness of {key}")))?;
 
@@ -154,13 +177,15 @@ impl Wire {
         queryables.push(
             session
                 .declare_queryable(&key)
-                .callback(move |q: Query| match keys::car_of(&r, q.key_expr().as_str()) {
-                    // Unknown cars of this race still get an answer (the refusal's reason).
-                    Some(car) => h(Input::Join { car, query: q }),
-                    None => {
-                        d.unknown_car.fetch_add(1, Ordering::Relaxed);
-                    }
-                })
+                .callback(
+                    move |q: Query| match keys::car_of(&r, q.key_expr().as_str()) {
+                        // Unknown cars of this race still get an answer (the refusal's reason).
+                        Some(car) => h(Input::Join { car, query: q }),
+                        None => {
+                            d.unknown_car.fetch_add(1, Ordering::Relaxed);
+                        }
+                    },
+                )
                 .await
                 .map_err(zerr(format!("declaring the queryable {key}")))?,
         );

@@ -1,0 +1,233 @@
+//! Race throughput, and what the server's own step costs.
+//!
+//! 1. Lockstep races over Zenoh on loopback: the server in this process (`server::run`), one
+//!    `pitwall agent` process per car, every car on the `nmpc-paper` profile, 10 s of race
+//!    time on the paper's track 1. Reported: simulated seconds per wall second, from the race's
+//!    start (every agent joined) to its end, for 1, 4 and 16 cars; best of two races.
+//! 2. The server's step alone — physics and collisions, no agents, no network:
+//!    `sim::World::step` for 1 to 64 cars (inputs from pure pursuit, computed outside the
+//!    timing), per car per tick, best of three runs, and how it grows with the field.
+//!
+//! Run: `cargo bench --bench race_throughput`. A plain `main` (`harness = false`): the figures
+//! are printed as tables.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use pitwall::control::{Controller, Observation};
+use pitwall::embedded;
+use pitwall::model::{Plant, VehicleParams};
+use pitwall::net::{free_loopback_port, loopback_endpoint, NetArgs};
+use pitwall::proto::RaceId;
+use pitwall::pure_pursuit::PurePursuitTuning;
+use pitwall::scenario::{load_scenario, parse_scenario};
+use pitwall::server::{self, ServerOptions};
+use pitwall::sim::{CarSpec, ContactPolicy, RaceRules, World};
+use pitwall::track::Track;
+
+const RACE_S: f64 = 10.0;
+const NETWORK_CARS: [usize; 3] = [1, 4, 16];
+const STEP_CARS: [usize; 7] = [1, 2, 4, 8, 16, 32, 64];
+const STEP_TICKS: usize = 900;
+
+fn repo(rel: &str) -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join(rel)
+        .display()
+        .to_string()
+}
+
+fn write_scenario(dir: &Path, n: usize) -> PathBuf {
+    std::fs::create_dir_all(dir).expect("a folder for the race");
+    let mut text = format!(
+        "name = \"throughput-{n}\"\ntrack = {:?}\nlaps = 3\ntime_limit_s = {RACE_S}\n\n\
+         [rules]\ncontact = \"ghost\"\n",
+        repo("tracks/paper-track1.csv")
+    );
+    for i in 0..n {
+        text += &format!(
+            "\n[[cars]]\nid = \"car{i}\"\nprofile = {:?}\n",
+            repo("agents/nmpc-paper.toml")
+        );
+    }
+    let path = dir.join(format!("throughput-{n}.toml"));
+    std::fs::write(&path, text).expect("writing the scenario");
+    path
+}
+
+/// One networked race of `n` cars: (ticks, simulated s, wall s of the race proper).
+fn network_race(n: usize, dir: &Path) -> (u64, f64, f64) {
+    let scenario = load_scenario(&write_scenario(dir, n)).expect("the bench scenario loads");
+    let port = free_loopback_port().expect("a free port");
+    let endpoint = loopback_endpoint(port);
+    let race = format!("throughput-{n}");
+    let mut net = NetArgs::loopback_router(port);
+    net.listen = vec![endpoint.clone()];
+    let mut opts = ServerOptions::new(
+        RaceId::new(race.clone()).unwrap(),
+        dir.join(format!("run-{n}")),
+        net,
+    );
+
+    // Agents start once the server listens; their processes are killed if the bench panics.
+    let agents: Arc<Mutex<Vec<Child>>> = Arc::default();
+    let (a, cars) = (agents.clone(), scenario.cars.clone());
+    opts.on_ready = Some(Box::new(move || {
+        for car in &cars {
+            let child = Command::new(env!("CARGO_BIN_EXE_pitwall"))
+                .args([
+                    "agent",
+                    "--race",
+                    &race,
+                    "--car",
+                    &car.id,
+                    "--connect",
+                    &endpoint,
+                ])
+                .arg("--profile")
+                .arg(&car.profile_path)
+                .args(["--no-multicast-scouting", "--lease-ms", "1000"])
+                .stdin(Stdio::null())
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn()
+                .expect("starting an agent");
+            a.lock().unwrap().push(child);
+        }
+    }));
+    let marks: Arc<Mutex<(Option<Instant>, Option<Instant>)>> = Arc::default();
+    let m = marks.clone();
+    opts.on_start = Some(Box::new(move |joined| {
+        assert_eq!(joined, n, "every agent joined");
+        m.lock().unwrap().0 = Some(Instant::now());
+    }));
+    let m = marks.clone();
+    opts.progress = Some(Box::new(move |p| {
+        if p.over {
+            m.lock().unwrap().1.get_or_insert_with(Instant::now);
+        }
+    }));
+
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let results = rt.block_on(server::run(&scenario, opts, std::future::pending()));
+    for mut child in agents.lock().unwrap().drain(..) {
+        if results.is_err() {
+            let _ = child.kill();
+        }
+        let _ = child.wait();
+    }
+    let results = results.expect("the race runs");
+    let (start, end) = *marks.lock().unwrap();
+    let wall = end.expect("the end was reported") - start.expect("the race started");
+    (
+        results.results.ticks,
+        results.results.time_s,
+        wall.as_secs_f64(),
+    )
+}
+
+/// Best of three: µs per tick of `World::step` with `n` cars.
+fn world_step(n: usize) -> f64 {
+    let path = Path::new("scenarios/paper-track1-obstacles.toml");
+    let scenario = parse_scenario(path, &embedded::read(path).unwrap(), embedded::read).unwrap();
+    let track: Arc<Track> = scenario.track.clone();
+    let rules = RaceRules {
+        laps: None,
+        time_limit_s: 1e9,
+        stuck_after_s: 1e9,
+        contact: ContactPolicy::Ghost,
+        ..RaceRules::default()
+    };
+    let mut best = f64::INFINITY;
+    for _ in 0..3 {
+        let cars = (0..n)
+            .map(|i| CarSpec {
+                id: format!("c{i}"),
+                profile: "pp".into(),
+            })
+            .collect();
+        let plant = Plant::new(VehicleParams::default());
+        let mut world = World::new(
+            track.clone(),
+            scenario.obstacles.clone(),
+            plant,
+            rules,
+            cars,
+        )
+        .unwrap();
+        let mut drivers: Vec<Controller> = (0..n)
+            .map(|_| {
+                Controller::pure_pursuit(
+                    PurePursuitTuning::default(),
+                    VehicleParams::default(),
+                    track.clone(),
+                )
+            })
+            .collect();
+        let mut inputs = vec![[0.0, 0.0]; n];
+        let mut spent = Duration::ZERO;
+        for _ in 0..STEP_TICKS {
+            for (i, d) in drivers.iter_mut().enumerate() {
+                let state = world.observation(i).unwrap();
+                let obs = Observation {
+                    t: world.time(),
+                    state,
+                    u_prev: inputs[i],
+                    obstacles: &[],
+                };
+                inputs[i] = d.step(&obs).u;
+            }
+            let t0 = Instant::now();
+            std::hint::black_box(world.step(&inputs));
+            spent += t0.elapsed();
+        }
+        best = best.min(spent.as_secs_f64() * 1e6 / STEP_TICKS as f64);
+    }
+    best
+}
+
+fn main() {
+    let tmp = tempfile::tempdir().expect("a temporary folder");
+    println!("Lockstep race over Zenoh (loopback), nmpc-paper agents in their own processes, {RACE_S} s of race time");
+    println!(
+        "{:>5} {:>7} {:>10} {:>10} {:>12} {:>12}",
+        "cars", "ticks", "sim (s)", "wall (s)", "sim s / s", "ms / tick"
+    );
+    for n in NETWORK_CARS {
+        // Best of two: the first race of a size also pays for cold caches and process start.
+        let (ticks, sim, wall) = (0..2)
+            .map(|k| network_race(n, &tmp.path().join(format!("{n}-{k}"))))
+            .min_by(|a, b| a.2.total_cmp(&b.2))
+            .expect("two races");
+        println!(
+            "{n:>5} {ticks:>7} {sim:>10.2} {wall:>10.2} {:>12.2} {:>12.3}",
+            sim / wall,
+            wall * 1e3 / ticks as f64
+        );
+    }
+    println!();
+    println!("Server step alone (sim::World::step: physics + collisions), best of 3 x {STEP_TICKS} ticks");
+    println!(
+        "{:>5} {:>12} {:>16} {:>14} {:>12}",
+        "cars", "µs / tick", "µs / car / tick", "vs 1 car", "vs half"
+    );
+    // One discarded run first, so that the 1-car row does not pay for cold caches.
+    std::hint::black_box(world_step(8));
+    let (mut first, mut prev) = (None, None);
+    for n in STEP_CARS {
+        let per_tick = world_step(n);
+        let per_car = per_tick / n as f64;
+        let base = *first.get_or_insert(per_car);
+        let half = prev.map_or("-".to_owned(), |p: f64| format!("{:.2}x", per_car / p));
+        println!(
+            "{n:>5} {per_tick:>12.2} {per_car:>16.3} {:>13.2}x {half:>12}",
+            per_car / base
+        );
+        prev = Some(per_car);
+    }
+}

@@ -1,0 +1,231 @@
+//! The agent's race loop, once it has joined: ticks in, commands out, until the race is over,
+//! its cars are out, the server is gone or it is asked to stop.
+
+use std::future::Future;
+use std::sync::Arc;
+use std::time::Duration;
+
+use zenoh::handlers::{FifoChannelHandler, RingChannelHandler};
+use zenoh::pubsub::Publisher;
+use zenoh::sample::Sample;
+use zenoh::Session;
+
+use super::driver::Driver;
+use super::{AgentError, AgentReport, Ending};
+use crate::model::State;
+use crate::net::{self, NetError};
+use crate::proto::{self, CarStatus, Command, Tick};
+use crate::track::Obstacle;
+
+/// How often the agent checks that its router (the server) is still connected, and how many
+/// checks in a row must find none before it gives up.
+const WATCHDOG_PERIOD: Duration = Duration::from_millis(250);
+const WATCHDOG_MISSES: u32 = 3;
+
+/// The cars of a joined agent and what it last did.
+pub struct Running {
+    drivers: Vec<Driver>,
+    publishers: Vec<Publisher<'static>>,
+    obstacles: Arc<[Obstacle]>,
+    /// Each car's last status, from ticks and events; none before the first tick.
+    status: Vec<Option<CarStatus>>,
+    last_tick: Option<u64>,
+    /// The commands answering `last_tick`, sent again if that tick comes again.
+    sent: Vec<(usize, Command)>,
+}
+
+impl Running {
+    pub fn new(
+        drivers: Vec<Driver>,
+        publishers: Vec<Publisher<'static>>,
+        obstacles: Arc<[Obstacle]>,
+    ) -> Self {
+        let status = vec![None; drivers.len()];
+        Self {
+            drivers,
+            publishers,
+            obstacles,
+            status,
+            last_tick: None,
+            sent: Vec::new(),
+        }
+    }
+
+    fn report(&self, ending: Ending) -> AgentReport {
+        let cars = self.drivers.iter().zip(&self.status);
+        AgentReport {
+            ending,
+            cars: cars
+                .map(|(d, s)| (d.car.clone(), s.clone(), d.steps))
+                .collect(),
+        }
+    }
+
+    fn all_out(&self) -> bool {
+        self.status
+            .iter()
+            .all(|s| matches!(s, Some(s) if *s != CarStatus::Running))
+    }
+
+    pub async fn drive(
+        mut self,
+        session: &Session,
+        ticks: &RingChannelHandler<Sample>,
+        events: &FifoChannelHandler<Sample>,
+        shutdown: impl Future<Output = ()>,
+    ) -> Result<AgentReport, AgentError> {
+        let mut watchdog = tokio::time::interval(WATCHDOG_PERIOD);
+        let mut no_router = 0u32;
+        let mut shutdown = std::pin::pin!(shutdown);
+        let closed = |what: &str| {
+            AgentError::Net(NetError::Closed {
+                what: what.to_owned(),
+            })
+        };
+        loop {
+            tokio::select! {
+                biased;
+                _ = &mut shutdown => return Ok(self.report(Ending::Shutdown)),
+                event = events.recv_async() => {
+                    let sample = event.map_err(|_| closed("receiving events"))?;
+                    match net::decode_sample::<proto::Event>(&sample) {
+                        Ok(e) if e.kind == "race_over" => return Ok(self.report(Ending::RaceOver)),
+                        Ok(e) => self.note_event(&e),
+                        Err(e) => tracing::warn!(error = %e, "dropping an event that does not decode"),
+                    }
+                }
+                tick = ticks.recv_async() => {
+                    let sample = tick.map_err(|_| closed("receiving ticks"))?;
+                    match net::decode_sample::<Tick>(&sample) {
+                        Ok(t) => self.on_tick(&t).await?,
+                        Err(e) => tracing::warn!(error = %e, "dropping a tick that does not decode"),
+                    }
+                    if self.all_out() {
+                        return Ok(self.report(Ending::CarsOut));
+                    }
+                }
+                _ = watchdog.tick() => {
+                    let routers = session.info().routers_zid().await.count();
+                    no_router = if routers == 0 { no_router + 1 } else { 0 };
+                    if no_router >= WATCHDOG_MISSES {
+                        let ending = if self.all_out() { Ending::CarsOut } else { Ending::ServerGone };
+                        return Ok(self.report(ending));
+                    }
+                }
+            }
+        }
+    }
+
+    /// One tick: every running car's step, then its command. An older tick is stale; the
+    /// tick just answered, again, means the server did not get a command (lost on the way):
+    /// the same commands are sent again.
+    async fn on_tick(&mut self, tick: &Tick) -> Result<(), AgentError> {
+        if self.last_tick.is_some_and(|k| tick.tick < k) {
+            return Ok(());
+        }
+        if self.last_tick == Some(tick.tick) {
+            for (i, cmd) in &self.sent {
+                net::put_json(&self.publishers[*i], cmd).await?;
+            }
+            return Ok(());
+        }
+        self.last_tick = Some(tick.tick);
+        let work = self.todo_list(tick);
+        if work.is_empty() {
+            self.sent.clear();
+            return Ok(());
+        }
+        let drivers = std::mem::take(&mut self.drivers);
+        let (drivers, commands) =
+            step_all(drivers, work, tick.tick, tick.t, self.obstacles.clone()).await?;
+        self.drivers = drivers;
+        for (i, cmd) in &commands {
+            net::put_json(&self.publishers[*i], cmd).await?;
+        }
+        self.sent = commands;
+        Ok(())
+    }
+
+    /// Which of our cars are running at this tick, with their states; records every status.
+    fn todo_list(&mut self, tick: &Tick) -> Vec<(usize, State)> {
+        let mut work = Vec::new();
+        for (i, d) in self.drivers.iter().enumerate() {
+            let Some(c) = tick.cars.iter().find(|c| c.id == d.car) else {
+                tracing::warn!(car = %d.car, tick = tick.tick, "the tick does not list this car");
+                continue;
+            };
+            if self.status[i].as_ref() != Some(&c.status) && c.status != CarStatus::Running {
+                tracing::info!(car = %d.car, status = ?c.status, "car out of the race");
+            }
+            self.status[i] = Some(c.status.clone());
+            if c.status == CarStatus::Running {
+                work.push((i, c.state));
+            }
+        }
+        work
+    }
+
+    /// A finish or retirement of one of our cars, from the `events` stream: a car's last
+    /// status, which no later tick may show (the race can end at the same step).
+    fn note_event(&mut self, e: &proto::Event) {
+        let Some(car) = e.data.get("car").and_then(|c| c.as_str()) else {
+            return;
+        };
+        let Some(i) = self.drivers.iter().position(|d| d.car.as_str() == car) else {
+            return;
+        };
+        match e.kind.as_str() {
+            "finished" => self.status[i] = Some(CarStatus::Finished),
+            "retired" => {
+                let reason = e
+                    .data
+                    .get("reason")
+                    .and_then(|r| r.as_str())
+                    .unwrap_or("retired");
+                self.status[i] = Some(CarStatus::Retired {
+                    reason: reason.to_owned(),
+                });
+            }
+            _ => {}
+        }
+    }
+}
+
+/// Runs the controller steps of one tick on the blocking pool (an NMPC solve would stall the
+/// async runtime for milliseconds), one thread per car when the agent drives several, and
+/// hands the drivers back with the commands.
+async fn step_all(
+    mut drivers: Vec<Driver>,
+    work: Vec<(usize, State)>,
+    tick: u64,
+    t: f64,
+    obstacles: Arc<[Obstacle]>,
+) -> Result<(Vec<Driver>, Vec<(usize, Command)>), AgentError> {
+    let joined = tokio::task::spawn_blocking(move || {
+        let mut out = Vec::with_capacity(work.len());
+        if let [(i, x)] = work.as_slice() {
+            out.push((*i, drivers[*i].step(tick, t, *x, &obstacles)));
+        } else {
+            std::thread::scope(|s| {
+                let handles: Vec<_> = drivers
+                    .iter_mut()
+                    .enumerate()
+                    .filter_map(|(i, d)| {
+                        work.iter().find(|(j, _)| *j == i).map(|(_, x)| (i, d, *x))
+                    })
+                    .map(|(i, d, x)| {
+                        let obstacles = &obstacles;
+                        s.spawn(move || (i, d.step(tick, t, x, obstacles)))
+                    })
+                    .collect();
+                for h in handles {
+                    // A panicking controller is a bug; resume the panic rather than hide it.
+                    out.push(h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)));
+                }
+            });
+        }
+        (drivers, out)
+    })
+    .await;
+    joined.map_err(|e| AgentError::Panicked(e.to_string()))
+}
