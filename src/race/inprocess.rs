@@ -54,14 +54,20 @@ pub fn run_in_process(
         return Err(RaceError::RealtimeInProcess);
     }
     let mut session = Session::new(scenario, race_id, out_dir)?;
-    let mut controllers: Vec<Controller> =
-        scenario.cars.iter().map(|car| controller_for(car, scenario)).collect();
+    let mut controllers: Vec<Controller> = scenario
+        .cars
+        .iter()
+        .map(|car| controller_for(car, scenario))
+        .collect();
     let mut commands = vec![CarCommand::default(); controllers.len()];
     let mut next_report = PROGRESS_EVERY_S;
     while !session.is_over() {
         let snapshot = session.observations();
-        for ((car, controller), command) in
-            snapshot.cars.iter().zip(&mut controllers).zip(&mut commands)
+        for ((car, controller), command) in snapshot
+            .cars
+            .iter()
+            .zip(&mut controllers)
+            .zip(&mut commands)
         {
             *command = CarCommand::default();
             if car.status != CarStatus::Running {
@@ -81,27 +87,30 @@ pub fn run_in_process(
         session.step(&commands)?;
         if session.observations().t_s >= next_report - 1e-9 {
             next_report += PROGRESS_EVERY_S;
-            progress(&standing(&session, scenario.laps));
+            progress(&Progress::of(&session, scenario.laps));
         }
     }
-    progress(&standing(&session, scenario.laps));
+    progress(&Progress::of(&session, scenario.laps));
     session.finish(false)
 }
 
-fn standing(session: &Session, laps: u32) -> Progress {
-    let results = session.world().results();
-    let cars = &session.observations().cars;
-    let count = |s: CarStatus| cars.iter().filter(|c| c.status == s).count();
-    let leader = results.leaderboard.first();
-    Progress {
-        tick: results.ticks,
-        t_s: results.time_s,
-        leader: leader.map_or_else(String::new, |s| s.car.clone()),
-        leader_laps: leader.map_or(0, |s| s.laps),
-        laps,
-        running: count(CarStatus::Running),
-        finished: count(CarStatus::Finished),
-        retired: count(CarStatus::Retired),
-        over: session.is_over(),
+impl Progress {
+    /// How the race of `session` stands now (the networked server reports the same).
+    pub fn of(session: &Session, laps: u32) -> Progress {
+        let results = session.world().results();
+        let cars = &session.observations().cars;
+        let count = |s: CarStatus| cars.iter().filter(|c| c.status == s).count();
+        let leader = results.leaderboard.first();
+        Progress {
+            tick: results.ticks,
+            t_s: results.time_s,
+            leader: leader.map_or_else(String::new, |s| s.car.clone()),
+            leader_laps: leader.map_or(0, |s| s.laps),
+            laps,
+            running: count(CarStatus::Running),
+            finished: count(CarStatus::Finished),
+            retired: count(CarStatus::Retired),
+            over: session.is_over(),
+        }
     }
 }

@@ -381,7 +381,7 @@ impl<'a> Referee<'a> {
     }
 
     pub fn report_progress(&mut self) {
-        let p = progress(&self.session, self.scenario.laps);
+        let p = Progress::of(&self.session, self.scenario.laps);
         if self.progress_tick.replace(p.tick) == Some(p.tick) {
             return;
         }
@@ -405,24 +405,6 @@ impl<'a> Referee<'a> {
     }
 }
 
-/// How the race stands, for a progress line (the in-process runner's [`Progress`]).
-pub fn progress(session: &Session, laps: u32) -> Progress {
-    let results = session.world().results();
-    let cars = &session.observations().cars;
-    let count = |s: CarStatus| cars.iter().filter(|c| c.status == s).count();
-    let leader = results.leaderboard.first();
-    Progress {
-        tick: results.ticks,
-        t_s: results.time_s,
-        leader: leader.map_or_else(String::new, |s| s.car.clone()),
-        leader_laps: leader.map_or(0, |s| s.laps),
-        laps,
-        running: count(CarStatus::Running),
-        finished: count(CarStatus::Finished),
-        retired: count(CarStatus::Retired),
-        over: session.is_over(),
-    }
-}
 
 impl Referee<'_> {
     /// Runs the racing phase of the scenario's clock.
