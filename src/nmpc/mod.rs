@@ -210,6 +210,7 @@ impl Nmpc {
         for slot in ocp.obstacles.iter_mut() {
             *slot = ([0.0; 2], 0.0);
         }
+        ocp.active_obstacles = 0;
         let clearance = |o: &Obstacle| {
             self.positions
                 .iter()
@@ -230,6 +231,7 @@ impl Nmpc {
             last = c;
             let gamma = o.radius + t.gamma_margin;
             ocp.obstacles[slot] = ([o.x, o.y], gamma * gamma);
+            ocp.active_obstacles = slot + 1;
         }
         ocp.invalidate();
     }

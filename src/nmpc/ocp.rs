@@ -18,7 +18,7 @@
 use optimization_engine::constraints::Constraint;
 use optimization_engine::{FunctionCallResult, SolverError};
 
-use crate::model::{Forces, Input, JacU, JacX, Prediction, SlipPartials, State, NU, NX, PX, PY, VX};
+use crate::model::{Forces, Input, JacU, JacX, Prediction, SlipPartials, State, NU, NX, OMEGA, PHI, PX, PY, VX, VY};
 
 /// The ALM set C: a product over the N stages of (2-D ball) × (interval) × (optional box).
 #[derive(Debug, Clone)]
@@ -44,10 +44,11 @@ impl CorridorSet {
     #[inline]
     pub fn project_stage(&self, j: usize, t: &mut [f64]) {
         let r = self.radius[j];
-        let n = (t[0] * t[0] + t[1] * t[1]).sqrt();
-        if n > r {
-            t[0] *= r / n;
-            t[1] *= r / n;
+        let n2 = t[0] * t[0] + t[1] * t[1];
+        if n2 > r * r {
+            let k = r / n2.sqrt();
+            t[0] *= k;
+            t[1] *= k;
         }
         t[2] = t[2].clamp(self.vx_min, self.vx_max);
         if let Some(du) = self.du_max {
@@ -96,6 +97,9 @@ pub struct Ocp {
     pub centres: Vec<[f64; 2]>,
     /// Obstacle slots: centre and Γ² (Γ² = 0 marks an empty slot).
     pub obstacles: Vec<([f64; 2], f64)>,
+    /// How many slots, from the first, hold an obstacle (the rest are empty and skipped by ψ
+    /// and its gradient; F2 is zero there).
+    pub active_obstacles: usize,
     /// Where the model clamps its inputs. PANOC evaluates the cost at unprojected line-search
     /// candidates far outside the input box (7f) (d = 20, δ = 1.5 seen), where the Euler
     /// rollout runs away; [`crate::nmpc::Nmpc`] sets this a box-width outside the box.
@@ -135,6 +139,7 @@ impl Ocp {
             p_d: [0.0; 2],
             centres: vec![[0.0; 2]; n],
             obstacles: vec![([0.0; 2], 0.0); slots.max(1)],
+            active_obstacles: slots.max(1),
             u_min: [f64::NEG_INFINITY; NU],
             u_max: [f64::INFINITY; NU],
             cached_u: vec![f64::NAN; NU * n],
@@ -292,14 +297,13 @@ impl Ocp {
         let xn = &self.xs[self.n];
         let (ex, ey) = (xn[PX] - self.p_d[0], xn[PY] - self.p_d[1]);
         let mut cost = w.q1[0] * ex * ex + w.q1[1] * ey * ey;
-        for k in 0..self.n {
-            let (uk, um) = (self.input(u, k as isize), self.input(u, k as isize - 1));
-            let (dd, ddelta) = (uk[0] - um[0], uk[1] - um[1]);
+        let mut prev = self.u_prev;
+        for (uk, f) in u.chunks_exact(NU).zip(&self.forces) {
+            let (dd, ddelta) = (uk[0] - prev[0], uk[1] - prev[1]);
             cost += w.q2[0] * dd * dd + w.q2[1] * ddelta * ddelta;
-            if w.slip > 0.0 {
-                let s = self.forces[k].alpha_f - self.forces[k].alpha_r;
-                cost += w.slip * s * s;
-            }
+            let s = f.alpha_f - f.alpha_r;
+            cost += w.slip * s * s;
+            prev = [uk[0], uk[1]];
         }
         cost
     }
@@ -330,11 +334,15 @@ impl Ocp {
         let y = &xi[1..];
         let inv_c = 1.0 / c;
         let mut sum = 0.0;
-        let mut t = [0.0; 5];
+        let mut prev = self.u_prev;
         for j in 0..self.n {
-            self.f1_stage(u, j, &mut t);
-            for i in 0..s {
-                t[i] += y[j * s + i] * inv_c;
+            let x = &self.xs[j + 1];
+            let (cj, yj) = (self.centres[j], &y[j * s..(j + 1) * s]);
+            let uj = [u[NU * j], u[NU * j + 1]];
+            let mut t = [x[PX] - cj[0], x[PY] - cj[1], x[VX], uj[0] - prev[0], uj[1] - prev[1]];
+            prev = uj;
+            for (ti, yi) in t.iter_mut().zip(yj) {
+                *ti += yi * inv_c;
             }
             let mut p = t;
             self.set.project_stage(j, &mut p);
@@ -345,9 +353,10 @@ impl Ocp {
             }
         }
         let m = self.obstacles.len();
+        let active = &self.obstacles[..self.active_obstacles.min(m)];
         for j in 0..self.n {
             let x = &self.xs[j + 1];
-            for (o, &(po, g2)) in self.obstacles.iter().enumerate() {
+            for (o, &(po, g2)) in active.iter().enumerate() {
                 let (dx, dy) = (x[PX] - po[0], x[PY] - po[1]);
                 let z = (g2 - dx * dx - dy * dy).max(0.0);
                 self.zs[j * m + o] = z;
@@ -380,15 +389,16 @@ impl Ocp {
         self.gx[n][PY] += 2.0 * w.q1[1] * (xn[PY] - self.p_d[1]);
 
         // Input rate: d/du_k of Σ ‖u_k − u_{k−1}‖²_Q2.
+        let mut prev = self.u_prev;
         for k in 0..n {
-            let (uk, um) = (self.input(u, k as isize), self.input(u, k as isize - 1));
             for i in 0..NU {
-                let r = 2.0 * w.q2[i] * (uk[i] - um[i]);
-                g[2 * k + i] += r;
+                let r = 2.0 * w.q2[i] * (u[NU * k + i] - prev[i]);
+                g[NU * k + i] += r;
                 if k > 0 {
-                    g[2 * (k - 1) + i] -= r;
+                    g[NU * (k - 1) + i] -= r;
                 }
             }
+            prev = [u[NU * k], u[NU * k + 1]];
         }
 
         // Slip balance: α_f(x_k, u_k) − α_r(x_k); x_0 is fixed, so only k >= 1 feeds λ.
@@ -425,9 +435,10 @@ impl Ocp {
                 }
             }
             let m = self.obstacles.len();
+            let active = self.active_obstacles.min(m);
             for j in 0..n {
                 let x = self.xs[j + 1];
-                for (o, &(po, _)) in self.obstacles.iter().enumerate() {
+                for (o, &(po, _)) in self.obstacles[..active].iter().enumerate() {
                     let z = self.zs[j * m + o];
                     if z > 0.0 {
                         self.gx[j + 1][PX] -= 2.0 * c * z * (x[PX] - po[0]);
@@ -437,7 +448,9 @@ impl Ocp {
             }
         }
 
-        // Adjoint pass.
+        // Adjoint pass, using the structure of eq. (4): the kinematic rows (px, py, phi) of
+        // A_d are the identity plus Ts times entries in columns phi, vx, vy (omega for phi),
+        // and B has entries only in the dynamic rows (vx, vy, omega).
         let mut lambda = self.gx[n];
         for k in (0..n).rev() {
             let (a, b) = (&self.a[k], &self.b[k]);
@@ -445,20 +458,21 @@ impl Ocp {
                 if self.clamped(u, k, i) {
                     continue;
                 }
-                let mut acc = 0.0;
-                for r in 0..NX {
-                    acc += b[r][i] * lambda[r];
-                }
-                g[2 * k + i] += acc;
+                g[2 * k + i] += b[VX][i] * lambda[VX] + b[VY][i] * lambda[VY] + b[OMEGA][i] * lambda[OMEGA];
             }
             if k > 0 {
+                let l = lambda;
                 let mut next = self.gx[k];
-                for col in 0..NX {
-                    let mut acc = 0.0;
-                    for r in 0..NX {
-                        acc += a[r][col] * lambda[r];
-                    }
-                    next[col] += acc;
+                next[PX] += l[PX];
+                next[PY] += l[PY];
+                next[PHI] += l[PHI] + a[PX][PHI] * l[PX] + a[PY][PHI] * l[PY];
+                for col in [VX, VY, OMEGA] {
+                    next[col] += a[PX][col] * l[PX]
+                        + a[PY][col] * l[PY]
+                        + a[PHI][col] * l[PHI]
+                        + a[VX][col] * l[VX]
+                        + a[VY][col] * l[VY]
+                        + a[OMEGA][col] * l[OMEGA];
                 }
                 lambda = next;
             }
