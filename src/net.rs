@@ -16,6 +16,8 @@ use std::future::IntoFuture;
 use std::time::{Duration, Instant};
 
 use zenoh::bytes::Encoding;
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::matching::{MatchingListener, MatchingStatus};
 use zenoh::pubsub::Publisher;
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::query::Query;
@@ -433,10 +435,21 @@ pub async fn wait_for_subscribers(
         .matching_status()
         .await
         .map_err(zerr(format!("reading the matching status of {key}")))?;
-    if status.matching() {
+    until_matching(&listener, status.matching(), format!("waiting for a subscriber on {key}"), timeout)
+        .await
+}
+
+/// Waits on a matching listener (declared before `matching_now` was read, so no transition is
+/// missed) until the other side is there: a publisher's subscribers, a querier's queryables.
+pub async fn until_matching(
+    listener: &MatchingListener<FifoChannelHandler<MatchingStatus>>,
+    matching_now: bool,
+    what: String,
+    timeout: Duration,
+) -> Result<(), NetError> {
+    if matching_now {
         return Ok(());
     }
-    let what = format!("waiting for a subscriber on {key}");
     let wait = async {
         loop {
             match listener.recv_async().await {

@@ -35,21 +35,9 @@ pub async fn wait_for_queryable(
         .matching_status()
         .await
         .map_err(zerr(format!("reading the matching status of {key}")))?;
-    if status.matching() {
-        return Ok(());
-    }
     let what = format!("waiting for the server's queryable {key}");
-    let wait = async {
-        loop {
-            match listener.recv_async().await {
-                Ok(s) if s.matching() => return Ok(()),
-                Ok(_) => continue,
-                Err(_) => return Err(NetError::Closed { what: what.clone() }),
-            }
-        }
-    };
     let left = deadline.saturating_duration_since(Instant::now());
-    net::within(&what, left, wait).await?
+    net::until_matching(&listener, status.matching(), what, left).await
 }
 
 /// The race info, once the server's `info` queryable is there (a session can be open, the
