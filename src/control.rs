@@ -1,7 +1,7 @@
 //! The controller variants behind one interface: an observation in, a command out.
 //!
 //! A closed set, so an enum ([`Controller`]): the paper's NMPC (reference generator of eq. (6)
-//! feeding problem (7)) and the pure-pursuit baseline. Both are built once per car and reused
+//! feeding problem (7)), the pure-pursuit baseline, and the system-identification driver. Both are built once per car and reused
 //! every tick.
 
 use std::sync::Arc;
@@ -14,6 +14,8 @@ use crate::nmpc::tuning::NmpcTuning;
 use crate::nmpc::{Nmpc, SolveReport, SolveStatus};
 use crate::planner::{Reference, ReferenceGenerator};
 use crate::pure_pursuit::{PurePursuit, PurePursuitTuning};
+use crate::scenario::{ControllerConfig, Profile};
+use crate::sysid::programme::Excitation;
 use crate::track::{Obstacle, Track};
 
 /// What a controller sees at tick k.
@@ -98,6 +100,8 @@ impl NmpcController {
 pub enum Controller {
     Nmpc(Box<NmpcController>),
     PurePursuit(PurePursuit),
+    /// Not a racing controller: the system-identification experiment's driver.
+    Excitation(Box<Excitation>),
 }
 
 impl Controller {
@@ -109,11 +113,25 @@ impl Controller {
         Controller::PurePursuit(PurePursuit::new(tuning, vehicle, track))
     }
 
+    /// The controller a profile asks for, believing the profile's vehicle parameters, on
+    /// `track` at the control period `ts`.
+    pub fn from_profile(profile: &Profile, track: Arc<Track>, ts: f64) -> Self {
+        let vehicle = profile.vehicle;
+        match &profile.controller {
+            ControllerConfig::Nmpc(t) => Controller::nmpc(t.clone(), vehicle, track, ts),
+            ControllerConfig::PurePursuit(t) => Controller::pure_pursuit(t.clone(), vehicle, track),
+            ControllerConfig::Excitation(p) => {
+                Controller::Excitation(Box::new(Excitation::new(p.clone(), vehicle, track)))
+            }
+        }
+    }
+
     /// The variant's name as results print it.
     pub fn variant(&self) -> &'static str {
         match self {
             Controller::Nmpc(_) => "nmpc",
             Controller::PurePursuit(_) => "pure-pursuit",
+            Controller::Excitation(_) => "excitation",
         }
     }
 
@@ -123,6 +141,11 @@ impl Controller {
             Controller::PurePursuit(pp) => {
                 let start = Instant::now();
                 let u = pp.step(&obs.state);
+                Command { u, compute_s: start.elapsed().as_secs_f64(), solve: None }
+            }
+            Controller::Excitation(e) => {
+                let start = Instant::now();
+                let u = e.step(obs.t, &obs.state);
                 Command { u, compute_s: start.elapsed().as_secs_f64(), solve: None }
             }
         }

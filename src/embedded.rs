@@ -1,4 +1,4 @@
-//! The paper's scenarios, tracks and profiles, compiled into the binary so that `pitwall drive`
+//! The paper's scenarios, tracks and profiles (and the system-identification experiment), compiled into the binary so that `pitwall drive`
 //! runs the paper's scenario from any directory with no files at hand.
 
 use std::io;
@@ -18,7 +18,13 @@ const FILES: &[(&str, &str)] = &[
     ("nmpc-paper.toml", include_str!("../agents/nmpc-paper.toml")),
     ("nmpc-strict.toml", include_str!("../agents/nmpc-strict.toml")),
     ("pure-pursuit.toml", include_str!("../agents/pure-pursuit.toml")),
+    ("sysid-pad.toml", include_str!("../scenarios/sysid-pad.toml")),
+    ("sysid-pad.csv", include_str!("../tracks/sysid-pad.csv")),
+    ("sysid-excitation.toml", include_str!("../agents/sysid-excitation.toml")),
 ];
+
+/// The experiment `pitwall sysid record` runs when given no scenario.
+pub const SYSID_SCENARIO: &str = "scenarios/sysid-pad.toml";
 
 /// The scenario `pitwall drive` runs when given none.
 pub const DEFAULT_SCENARIO: &str = "scenarios/paper-track1-obstacles.toml";

@@ -38,4 +38,5 @@ pub mod scenario;
 pub mod server;
 pub mod sim;
 pub mod stats;
+pub mod sysid;
 pub mod track;

@@ -25,6 +25,9 @@ macro_rules! say {
     }};
 }
 
+#[path = "cli/sysid.rs"]
+mod sysid_cli;
+
 #[derive(Parser)]
 #[command(name = "pitwall", version, about = "Race orchestrator for 1:10 autonomous racing cars")]
 struct Cli {
@@ -98,6 +101,12 @@ enum Command {
         #[command(flatten)]
         net: NetArgs,
     },
+    /// System identification, the paper's section II-B: record an experiment on the race
+    /// server, fit the tyre and drivetrain parameters to it.
+    Sysid {
+        #[command(subcommand)]
+        command: sysid_cli::SysidCommand,
+    },
     /// Drive one or more cars of a race: state in, command out (pairs of --car and --profile).
     Agent {
         /// The race id the server runs.
@@ -147,8 +156,9 @@ fn run(cli: Cli) -> Result<()> {
         Command::Drive { scenario, cars, json, telemetry } => drive(scenario, &cars, json, telemetry),
         Command::Bench { scenarios, repeat, json } => bench(&scenarios, repeat, json),
         Command::Race { scenario, out, in_process, race_id } => {
-            race(scenario.as_deref(), out.as_deref(), in_process, race_id.as_deref())
+            race(scenario.as_deref(), out.as_deref(), in_process, race_id.as_deref()).map(|_| ())
         }
+        Command::Sysid { command } => sysid_cli::run(command),
         Command::Server { scenario, out, race_id, join_timeout_s, lost_grace_s, net } => {
             let timeouts = (seconds("--join-timeout-s", join_timeout_s)?, seconds("--lost-grace-s", lost_grace_s)?);
             serve(scenario.as_deref(), out.as_deref(), race_id.as_deref(), timeouts, net)
@@ -179,22 +189,39 @@ fn run(cli: Cli) -> Result<()> {
     }
 }
 
-/// A scenario from disk, or the built-in one of that name when no path is given.
+/// A scenario from disk, or the built-in paper scenario when no path is given.
 fn load(path: Option<&Path>) -> Result<Scenario> {
+    load_or(path, embedded::DEFAULT_SCENARIO)
+}
+
+/// A scenario from disk, or the built-in `builtin` when no path is given.
+fn load_or(path: Option<&Path>, builtin: &str) -> Result<Scenario> {
     match path {
         Some(p) => Ok(load_scenario(p)?),
         None => {
-            let p = Path::new(embedded::DEFAULT_SCENARIO);
+            let p = Path::new(builtin);
             Ok(parse_scenario(p, &embedded::read(p)?, embedded::read)?)
         }
     }
 }
 
-fn race(path: Option<&Path>, out: Option<&Path>, in_process: bool, race_id: Option<&str>) -> Result<()> {
-    let scenario = load(path)?;
-    let (race_id, dir) = race::run_folder(&scenario, race_id, out)?;
+/// Runs a race and returns its run folder.
+fn race(path: Option<&Path>, out: Option<&Path>, in_process: bool, race_id: Option<&str>) -> Result<PathBuf> {
+    race_of(&load(path)?, path, out, in_process, race_id)
+}
+
+/// Runs the race of `scenario` (read from `path`, or built in) and returns its run folder.
+fn race_of(
+    scenario: &Scenario,
+    path: Option<&Path>,
+    out: Option<&Path>,
+    in_process: bool,
+    race_id: Option<&str>,
+) -> Result<PathBuf> {
+    let (race_id, dir) = race::run_folder(scenario, race_id, out)?;
     if !in_process {
-        return race_networked(&scenario, path, &race_id, &dir);
+        race_networked(scenario, path, &race_id, &dir)?;
+        return Ok(dir);
     }
     eprintln!(
         "race {race_id}: {} on {}, {} laps, {} cars, lockstep, in process",
@@ -203,7 +230,7 @@ fn race(path: Option<&Path>, out: Option<&Path>, in_process: bool, race_id: Opti
         scenario.laps,
         scenario.cars.len()
     );
-    let results = race::run_in_process(&scenario, &race_id, &dir, |p| {
+    let results = race::run_in_process(scenario, &race_id, &dir, |p| {
         let state = if p.over { "over" } else { "racing" };
         eprintln!(
             "[{:>7.1} s] leader {} lap {}/{}; {} running, {} finished, {} retired ({state})",
@@ -212,7 +239,7 @@ fn race(path: Option<&Path>, out: Option<&Path>, in_process: bool, race_id: Opti
     })?;
     say!("{}", race::results::leaderboard_page(&results));
     say!("run folder: {}", dir.display());
-    Ok(())
+    Ok(dir)
 }
 
 /// A duration flag, refused when negative or not finite.
@@ -426,14 +453,17 @@ fn drive(path: Option<PathBuf>, cars: &[String], json: bool, telemetry: Option<P
 
 fn print_drive(r: &DriveReport) {
     say!("{} on {} ({} laps, {} obstacles, Ts = {} s)", r.scenario, r.track, r.laps, r.obstacles, r.ts);
+    // Columns as wide as the longest id and profile name, at least 14.
+    let wc = r.cars.iter().map(|c| c.id.len()).max().unwrap_or(0).max(14);
+    let wp = r.cars.iter().map(|c| c.profile.len()).max().unwrap_or(0).max(14);
     say!(
-        "{:<14} {:<14} {:>4} {:>16} {:>8} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9}",
+        "{:<wc$} {:<wp$} {:>4} {:>16} {:>8} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9}",
         "car", "profile", "laps", "lap times (s)", "limits", "excess", "contacts", "clear(m)", "mean(ms)", "p99(ms)", "max(ms)"
     );
     for c in &r.cars {
         let laps: Vec<String> = c.run.lap_times_s.iter().map(|t| format!("{t:.2}")).collect();
         say!(
-            "{:<14} {:<14} {:>4} {:>16} {:>8} {:>8.3} {:>9} {:>9} {:>9.3} {:>9.3} {:>9.3}",
+            "{:<wc$} {:<wp$} {:>4} {:>16} {:>8} {:>8.3} {:>9} {:>9} {:>9.3} {:>9.3} {:>9.3}",
             c.id,
             c.profile,
             c.run.laps_completed,

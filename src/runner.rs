@@ -5,15 +5,11 @@ use serde::Serialize;
 use crate::control::Controller;
 use crate::drive::{drive_car, start_state, Body, CarRun, DriveConfig, TelemetryRow};
 use crate::model::Plant;
-use crate::scenario::{CarEntry, ControllerConfig, Scenario};
+use crate::scenario::{CarEntry, Scenario};
 
 /// The controller a car's profile asks for, believing the profile's vehicle parameters.
 pub fn controller_for(car: &CarEntry, scenario: &Scenario) -> Controller {
-    let p = &car.profile;
-    match &p.controller {
-        ControllerConfig::Nmpc(t) => Controller::nmpc(t.clone(), p.vehicle, scenario.track.clone(), scenario.ts),
-        ControllerConfig::PurePursuit(t) => Controller::pure_pursuit(t.clone(), p.vehicle, scenario.track.clone()),
-    }
+    Controller::from_profile(&car.profile, scenario.track.clone(), scenario.ts)
 }
 
 /// The loop settings of a scenario.

@@ -53,6 +53,30 @@ impl Digest {
     }
 }
 
+/// SplitMix64: a stateless hash from a 64-bit key to well-mixed bits. Everything random in
+/// pitwall is a pure function of a seed and an index through this, so a race or a fit is the
+/// same wherever and in whatever order it is computed.
+pub fn splitmix64(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// A uniform number in (0, 1) from the key `(seed, a, b)`.
+pub fn hash_uniform(seed: u64, a: u64, b: u64) -> f64 {
+    let h = splitmix64(splitmix64(splitmix64(seed) ^ a) ^ b);
+    // 53 random bits, shifted off 0.
+    ((h >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+}
+
+/// A standard normal number from the key `(seed, a, b)` (Box–Muller on two hashed uniforms).
+pub fn hash_normal(seed: u64, a: u64, b: u64) -> f64 {
+    let u1 = hash_uniform(seed, a, b.wrapping_mul(2));
+    let u2 = hash_uniform(seed, a, b.wrapping_mul(2).wrapping_add(1));
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -71,5 +95,18 @@ mod tests {
         a.add_f64(1.0);
         b.add_f64(f64::from_bits(1.0f64.to_bits() + 1));
         assert_ne!(a.hex(), b.hex());
+    }
+
+    #[test]
+    fn hashed_normals_have_unit_moments_and_are_pure() {
+        let n = 20_000u64;
+        let v: Vec<f64> = (0..n).map(|i| hash_normal(7, i, 3)).collect();
+        let mean = v.iter().sum::<f64>() / n as f64;
+        let var = v.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / n as f64;
+        assert!(mean.abs() < 0.03, "mean {mean}");
+        assert!((var - 1.0).abs() < 0.04, "variance {var}");
+        assert_eq!(hash_normal(7, 5, 3), hash_normal(7, 5, 3));
+        assert_ne!(hash_normal(7, 5, 3), hash_normal(8, 5, 3));
+        assert!((0..1000).all(|i| (0.0..1.0).contains(&hash_uniform(1, i, 0))));
     }
 }

@@ -7,19 +7,14 @@ use std::time::{Duration, Instant};
 use crate::control::{Controller, Observation};
 use crate::model::{Input, State};
 use crate::proto::{CarId, Command, SolveStats, Version};
-use crate::scenario::{ControllerConfig, Profile};
+use crate::scenario::Profile;
 use crate::track::{Obstacle, Track};
 
 /// The controller a profile asks for, believing the profile's vehicle parameters: the same
 /// construction as [`crate::runner::controller_for`], from the pieces an agent has (its own
 /// profile file, the track and `Ts` the server sent) rather than from a scenario it never saw.
 pub fn controller_from_profile(profile: &Profile, track: Arc<Track>, ts: f64) -> Controller {
-    match &profile.controller {
-        ControllerConfig::Nmpc(t) => Controller::nmpc(t.clone(), profile.vehicle, track, ts),
-        ControllerConfig::PurePursuit(t) => {
-            Controller::pure_pursuit(t.clone(), profile.vehicle, track)
-        }
-    }
+    Controller::from_profile(profile, track, ts)
 }
 
 /// A car this agent drives: the controller, what it last sent, and the proof of its join.

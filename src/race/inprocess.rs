@@ -75,7 +75,7 @@ pub fn run_in_process(
             }
             let obs = Observation {
                 t: snapshot.t_s,
-                state: car.state,
+                state: car.measured,
                 u_prev: car.input,
                 obstacles: &scenario.obstacles,
             };

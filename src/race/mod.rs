@@ -41,6 +41,7 @@ mod tests;
 use std::path::PathBuf;
 
 pub use inprocess::{run_in_process, Progress};
+pub use log::TELEMETRY_HEADER;
 pub use results::{CarInfo, RaceResults};
 pub use run_dir::{default_race_id, run_folder};
 pub use session::{CarCommand, CarView, Session, Snapshot};

@@ -17,7 +17,7 @@ use super::run_dir::check_race_id;
 use super::RaceError;
 use crate::model::{Input, Plant, State};
 use crate::scenario::{Clock, Scenario};
-use crate::sim::{CarSpec, CarStatus, Event, EventKind, RetireReason, World};
+use crate::sim::{CarSpec, CarStatus, Event, EventKind, RetireReason, SensorNoise, World};
 
 /// What arrived for one car before a tick.
 ///
@@ -43,6 +43,9 @@ pub struct CarView {
     pub id: String,
     /// The car's true (plant) state `[px, py, phi, vx, vy, omega]`; frozen once it stops.
     pub state: State,
+    /// What the sensors report: `state` with the scenario's measurement noise
+    /// ([`SensorNoise::measure`]); what the agents are told. `state` itself without noise.
+    pub measured: State,
     /// The input held for it: what was applied over the last tick, `u(t_{k−1})`.
     pub input: Input,
     pub status: CarStatus,
@@ -70,6 +73,7 @@ pub struct Session {
     scenario: String,
     clock: Clock,
     seed: u64,
+    sensors: SensorNoise,
     cars: Vec<CarInfo>,
     dir: PathBuf,
     snapshot: Snapshot,
@@ -111,13 +115,18 @@ impl Session {
         let telemetry = TelemetryLog::create(out_dir.join("telemetry.csv"))?;
 
         let cars = (0..world.num_cars())
-            .map(|i| CarView {
+            .map(|i| {
+                let state = world.observation(i).unwrap_or_default();
+                let measured = scenario.sensors.measure(scenario.seed, world.tick_index(), i, &state);
+                CarView {
                 id: scenario.cars[i].id.clone(),
-                state: world.observation(i).unwrap_or_default(),
+                state,
+                measured,
                 input: [0.0, 0.0],
                 status: CarStatus::Running,
                 reason: None,
                 laps: 0,
+            }
             })
             .collect();
         Ok(Session {
@@ -127,6 +136,7 @@ impl Session {
             scenario: scenario.name.clone(),
             clock: scenario.clock,
             seed: scenario.seed,
+            sensors: scenario.sensors,
             cars: CarInfo::of(scenario),
             dir: out_dir.to_owned(),
             events,
@@ -218,8 +228,10 @@ impl Session {
         events.extend(stepped);
         self.snapshot.tick = self.world.tick_index();
         self.snapshot.t_s = self.world.time();
+        let tick = self.snapshot.tick;
         for (i, car) in self.snapshot.cars.iter_mut().enumerate() {
             car.state = self.world.observation(i).unwrap_or(car.state);
+            car.measured = self.sensors.measure(self.seed, tick, i, &car.state);
         }
         for e in &events {
             self.events.write(e)?;

@@ -30,6 +30,7 @@ pub use profile::{load_profile, parse_profile, ControllerConfig, Profile};
 pub use rules::{Clock, Credential, RulesConfig, DEFAULT_CONTACT_THRESHOLD_M};
 
 use crate::model::VehicleParams;
+use crate::sim::SensorNoise;
 use crate::track::{Obstacle, Track};
 
 /// A validated race definition. Its `Debug` leaves out the source text, which may hold the
@@ -56,6 +57,8 @@ pub struct Scenario {
     /// In the order written: the starting order.
     pub cars: Vec<CarEntry>,
     pub plant: PlantConfig,
+    /// Measurement noise on the states the agents see (`[sensors]`; none by default).
+    pub sensors: SensorNoise,
     pub clock: Clock,
     /// The `[rules]` table; [`Scenario::race_rules`] gives the world's [`crate::sim::RaceRules`].
     pub rules: RulesConfig,
@@ -77,6 +80,7 @@ impl std::fmt::Debug for Scenario {
             .field("obstacles", &self.obstacles)
             .field("cars", &self.cars)
             .field("plant", &self.plant)
+            .field("sensors", &self.sensors)
             .field("clock", &self.clock)
             .field("rules", &self.rules)
             .finish()

@@ -10,6 +10,7 @@ use super::raw::{ControllerKind, RawProfile};
 use crate::model::VehicleParams;
 use crate::nmpc::tuning::{NmpcTuning, Preset};
 use crate::pure_pursuit::PurePursuitTuning;
+use crate::sysid::programme::Programme;
 
 /// A validated agent profile.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -29,6 +30,7 @@ pub struct Profile {
 pub enum ControllerConfig {
     Nmpc(NmpcTuning),
     PurePursuit(PurePursuitTuning),
+    Excitation(Programme),
 }
 
 impl ControllerConfig {
@@ -37,6 +39,7 @@ impl ControllerConfig {
         match self {
             ControllerConfig::Nmpc(_) => ControllerKind::Nmpc.name(),
             ControllerConfig::PurePursuit(_) => ControllerKind::PurePursuit.name(),
+            ControllerConfig::Excitation(_) => ControllerKind::Excitation.name(),
         }
     }
 
@@ -44,7 +47,7 @@ impl ControllerConfig {
     pub fn preset(&self) -> Option<Preset> {
         match self {
             ControllerConfig::Nmpc(t) => Some(t.preset),
-            ControllerConfig::PurePursuit(_) => None,
+            ControllerConfig::PurePursuit(_) | ControllerConfig::Excitation(_) => None,
         }
     }
 }
@@ -83,11 +86,12 @@ pub(crate) fn parse_profile_for(
     // A tuning table for the other controller is surely a mistake: its numbers would be
     // silently ignored.
     let kind = raw.controller;
-    let other = match kind {
-        ControllerKind::Nmpc => (raw.pure_pursuit.is_some(), ControllerKind::PurePursuit),
-        ControllerKind::PurePursuit => (raw.nmpc.is_some(), ControllerKind::Nmpc),
-    };
-    if let (true, o) = other {
+    let tables = [
+        (raw.nmpc.is_some(), ControllerKind::Nmpc),
+        (raw.pure_pursuit.is_some(), ControllerKind::PurePursuit),
+        (raw.excitation.is_some(), ControllerKind::Excitation),
+    ];
+    if let Some(&(_, o)) = tables.iter().find(|(present, k)| *present && *k != kind) {
         return Err(doc.invalid(
             &keys![o.table()],
             format!(
@@ -113,6 +117,18 @@ pub(crate) fn parse_profile_for(
                 .validate()
                 .map_err(|(field, msg)| doc.invalid(&keys!["pure_pursuit", field], msg))?;
             ControllerConfig::PurePursuit(tuning)
+        }
+        ControllerKind::Excitation => {
+            let Some(programme) = raw.excitation else {
+                let msg = "controller = \"excitation\" needs its programme: an [excitation] \
+                           table with [[excitation.segment]] entries";
+                return Err(doc.invalid(&keys!["controller"], msg));
+            };
+            programme.validate().map_err(|(i, field, msg)| match i {
+                Some(i) => doc.invalid(&keys!["excitation", "segment", i, field], msg),
+                None => doc.invalid(&keys!["excitation", field], msg),
+            })?;
+            ControllerConfig::Excitation(programme)
         }
     };
     validate_vehicle(&doc, &raw.vehicle, &keys!["vehicle"])?;

@@ -7,7 +7,8 @@ use serde::Deserialize;
 use crate::model::VehicleParams;
 use crate::nmpc::tuning::TuningOverrides;
 use crate::pure_pursuit::PurePursuitTuning;
-use crate::sim::RaceRules;
+use crate::sim::{RaceRules, SensorNoise};
+use crate::sysid::programme::Programme;
 use crate::track::Obstacle;
 
 use super::rules::Clock;
@@ -40,6 +41,9 @@ pub struct RawScenario {
     pub cars: Vec<RawCar>,
     #[serde(default)]
     pub plant: RawPlant,
+    /// Measurement noise on what the agents are told; none by default.
+    #[serde(default)]
+    pub sensors: SensorNoise,
     /// `"lockstep"` (the default: reproducible) or `"realtime"`.
     #[serde(default)]
     pub clock: Clock,
@@ -145,6 +149,8 @@ impl Default for RawPlant {
 pub enum ControllerKind {
     Nmpc,
     PurePursuit,
+    /// The system-identification driver: plays an excitation programme.
+    Excitation,
 }
 
 impl ControllerKind {
@@ -152,6 +158,7 @@ impl ControllerKind {
         match self {
             ControllerKind::Nmpc => "nmpc",
             ControllerKind::PurePursuit => "pure-pursuit",
+            ControllerKind::Excitation => "excitation",
         }
     }
 
@@ -160,6 +167,7 @@ impl ControllerKind {
         match self {
             ControllerKind::Nmpc => "nmpc",
             ControllerKind::PurePursuit => "pure_pursuit",
+            ControllerKind::Excitation => "excitation",
         }
     }
 }
@@ -180,6 +188,9 @@ pub struct RawProfile {
     /// Only with `controller = "pure-pursuit"`; absent means its defaults.
     #[serde(default)]
     pub pure_pursuit: Option<PurePursuitTuning>,
+    /// Only with `controller = "excitation"`, and then required: the programme.
+    #[serde(default)]
+    pub excitation: Option<Programme>,
     /// The model the controller believes; defaults to the true (paper's) parameters.
     #[serde(default)]
     pub vehicle: VehicleParams,

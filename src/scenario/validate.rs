@@ -49,6 +49,7 @@ pub(super) fn scenario(path: &Path, text: &str, read: Read<'_>) -> Result<Scenar
         return Err(doc.invalid(&keys!["plant", "substep_s"], msg));
     }
     validate_vehicle(&doc, &raw.plant.vehicle, &keys!["plant", "vehicle"])?;
+    raw.sensors.validate().map_err(|(field, msg)| doc.invalid(&keys!["sensors", field], msg))?;
     for (i, o) in raw.obstacles.iter().enumerate() {
         check_obstacle(&doc, i, o)?;
     }
@@ -84,6 +85,7 @@ pub(super) fn scenario(path: &Path, text: &str, read: Read<'_>) -> Result<Scenar
         obstacles: raw.obstacles,
         cars,
         plant: PlantConfig { substep_s: substep, vehicle: raw.plant.vehicle },
+        sensors: raw.sensors,
         clock: raw.clock,
         rules: race_rules,
     };

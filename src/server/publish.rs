@@ -67,7 +67,7 @@ pub fn tick(snapshot: &Snapshot, ids: &[CarId]) -> Tick {
         .zip(ids)
         .map(|(c, id)| CarTick {
             id: id.clone(),
-            state: c.state,
+            state: c.measured,
             status: match c.status {
                 sim::CarStatus::Running => CarStatus::Running,
                 sim::CarStatus::Finished => CarStatus::Finished,

@@ -18,6 +18,7 @@
 //! - `contacts`: the contact phase of a step, edge-triggered incidents.
 //! - [`laps`]: start/finish crossings, progress, lap and sector times.
 //! - [`rules`]: [`RaceRules`], [`ContactPolicy`], [`RetireReason`], the grid.
+//! - [`sensors`]: [`SensorNoise`], what the agents are told of the cars' states.
 //! - [`events`]: [`Event`]s of a step.
 //! - [`results`]: [`Results`] as written to `results.json`, the ranking.
 //! - `standings`: results from the world's state; [`render`]: Markdown tables.
@@ -31,6 +32,7 @@ pub mod laps;
 pub mod render;
 pub mod results;
 pub mod rules;
+pub mod sensors;
 mod standings;
 #[cfg(test)]
 mod tests;
@@ -40,4 +42,5 @@ pub use events::{Event, EventKind, OverReason};
 pub use render::{collisions_md, leaderboard_md};
 pub use results::{rank, CarStatus, Incident, IncidentKind, Results, SolveMs, Standing};
 pub use rules::{grid, ContactPolicy, RaceRules, RetireReason};
+pub use sensors::SensorNoise;
 pub use world::{CarSpec, SimError, World};

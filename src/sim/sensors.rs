@@ -1,0 +1,113 @@
+//! What the cars' sensors report: the true state plus seeded Gaussian measurement noise.
+//!
+//! The noise of a sample is a pure function of the race seed, the tick, the car's index and the
+//! state component ([`crate::stats::hash_normal`]), so a race with noise is as reproducible as
+//! one without, networked or in process, and a recorder can say exactly what a car's agent was
+//! told. All cars are seen through the same sensors: an agent sees its own car and the others
+//! with the same noisy measurement (think of one motion-capture system over the track).
+//!
+//! Without a `[sensors]` table a scenario has no noise: the paper's simulation hands its
+//! controller the true state, and the paper's scenarios keep doing so.
+
+use serde::{Deserialize, Serialize};
+
+use crate::model::{State, NX, OMEGA, PHI, PX, PY, VX, VY};
+use crate::stats::hash_normal;
+
+/// Standard deviations of the measurement noise, per state component.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SensorNoise {
+    /// `px` and `py` (m).
+    pub position_m: f64,
+    /// `phi` (rad).
+    pub heading_rad: f64,
+    /// `vx` (m/s).
+    pub vx: f64,
+    /// `vy` (m/s).
+    pub vy: f64,
+    /// `omega` (rad/s).
+    pub omega: f64,
+}
+
+impl SensorNoise {
+    /// No noise: measurements are the true state.
+    pub const OFF: SensorNoise =
+        SensorNoise { position_m: 0.0, heading_rad: 0.0, vx: 0.0, vy: 0.0, omega: 0.0 };
+
+    /// A motion-capture system with a state estimator on a 1:10 car: 2 mm, 3 mrad, 1 cm/s,
+    /// 5 mm/s, 10 mrad/s. What the system-identification scenario uses.
+    pub const MOCAP: SensorNoise =
+        SensorNoise { position_m: 0.002, heading_rad: 0.003, vx: 0.01, vy: 0.005, omega: 0.01 };
+
+    pub fn is_off(&self) -> bool {
+        self.sigmas().iter().all(|&s| s == 0.0)
+    }
+
+    /// Per state component, in state order.
+    pub fn sigmas(&self) -> [f64; NX] {
+        let mut s = [0.0; NX];
+        (s[PX], s[PY], s[PHI]) = (self.position_m, self.position_m, self.heading_rad);
+        (s[VX], s[VY], s[OMEGA]) = (self.vx, self.vy, self.omega);
+        s
+    }
+
+    /// Every standard deviation finite and ≥ 0; names the first that is not.
+    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+        let fields = [
+            ("position_m", self.position_m),
+            ("heading_rad", self.heading_rad),
+            ("vx", self.vx),
+            ("vy", self.vy),
+            ("omega", self.omega),
+        ];
+        for (field, v) in fields {
+            if !v.is_finite() || v < 0.0 {
+                return Err((field, format!("must be a finite standard deviation >= 0 (got {v})")));
+            }
+        }
+        Ok(())
+    }
+
+    /// What the sensors report at `tick` for car number `car` whose true state is `x`.
+    pub fn measure(&self, seed: u64, tick: u64, car: usize, x: &State) -> State {
+        if self.is_off() {
+            return *x;
+        }
+        let sigmas = self.sigmas();
+        std::array::from_fn(|i| {
+            let key = (car as u64) * NX as u64 + i as u64;
+            x[i] + sigmas[i] * hash_normal(seed, tick, key)
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn off_is_the_truth_and_noise_has_its_sigma() {
+        let x = [1.0, 2.0, 0.5, 3.0, 0.1, 0.2];
+        assert_eq!(SensorNoise::OFF.measure(1, 7, 0, &x), x);
+        let n = SensorNoise::MOCAP;
+        let samples: Vec<State> = (0..4000).map(|k| n.measure(1, k, 2, &x)).collect();
+        for (i, sigma) in n.sigmas().into_iter().enumerate() {
+            let e: Vec<f64> = samples.iter().map(|m| m[i] - x[i]).collect();
+            let rms = (e.iter().map(|v| v * v).sum::<f64>() / e.len() as f64).sqrt();
+            assert!((rms / sigma - 1.0).abs() < 0.06, "component {i}: rms {rms} vs {sigma}");
+        }
+        // Pure: same key, same noise; another car or tick, another draw.
+        assert_eq!(n.measure(1, 7, 2, &x), n.measure(1, 7, 2, &x));
+        assert_ne!(n.measure(1, 7, 2, &x), n.measure(1, 7, 3, &x));
+        assert_ne!(n.measure(1, 7, 2, &x), n.measure(1, 8, 2, &x));
+    }
+
+    #[test]
+    fn validation_names_the_field() {
+        let bad = SensorNoise { vy: -0.1, ..SensorNoise::OFF };
+        assert_eq!(bad.validate().unwrap_err().0, "vy");
+        assert!(SensorNoise { omega: f64::NAN, ..SensorNoise::OFF }.validate().is_err());
+        assert!(SensorNoise::MOCAP.validate().is_ok());
+    }
+}
