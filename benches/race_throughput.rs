@@ -179,6 +179,7 @@ fn world_step(n: usize) -> f64 {
                     state,
                     u_prev: inputs[i],
                     obstacles: &[],
+                    opponents: &[],
                 };
                 inputs[i] = d.step(&obs).u;
             }

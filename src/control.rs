@@ -11,7 +11,8 @@ use serde::Serialize;
 
 use crate::model::{Input, State, VehicleParams};
 use crate::nmpc::tuning::NmpcTuning;
-use crate::nmpc::{Nmpc, SolveReport, SolveStatus};
+use crate::nmpc::{Nmpc, Opponent, SolveReport, SolveStatus};
+use crate::opponents;
 use crate::planner::{Reference, ReferenceGenerator};
 use crate::pure_pursuit::{PurePursuit, PurePursuitTuning};
 use crate::scenario::{ControllerConfig, Profile};
@@ -29,6 +30,8 @@ pub struct Observation<'a> {
     pub u_prev: Input,
     /// The static obstacles the controller knows of.
     pub obstacles: &'a [Obstacle],
+    /// The other cars still racing, as measured (empty when alone or not told).
+    pub opponents: &'a [State],
 }
 
 /// What a controller answers.
@@ -55,12 +58,23 @@ pub struct NmpcController {
     planner: ReferenceGenerator,
     reference: Reference,
     track: Arc<Track>,
+    ts: f64,
+    /// Scratch for the opponents of a step: chosen indices and their predicted paths.
+    chosen: Vec<usize>,
+    paths: Vec<Vec<[f64; 2]>>,
 }
 
 impl NmpcController {
     pub fn new(tuning: NmpcTuning, vehicle: VehicleParams, track: Arc<Track>, ts: f64) -> Self {
         let planner = ReferenceGenerator::new(tuning.lookahead, tuning.n);
-        Self { nmpc: Nmpc::new(tuning, vehicle, ts), planner, reference: Reference::default(), track }
+        let paths = vec![Vec::with_capacity(tuning.n); tuning.max_opponents];
+        let nmpc = Nmpc::new(tuning, vehicle, ts);
+        Self { nmpc, planner, reference: Reference::default(), track, ts, chosen: Vec::new(), paths }
+    }
+
+    /// How many other cars the last step put in the horizon as moving obstacles.
+    pub fn opponents_in_last_solve(&self) -> usize {
+        self.chosen.len()
     }
 
     /// The reference of the last step (p_d and the corridor).
@@ -74,7 +88,22 @@ impl NmpcController {
         let x = obs.state;
         let plan = self.nmpc.warm_positions(&x);
         self.planner.update(&self.track, [x[0], x[1]], plan, &mut self.reference);
-        let solve = match self.nmpc.solve(&x, &obs.u_prev, &self.reference, obs.obstacles) {
+        let (k, n, r_c, margin, vmax) = {
+            let t = self.nmpc.tuning();
+            (t.max_opponents, t.n, t.r_c, t.opponent_margin, t.vx_max)
+        };
+        let reach = vmax * n as f64 * self.ts + 1.0;
+        opponents::select(&self.track, &x, obs.opponents, k, reach, &mut self.chosen);
+        for (path, &i) in self.paths.iter_mut().zip(&self.chosen) {
+            opponents::predict_ctrv(&obs.opponents[i], self.ts, n, path);
+        }
+        let gamma = 2.0 * r_c + margin;
+        let mut cars = [Opponent { path: &[], gamma }; 8];
+        for (slot, path) in cars.iter_mut().zip(self.paths.iter().take(self.chosen.len())) {
+            slot.path = path;
+        }
+        let cars = &cars[..self.chosen.len().min(8)];
+        let solve = match self.nmpc.solve_among(&x, &obs.u_prev, &self.reference, obs.obstacles, cars) {
             Ok(report) => report,
             Err(e) => {
                 tracing::warn!(t = obs.t, error = %e, "NMPC solve failed; holding the shifted plan");

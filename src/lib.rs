@@ -8,6 +8,7 @@
 //! - [`planner`]: the reference generator of eq. (6): `p_d` and the corridor centres `p'_k`.
 //! - [`nmpc`]: problem (7), solved by PANOC inside OpEn's ALM/penalty method.
 //! - [`pure_pursuit`]: the geometric baseline.
+//! - [`opponents`]: the other cars for one NMPC solve: which matter, where they will be.
 //! - [`control`]: the controller variants behind one interface.
 //! - [`sim`]: the race world: cars, plants, parry2d collisions, incidents, laps, rules, results.
 //! - [`race`] (edge: files): a race session over one `sim` world and its run folder, and the
@@ -29,6 +30,7 @@ pub mod embedded;
 pub mod model;
 pub mod net;
 pub mod nmpc;
+pub mod opponents;
 pub mod planner;
 pub mod proto;
 pub mod pure_pursuit;

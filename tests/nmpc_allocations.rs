@@ -52,7 +52,7 @@ fn an_nmpc_step_allocates_only_what_optimization_engine_does() {
         let mut u = [0.0, 0.0];
         let (mut during, mut budget) = (0, 0);
         for k in 0..400 {
-            let obs = Observation { t: 0.0, state: x, u_prev: u, obstacles: &scenario.obstacles };
+            let obs = Observation { t: 0.0, state: x, u_prev: u, obstacles: &scenario.obstacles, opponents: &[] };
             let before = allocations();
             let cmd = controller.step(&obs);
             if k >= 200 {
@@ -82,7 +82,7 @@ fn the_problem_evaluations_and_reference_generator_do_not_allocate() {
     let w = Weights { q1: [10.0, 10.0], q2: [10.0, 10.0], slip: 1.0 };
     let mut ocp = Ocp::new(Prediction::new(VehicleParams::default(), 0.033), n, w, set, 2);
     ocp.x0 = [0.0, 0.0, 0.0, 3.0, 0.0, 0.0];
-    ocp.obstacles[0] = ([4.0, 0.3], 2.25);
+    ocp.set_obstacle(0, [4.0, 0.3], 2.25);
     let mut planner = ReferenceGenerator::new(90, n);
     let mut reference = Reference::default();
     let plan: Vec<[f64; 2]> = (1..=n).map(|k| [0.1 * k as f64, 0.0]).collect();

@@ -54,6 +54,7 @@ impl Driver {
             state,
             u_prev: self.u_prev,
             obstacles,
+            opponents: &[],
         };
         let c = self.controller.step(&obs);
         // Spinning, not sleeping: the knob stands for a slower solver, which keeps a core

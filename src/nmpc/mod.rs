@@ -23,6 +23,14 @@ use crate::model::{Input, Prediction, State, VehicleParams, NU, PX, PY};
 use crate::planner::Reference;
 use crate::track::Obstacle;
 use ocp::{CorridorSet, Ocp, Violations, Weights};
+
+/// Another car over the horizon, as a moving obstacle: its predicted centre for each stage
+/// (`path[j]` for `p_{j+1}`; the last one is held if the path is short) and Γ.
+#[derive(Debug, Clone, Copy)]
+pub struct Opponent<'a> {
+    pub path: &'a [[f64; 2]],
+    pub gamma: f64,
+}
 use tuning::NmpcTuning;
 
 /// Bound on each ALM multiplier (OpEn projects them on a compact set Y).
@@ -100,7 +108,7 @@ impl Nmpc {
             du_max: tuning.du_max,
         };
         let weights = Weights { q1: tuning.q1, q2: tuning.q2, slip: tuning.slip_weight };
-        let mut ocp = Ocp::new(model, n, weights, set, tuning.max_obstacles);
+        let mut ocp = Ocp::new(model, n, weights, set, tuning.max_obstacles + tuning.max_opponents);
         // The model's own clamp sits one box-width outside the box, so that the cost stays
         // smooth across the box (PANOC's Lipschitz estimate probes just outside it).
         for i in 0..NU {
@@ -191,7 +199,14 @@ impl Nmpc {
 
     /// Loads the data of problem (7) for this step: x(t_i), u(t_{i−1}), the reference, and the
     /// obstacles nearest the warm-start path (up to `max_obstacles`).
-    fn load(&mut self, x0: &State, u_prev: &Input, reference: &Reference, obstacles: &[Obstacle]) {
+    fn load(
+        &mut self,
+        x0: &State,
+        u_prev: &Input,
+        reference: &Reference,
+        obstacles: &[Obstacle],
+        opponents: &[Opponent],
+    ) {
         let t = &self.tuning;
         let ocp = self.ocp.get_mut();
         ocp.x0 = *x0;
@@ -207,9 +222,7 @@ impl Nmpc {
         }
         // Obstacle slots: the nearest to the warm-start path, by clearance. Selection sort of
         // the few slots keeps this allocation-free.
-        for slot in ocp.obstacles.iter_mut() {
-            *slot = ([0.0; 2], 0.0);
-        }
+        ocp.gamma2.iter_mut().for_each(|g| *g = 0.0);
         ocp.active_obstacles = 0;
         let clearance = |o: &Obstacle| {
             self.positions
@@ -217,7 +230,7 @@ impl Nmpc {
                 .map(|p| ((p[0] - o.x).powi(2) + (p[1] - o.y).powi(2)).sqrt() - o.radius)
                 .fold(f64::INFINITY, f64::min)
         };
-        let slots = ocp.obstacles.len().min(t.max_obstacles);
+        let slots = ocp.slots().min(t.max_obstacles);
         let mut last = f64::NEG_INFINITY;
         for slot in 0..slots {
             let mut best: Option<(f64, &Obstacle)> = None;
@@ -230,7 +243,14 @@ impl Nmpc {
             let Some((c, o)) = best else { break };
             last = c;
             let gamma = o.radius + t.gamma_margin;
-            ocp.obstacles[slot] = ([o.x, o.y], gamma * gamma);
+            ocp.set_obstacle(slot, [o.x, o.y], gamma * gamma);
+            ocp.active_obstacles = slot + 1;
+        }
+        // The other cars after the obstacles, contiguous, as the caller chose them.
+        for opp in opponents.iter().filter(|o| !o.path.is_empty()).take(t.max_opponents) {
+            let slot = ocp.active_obstacles;
+            let last = opp.path.len() - 1;
+            ocp.set_moving(slot, |j| opp.path[j.min(last)], opp.gamma * opp.gamma);
             ocp.active_obstacles = slot + 1;
         }
         ocp.invalidate();
@@ -246,12 +266,25 @@ impl Nmpc {
         reference: &Reference,
         obstacles: &[Obstacle],
     ) -> Result<SolveReport, SolverError> {
+        self.solve_among(x0, u_prev, reference, obstacles, &[])
+    }
+
+    /// [`Nmpc::solve`] with other cars as moving obstacles (at most `max_opponents` of them,
+    /// in the order given).
+    pub fn solve_among(
+        &mut self,
+        x0: &State,
+        u_prev: &Input,
+        reference: &Reference,
+        obstacles: &[Obstacle],
+        opponents: &[Opponent],
+    ) -> Result<SolveReport, SolverError> {
         let start = Instant::now();
         if !self.solved_once {
             self.reset(*u_prev);
             self.warm_positions(x0);
         }
-        self.load(x0, u_prev, reference, obstacles);
+        self.load(x0, u_prev, reference, obstacles, opponents);
         self.u_warm.copy_from_slice(&self.u);
         let result = self.run_optimizer();
         let elapsed = start.elapsed().as_secs_f64();

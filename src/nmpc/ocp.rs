@@ -8,7 +8,10 @@
 //! - `F1`, `C` (ALM): per stage j = 0..N−1, `p_{j+1} − p'_j` in the ball of radius
 //!   `R_g − R_c` (7e), `vx_{j+1}` in `[vx_min, vx_max]` (7g) and, when rate limits are on,
 //!   `u_j − u_{j−1}` in the box `±du_max`. See [`CorridorSet`].
-//! - `F2` (penalty): `max(0, Γ_o² − ‖p_{j+1} − p_o‖²)` per stage and obstacle slot (7d).
+//! - `F2` (penalty): `max(0, Γ_o² − ‖p_{j+1} − p_o(j)‖²)` per stage and obstacle slot (7d).
+//!   A slot's centre may move with the stage: a static obstacle has the same centre at every
+//!   stage, another car its predicted position at `t_{i+j+1}` (the paper's "dynamic
+//!   obstacles", its future work).
 //!
 //! The gradient is hand-derived: one forward rollout (states and discrete Jacobians cached),
 //! then one adjoint pass. PANOC evaluates the gradient at the point whose cost it has just
@@ -95,8 +98,11 @@ pub struct Ocp {
     pub p_d: [f64; 2],
     /// Corridor centres p'_j for the predicted positions p_{j+1}.
     pub centres: Vec<[f64; 2]>,
-    /// Obstacle slots: centre and Γ² (Γ² = 0 marks an empty slot).
-    pub obstacles: Vec<([f64; 2], f64)>,
+    /// Obstacle slots' Γ² (0 marks an empty slot); set with [`Ocp::set_obstacle`] or
+    /// [`Ocp::set_moving`].
+    pub gamma2: Vec<f64>,
+    /// Centre of slot `o` at stage `j` (for `p_{j+1}`): `paths[j * slots + o]`.
+    pub paths: Vec<[f64; 2]>,
     /// How many slots, from the first, hold an obstacle (the rest are empty and skipped by ψ
     /// and its gradient; F2 is zero there).
     pub active_obstacles: usize,
@@ -138,7 +144,8 @@ impl Ocp {
             u_prev: [0.0; NU],
             p_d: [0.0; 2],
             centres: vec![[0.0; 2]; n],
-            obstacles: vec![([0.0; 2], 0.0); slots.max(1)],
+            gamma2: vec![0.0; slots.max(1)],
+            paths: vec![[0.0; 2]; n * slots.max(1)],
             active_obstacles: slots.max(1),
             u_min: [f64::NEG_INFINITY; NU],
             u_max: [f64::INFINITY; NU],
@@ -167,7 +174,26 @@ impl Ocp {
 
     /// Dimension of F2.
     pub fn n2(&self) -> usize {
-        self.obstacles.len() * self.n
+        self.gamma2.len() * self.n
+    }
+
+    /// Number of obstacle slots.
+    pub fn slots(&self) -> usize {
+        self.gamma2.len()
+    }
+
+    /// A static obstacle in `slot`: the same centre at every stage.
+    pub fn set_obstacle(&mut self, slot: usize, centre: [f64; 2], gamma2: f64) {
+        self.set_moving(slot, |_| centre, gamma2);
+    }
+
+    /// A moving obstacle in `slot`: its centre at stage `j` is `path(j)`.
+    pub fn set_moving(&mut self, slot: usize, path: impl Fn(usize) -> [f64; 2], gamma2: f64) {
+        let m = self.gamma2.len();
+        self.gamma2[slot] = gamma2;
+        for j in 0..self.n {
+            self.paths[j * m + slot] = path(j);
+        }
     }
 
     /// Call after changing `x0`, `u_prev`, `p_d`, `centres`, `obstacles` or the set.
@@ -280,10 +306,11 @@ impl Ocp {
     /// F2(u): the penalty mapping.
     pub fn f2(&mut self, u: &[f64], out: &mut [f64]) -> FunctionCallResult {
         self.rollout(u)?;
-        let m = self.obstacles.len();
+        let m = self.gamma2.len();
         for j in 0..self.n {
             let x = &self.xs[j + 1];
-            for (o, &(po, g2)) in self.obstacles.iter().enumerate() {
+            for (o, &g2) in self.gamma2.iter().enumerate() {
+                let po = self.paths[j * m + o];
                 let (dx, dy) = (x[PX] - po[0], x[PY] - po[1]);
                 out[j * m + o] = (g2 - dx * dx - dy * dy).max(0.0);
             }
@@ -352,11 +379,12 @@ impl Ocp {
                 sum += r[i] * r[i];
             }
         }
-        let m = self.obstacles.len();
-        let active = &self.obstacles[..self.active_obstacles.min(m)];
+        let m = self.gamma2.len();
+        let active = &self.gamma2[..self.active_obstacles.min(m)];
         for j in 0..self.n {
             let x = &self.xs[j + 1];
-            for (o, &(po, g2)) in active.iter().enumerate() {
+            for (o, &g2) in active.iter().enumerate() {
+                let po = self.paths[j * m + o];
                 let (dx, dy) = (x[PX] - po[0], x[PY] - po[1]);
                 let z = (g2 - dx * dx - dy * dy).max(0.0);
                 self.zs[j * m + o] = z;
@@ -434,11 +462,12 @@ impl Ocp {
                     }
                 }
             }
-            let m = self.obstacles.len();
+            let m = self.gamma2.len();
             let active = self.active_obstacles.min(m);
             for j in 0..n {
                 let x = self.xs[j + 1];
-                for (o, &(po, _)) in self.obstacles[..active].iter().enumerate() {
+                for o in 0..active {
+                    let po = self.paths[j * m + o];
                     let z = self.zs[j * m + o];
                     if z > 0.0 {
                         self.gx[j + 1][PX] -= 2.0 * c * z * (x[PX] - po[0]);
@@ -499,7 +528,9 @@ impl Ocp {
                 v.rate = v.rate.max(t[3].abs() - du[0]).max(t[4].abs() - du[1]);
             }
             let x = &self.xs[j + 1];
-            for &(po, g2) in &self.obstacles {
+            let m = self.gamma2.len();
+            for (o, &g2) in self.gamma2.iter().enumerate() {
+                let po = self.paths[j * m + o];
                 if g2 > 0.0 {
                     let d = ((x[PX] - po[0]).powi(2) + (x[PY] - po[1]).powi(2)).sqrt();
                     v.obstacle_m = v.obstacle_m.max(g2.sqrt() - d);

@@ -16,8 +16,8 @@ fn problem(du: Option<[f64; 2]>) -> (Ocp, Vec<f64>, Vec<f64>) {
         let s = 0.1 * (j + 1) as f64;
         ocp.centres[j] = [3.0 * s, 0.4 * s * s];
     }
-    ocp.obstacles[0] = ([1.6, 0.2], 0.6 * 0.6);
-    ocp.obstacles[1] = ([2.5, 0.3], 0.8 * 0.8);
+    ocp.set_obstacle(0, [1.6, 0.2], 0.6 * 0.6);
+    ocp.set_moving(1, |j| [2.5 + 0.01 * j as f64, 0.3], 0.8 * 0.8);
     ocp.invalidate();
     let u: Vec<f64> = (0..2 * n)
         .map(|i| if i % 2 == 0 { 0.6 + 0.3 * (i as f64 * 0.7).sin() } else { 0.15 * (i as f64 * 0.3).cos() })

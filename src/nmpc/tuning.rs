@@ -64,6 +64,12 @@ pub struct NmpcTuning {
     pub vx_floor: f64,
     /// How many obstacles (the nearest to the predicted path) enter one solve.
     pub max_obstacles: usize,
+    /// How many other cars (the nearest along the track, ahead or just behind) enter one
+    /// solve as moving obstacles; 0 (the presets': the paper's controller knows only static
+    /// obstacles) turns opponent awareness off.
+    pub max_opponents: usize,
+    /// Clearance between the two cars' circles R_c (m): Γ = 2·R_c + opponent_margin.
+    pub opponent_margin: f64,
     /// ALM/penalty settings of OpEn.
     pub max_outer_iterations: usize,
     pub max_inner_iterations: usize,
@@ -102,6 +108,8 @@ impl NmpcTuning {
             vx_max: 5.0,
             vx_floor: Prediction::DEFAULT_VX_FLOOR,
             max_obstacles: 4,
+            max_opponents: 0,
+            opponent_margin: 0.15,
             max_outer_iterations: 1,
             max_inner_iterations: 500,
             initial_penalty: 1.0,
@@ -164,6 +172,10 @@ impl NmpcTuning {
         nonneg("slip_weight", self.slip_weight)?;
         nonneg("r_c", self.r_c)?;
         nonneg("gamma_margin", self.gamma_margin)?;
+        nonneg("opponent_margin", self.opponent_margin)?;
+        if self.max_opponents > 8 {
+            return Err(("max_opponents", format!("at most 8 cars per solve (got {})", self.max_opponents)));
+        }
         for i in 0..2 {
             if !(self.u_min[i].is_finite() && self.u_max[i].is_finite())
                 || self.u_min[i] >= self.u_max[i]
@@ -235,6 +247,8 @@ pub struct TuningOverrides {
     pub vx_max: Option<f64>,
     pub vx_floor: Option<f64>,
     pub max_obstacles: Option<usize>,
+    pub max_opponents: Option<usize>,
+    pub opponent_margin: Option<f64>,
     pub max_outer_iterations: Option<usize>,
     pub max_inner_iterations: Option<usize>,
     pub initial_penalty: Option<f64>,
@@ -264,7 +278,7 @@ impl TuningOverrides {
         }
         take!(
             n, lookahead, q1, q2, slip_weight, r_c, gamma_margin, u_min, u_max, vx_min, vx_max,
-            vx_floor, max_obstacles, max_outer_iterations, max_inner_iterations, initial_penalty,
+            vx_floor, max_obstacles, max_opponents, opponent_margin, max_outer_iterations, max_inner_iterations, initial_penalty,
             penalty_update_factor, tolerance, initial_tolerance, constraint_tolerance,
             lbfgs_memory, warm_start_multipliers
         );

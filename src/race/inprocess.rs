@@ -61,6 +61,7 @@ pub fn run_in_process(
         .collect();
     let mut commands = vec![CarCommand::default(); controllers.len()];
     let mut next_report = PROGRESS_EVERY_S;
+    let mut others = Vec::with_capacity(controllers.len());
     while !session.is_over() {
         let snapshot = session.observations();
         for ((car, controller), command) in snapshot
@@ -73,11 +74,16 @@ pub fn run_in_process(
             if car.status != CarStatus::Running {
                 continue;
             }
+            others.clear();
+            let me = &car.id;
+            let running = snapshot.cars.iter().filter(|c| &c.id != me && c.status == CarStatus::Running);
+            others.extend(running.map(|c| c.measured));
             let obs = Observation {
                 t: snapshot.t_s,
                 state: car.measured,
                 u_prev: car.input,
                 obstacles: &scenario.obstacles,
+                opponents: &others,
             };
             let c = controller.step(&obs);
             command.input = Some(c.u);

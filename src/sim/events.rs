@@ -53,6 +53,12 @@ pub enum EventKind {
     RaceOver {
         reason: OverReason,
     },
+    /// `car` took `passed`'s place in the race order (see `overtakes`), on its lap `lap`.
+    Overtake {
+        car: String,
+        passed: String,
+        lap: u32,
+    },
 }
 
 /// Why the race ended.

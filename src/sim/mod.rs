@@ -27,6 +27,7 @@
 
 pub mod collide;
 mod contacts;
+mod overtakes;
 pub mod events;
 pub mod laps;
 pub mod render;

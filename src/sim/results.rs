@@ -107,6 +107,9 @@ pub struct Standing {
     pub laps_down: Option<u32>,
     /// Incidents the car was involved in, of every kind.
     pub incidents: usize,
+    /// Overtakes it made (changes of race order in its favour, see `overtakes`).
+    #[serde(default)]
+    pub overtakes: u32,
     pub solve_ms: SolveMs,
     pub missed_ticks: u32,
     pub late_ticks: u32,

@@ -34,6 +34,7 @@ impl World {
                     gap_s: None,
                     laps_down: None,
                     incidents: c.incidents,
+                    overtakes: c.overtakes,
                     solve_ms: SolveMs::from(Summary::of(&c.solve_ms)),
                     missed_ticks: c.missed,
                     late_ticks: c.late,

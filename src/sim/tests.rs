@@ -561,6 +561,7 @@ fn entry(car: &str, status: CarStatus, laps: u32, progress: f64, total: f64) -> 
         gap_s: None,
         laps_down: None,
         incidents: 0,
+        overtakes: 0,
         solve_ms: SolveMs::default(),
         missed_ticks: 0,
         late_ticks: 0,
@@ -640,6 +641,7 @@ fn results_and_events_serialise_with_the_promised_names() {
         "late_ticks",
         "gap_s",
         "incidents",
+        "overtakes",
     ] {
         assert!(s.get(key).is_some(), "leaderboard entry lacks {key}: {s}");
     }
@@ -657,7 +659,8 @@ fn results_and_events_serialise_with_the_promised_names() {
     assert_eq!(back, r);
     for e in &events {
         let j = serde_json::to_string(e).expect("event serialises");
-        assert!(j.starts_with("{\"t_s\":") && j.contains("\"event\":\"incident_"), "{j}");
+        let kind_ok = j.contains("\"event\":\"incident_") || j.contains("\"event\":\"overtake\"");
+        assert!(j.starts_with("{\"t_s\":") && kind_ok, "{j}");
         assert_eq!(&serde_json::from_str::<Event>(&j).expect("reads back"), e);
     }
     let md = collisions_md(&r);

@@ -26,6 +26,7 @@ use crate::track::{Obstacle, Track};
 use super::collide::{Motion, Place, Shapes};
 use super::events::{Event, EventKind, OverReason};
 use super::laps::{LapTracker, StartLine};
+use super::overtakes::PassTracker;
 use super::results::Incident;
 use super::rules::{grid, RaceRules, RetireReason};
 
@@ -80,6 +81,9 @@ pub(super) struct Car {
     pub solve_ms: Vec<f64>,
     pub incidents: usize,
     pub min_clearance: Option<f64>,
+    /// Race distance at the grid: the slot's arc length behind the line (m, ≤ 0).
+    pub start_m: f64,
+    pub overtakes: u32,
 }
 
 impl Car {
@@ -116,6 +120,9 @@ pub struct World {
     pub(super) over: Option<OverReason>,
     pub(super) leader_at: Option<f64>,
     pub(super) finishers: u32,
+    pub(super) passes: PassTracker,
+    /// Scratch: overtakes made per car this tick.
+    pub(super) made: Vec<u32>,
 }
 
 impl World {
@@ -168,9 +175,12 @@ impl World {
                     solve_ms: Vec::new(),
                     incidents: 0,
                     min_clearance: None,
+                    start_m: track.progress_delta(0.0, proj.s).min(0.0),
+                    overtakes: 0,
                 }
             })
-            .collect();
+            .collect::<Vec<Car>>();
+        let passes = PassTracker::new(&cars.iter().map(|c: &Car| c.start_m).collect::<Vec<_>>());
         Ok(World {
             shapes: Shapes::new(&body, &obstacles, &track),
             line: StartLine::of(&track),
@@ -192,6 +202,8 @@ impl World {
             over: None,
             leader_at: None,
             finishers: 0,
+            passes,
+            made: vec![0; n],
         })
     }
 
@@ -281,6 +293,7 @@ impl World {
 
         self.contacts(t0, &mut events);
         self.laps_and_rules(t0, &mut events);
+        self.overtakes(t1, &mut events);
         for c in &mut self.cars {
             if !c.missed_now {
                 c.missed_run = 0;
@@ -357,6 +370,22 @@ impl World {
             if std::mem::take(&mut self.doomed[i]) {
                 self.retire_at(i, RetireReason::Stuck, t1, events);
             }
+        }
+    }
+
+    /// Changes of race order among the cars still running after this tick's rules.
+    fn overtakes(&mut self, t1: f64, events: &mut Vec<Event>) {
+        if self.cars.len() < 2 {
+            return;
+        }
+        let distances: Vec<f64> = self.cars.iter().map(|c| c.start_m + c.laps.progress).collect();
+        let running: Vec<bool> = self.cars.iter().map(Car::running).collect();
+        let ids: Vec<&str> = self.cars.iter().map(|c| c.spec.id.as_str()).collect();
+        let laps: Vec<u32> = self.cars.iter().map(|c| c.laps.laps.len() as u32).collect();
+        self.made.iter_mut().for_each(|m| *m = 0);
+        self.passes.update(t1, &distances, &running, &ids, &laps, &mut self.made, events);
+        for (c, m) in self.cars.iter_mut().zip(&self.made) {
+            c.overtakes += m;
         }
     }
 

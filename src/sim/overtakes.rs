@@ -1,0 +1,112 @@
+//! Overtakes: changes of race order between two running cars.
+//!
+//! Race order is race distance: the arc length a car has covered from the start line, its
+//! grid slot behind the line counted negative (`−GRID_SPACING_M · (slot + 1)`), plus the
+//! progress credited since. A pair has a *clear* leader once one is ahead by more than
+//! [`CLEAR_M`] (about a car length); an overtake is the clear leader changing. The hysteresis
+//! keeps two cars side by side from counting a pass every tick, and only running cars are
+//! compared, so a retirement never counts as one. Passing a car a lap down does not change
+//! race order and is not an overtake.
+
+use super::events::{Event, EventKind};
+
+/// How far ahead (m of race distance) a car must be to lead a pair.
+pub const CLEAR_M: f64 = 0.5;
+
+/// Clear leaders of every pair, `leader[i * n + j]` for `i < j`: +1 `i`, −1 `j`, 0 neither yet.
+#[derive(Debug, Clone, Default)]
+pub(super) struct PassTracker {
+    n: usize,
+    leader: Vec<i8>,
+}
+
+impl PassTracker {
+    /// From the race distances at the start (the grid).
+    pub fn new(distances: &[f64]) -> Self {
+        let n = distances.len();
+        let mut t = Self { n, leader: vec![0; n * n] };
+        for i in 0..n {
+            for j in i + 1..n {
+                t.leader[i * n + j] = clear(distances[i] - distances[j]);
+            }
+        }
+        t
+    }
+
+    /// One tick: `distances` and `running` per car, `ids` for the events, `laps[i]` the lap car
+    /// `i` is on. Pushes an [`EventKind::Overtake`] per change of clear leader and returns,
+    /// per car, how many it made this tick (into `made`).
+    pub fn update(
+        &mut self,
+        t_s: f64,
+        distances: &[f64],
+        running: &[bool],
+        ids: &[&str],
+        laps: &[u32],
+        made: &mut [u32],
+        events: &mut Vec<Event>,
+    ) {
+        let n = self.n;
+        for i in 0..n {
+            for j in i + 1..n {
+                if !(running[i] && running[j]) {
+                    continue;
+                }
+                let now = clear(distances[i] - distances[j]);
+                let was = &mut self.leader[i * n + j];
+                if now == 0 || now == *was {
+                    continue;
+                }
+                if *was != 0 {
+                    let (car, passed) = if now > 0 { (i, j) } else { (j, i) };
+                    made[car] += 1;
+                    events.push(Event {
+                        t_s,
+                        kind: EventKind::Overtake {
+                            car: ids[car].to_owned(),
+                            passed: ids[passed].to_owned(),
+                            lap: laps[car] + 1,
+                        },
+                    });
+                }
+                *was = now;
+            }
+        }
+    }
+}
+
+fn clear(gap: f64) -> i8 {
+    if gap > CLEAR_M {
+        1
+    } else if gap < -CLEAR_M {
+        -1
+    } else {
+        0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_pass_counts_once_and_side_by_side_does_not_flicker() {
+        let mut t = PassTracker::new(&[0.0, -0.6, -1.2]);
+        let (ids, laps, running) = (["a", "b", "c"], [0, 0, 0], [true; 3]);
+        let mut made = [0; 3];
+        let mut ev = Vec::new();
+        // b draws alongside a, then dices within the margin: nothing yet.
+        for gap in [0.3, -0.2, 0.4, -0.4] {
+            t.update(1.0, &[10.0, 10.0 + gap, 5.0], &running, &ids, &laps, &mut made, &mut ev);
+        }
+        assert!(ev.is_empty());
+        // b clears a: one overtake.
+        t.update(2.0, &[10.0, 10.8, 5.0], &running, &ids, &laps, &mut made, &mut ev);
+        t.update(2.1, &[10.0, 11.0, 5.0], &running, &ids, &laps, &mut made, &mut ev);
+        assert_eq!(made, [0, 1, 0]);
+        assert!(matches!(&ev[0].kind, EventKind::Overtake { car, passed, lap: 1 } if car == "b" && passed == "a"));
+        // c passes a while a is retired: not an overtake.
+        t.update(3.0, &[10.0, 12.0, 11.0], &[false, true, true], &ids, &laps, &mut made, &mut ev);
+        assert_eq!(ev.len(), 1);
+    }
+}
