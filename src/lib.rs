@@ -8,11 +8,13 @@
 //! - [`planner`]: the reference generator of eq. (6): `p_d` and the corridor centres `p'_k`.
 //! - [`nmpc`]: problem (7), solved by PANOC inside OpEn's ALM/penalty method.
 //! - [`pure_pursuit`]: the geometric baseline.
-//! - [`opponents`]: the other cars for one NMPC solve: which matter, where they will be.
 //! - [`control`]: the controller variants behind one interface.
 //! - [`sim`]: the race world: cars, plants, parry2d collisions, incidents, laps, rules, results.
 //! - [`race`] (edge: files): a race session over one `sim` world and its run folder, and the
 //!   in-process runner; shared by the race server and `pitwall race --in-process`.
+//! - [`report`] (pure): a run folder's `report.html`: the paper's figures, tables, replay.
+//! - [`db`] (edge: files): the SQLite results database of every race, and the leaderboard
+//!   across races.
 //! - [`proto`] (edge, still pure): the wire's key expressions and versioned JSON messages.
 //! - [`net`] (edge: Zenoh and tokio): shared flags, session config, open with retry, readiness.
 //! - [`server`] (edge): the race server: one task owns the race session and the clock
@@ -21,10 +23,12 @@
 //!   a command.
 //!
 //! Dependencies point one way: `model` ← `track` ← `planner` ← `nmpc`, `pure_pursuit` ←
-//! `control`. The binary (`src/main.rs`) parses the command line and prints.
+//! `control`; `sim` ← `race` ← `report`, `db` (both read a run folder through
+//! [`race::read_run`]). The binary (`src/main.rs`) parses the command line and prints.
 
 pub mod agent;
 pub mod control;
+pub mod db;
 pub mod drive;
 pub mod embedded;
 pub mod model;
@@ -35,10 +39,12 @@ pub mod planner;
 pub mod proto;
 pub mod pure_pursuit;
 pub mod race;
+pub mod report;
 pub mod runner;
 pub mod scenario;
 pub mod server;
 pub mod sim;
+pub mod sweep;
 pub mod stats;
 pub mod sysid;
 pub mod track;

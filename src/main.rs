@@ -25,6 +25,10 @@ macro_rules! say {
     }};
 }
 
+#[path = "cli/report.rs"]
+mod report_cli;
+#[path = "cli/sweep.rs"]
+mod sweep_cli;
 #[path = "cli/sysid.rs"]
 mod sysid_cli;
 
@@ -65,8 +69,8 @@ enum Command {
     /// Load and check scenarios (and the tracks and profiles they name).
     Validate { scenarios: Vec<PathBuf> },
     /// Race the scenario's cars against each other on one track and write the run folder
-    /// (scenario.toml, events.jsonl, telemetry.csv, results.json, leaderboard.md,
-    /// collisions.md).
+    /// (scenario.toml, track.csv, race.json, events.jsonl, telemetry.csv, results.json,
+    /// leaderboard.md, collisions.md, report.html); record the race in the results database.
     Race {
         /// Scenario TOML (default: the paper's track 1 with obstacles, built in).
         scenario: Option<PathBuf>,
@@ -80,6 +84,50 @@ enum Command {
         /// The race id, `[A-Za-z0-9_-]+` (default: <scenario name>-<seed>).
         #[arg(long)]
         race_id: Option<String>,
+        #[command(flatten)]
+        db: report_cli::DbArgs,
+    },
+    /// Write a run folder's report.html (figures, tables, replay; it opens offline) and record
+    /// the race in the results database. A race killed mid-way is reported (and recorded) as
+    /// aborted, from what its logs hold.
+    Report {
+        /// The run folder (runs/<race id>/).
+        run_dir: PathBuf,
+        #[command(flatten)]
+        db: report_cli::DbArgs,
+    },
+    /// Rank the variants (profile and tuning) across the recorded races.
+    Leaderboard {
+        #[command(flatten)]
+        filter: report_cli::FilterArgs,
+        /// The ranking key (the others break ties).
+        #[arg(long, value_enum, default_value = "best-lap")]
+        by: pitwall::db::RankBy,
+    },
+    /// Race every variant of a sweep (a base scenario, one car, a grid or list of [nmpc]
+    /// overrides), each alone on the track, in parallel; record them; print the ranking.
+    Sweep {
+        /// The sweep file (TOML).
+        sweep: PathBuf,
+        /// Root of the sweep's run folders (default: runs/sweeps).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Races at a time (default: the number of cores).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// The ranking key (the others break ties).
+        #[arg(long, value_enum, default_value = "best-lap")]
+        by: pitwall::db::RankBy,
+        #[command(flatten)]
+        db: report_cli::DbArgs,
+    },
+    /// List the recorded races, newest first.
+    Runs {
+        #[command(flatten)]
+        filter: report_cli::FilterArgs,
+        /// At most this many.
+        #[arg(long, default_value_t = 20)]
+        limit: usize,
     },
     /// Host one race: own the world and the clock, take the agents' commands over Zenoh,
     /// write the run folder, print the leaderboard.
@@ -95,7 +143,8 @@ enum Command {
         /// Start without the cars that have no agent after this long (s); they are retired.
         #[arg(long, value_name = "S", default_value_t = 60.0)]
         join_timeout_s: f64,
-        /// Hold a car whose agent is lost this long (s) before retiring it (agent_lost).
+        /// Hold a car whose agent is lost this long (s) after the agent was last heard from, then
+        /// retire it (agent_lost). Keep it at least the lease (--lease-ms, default 1000 ms).
         #[arg(long, value_name = "S", default_value_t = 2.0)]
         lost_grace_s: f64,
         #[command(flatten)]
@@ -108,6 +157,9 @@ enum Command {
         command: sysid_cli::SysidCommand,
     },
     /// Drive one or more cars of a race: state in, command out (pairs of --car and --profile).
+    /// Exit status: 0 when the race is over or the cars are out, 3 when the server went away
+    /// before the end of the race (and did not come back within --wait-for-server-s), 1 on
+    /// any error.
     Agent {
         /// The race id the server runs.
         #[arg(long)]
@@ -130,6 +182,10 @@ enum Command {
         /// deterministically slower (e.g. slower than Ts in a realtime race).
         #[arg(long, value_name = "MS", default_value_t = 0.0)]
         extra_compute_ms: f64,
+        /// If the server goes away before the end of the race, wait this long (s) for it to
+        /// come back, then join its race again [default: stop at once].
+        #[arg(long, value_name = "S")]
+        wait_for_server_s: Option<f64>,
         #[command(flatten)]
         net: NetArgs,
     },
@@ -155,18 +211,24 @@ fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Drive { scenario, cars, json, telemetry } => drive(scenario, &cars, json, telemetry),
         Command::Bench { scenarios, repeat, json } => bench(&scenarios, repeat, json),
-        Command::Race { scenario, out, in_process, race_id } => {
-            race(scenario.as_deref(), out.as_deref(), in_process, race_id.as_deref()).map(|_| ())
+        Command::Race { scenario, out, in_process, race_id, db } => {
+            let path = scenario.as_deref();
+            race_with(&load(path)?, path, out.as_deref(), in_process, race_id.as_deref(), &db).map(|_| ())
         }
+        Command::Report { run_dir, db } => report_cli::report(&run_dir, &db),
+        Command::Leaderboard { filter, by } => report_cli::leaderboard(&filter, by),
+        Command::Runs { filter, limit } => report_cli::runs(&filter, limit),
+        Command::Sweep { sweep, out, jobs, by, db } => sweep_cli::sweep(&sweep, out.as_deref(), jobs, by, &db),
         Command::Sysid { command } => sysid_cli::run(command),
         Command::Server { scenario, out, race_id, join_timeout_s, lost_grace_s, net } => {
             let timeouts = (seconds("--join-timeout-s", join_timeout_s)?, seconds("--lost-grace-s", lost_grace_s)?);
             serve(scenario.as_deref(), out.as_deref(), race_id.as_deref(), timeouts, net)
         }
-        Command::Agent { race, cars, profiles, credentials, connect_timeout_s, extra_compute_ms, net } => {
+        Command::Agent { race, cars, profiles, credentials, connect_timeout_s, extra_compute_ms, wait_for_server_s, net } => {
             let connect = seconds("--connect-timeout-s", connect_timeout_s)?;
             let extra = seconds("--extra-compute-ms", extra_compute_ms / 1e3)?;
-            drive_agent(&race, &cars, profiles, &credentials, connect, extra, net)
+            let wait = wait_for_server_s.map(|s| seconds("--wait-for-server-s", s)).transpose()?;
+            drive_agent(&race, &cars, profiles, &credentials, connect, (extra, wait), net)
         }
         Command::Validate { scenarios } => {
             if scenarios.is_empty() {
@@ -205,12 +267,8 @@ fn load_or(path: Option<&Path>, builtin: &str) -> Result<Scenario> {
     }
 }
 
-/// Runs a race and returns its run folder.
-fn race(path: Option<&Path>, out: Option<&Path>, in_process: bool, race_id: Option<&str>) -> Result<PathBuf> {
-    race_of(&load(path)?, path, out, in_process, race_id)
-}
-
-/// Runs the race of `scenario` (read from `path`, or built in) and returns its run folder.
+/// Runs the race of `scenario` (read from `path`, or built in) and returns its run folder;
+/// reports and records it in the default results database.
 fn race_of(
     scenario: &Scenario,
     path: Option<&Path>,
@@ -218,11 +276,35 @@ fn race_of(
     in_process: bool,
     race_id: Option<&str>,
 ) -> Result<PathBuf> {
+    race_with(scenario, path, out, in_process, race_id, &report_cli::DbArgs::default())
+}
+
+/// [`race_of`] with the results database given. The report and the record follow every race
+/// that got as far as its run folder, also an aborted or failed one (from what the folder
+/// holds); a folder that held another race before is left alone.
+fn race_with(
+    scenario: &Scenario,
+    path: Option<&Path>,
+    out: Option<&Path>,
+    in_process: bool,
+    race_id: Option<&str>,
+    db: &report_cli::DbArgs,
+) -> Result<PathBuf> {
     let (race_id, dir) = race::run_folder(scenario, race_id, out)?;
-    if !in_process {
-        race_networked(scenario, path, &race_id, &dir)?;
-        return Ok(dir);
+    let taken = dir.join("race.json").exists();
+    let outcome = if in_process {
+        race_in_process(scenario, &race_id, &dir)
+    } else {
+        race_networked(scenario, path, &race_id, &dir)
+    };
+    if !taken && dir.join("race.json").exists() {
+        report_cli::after_race(&dir, db);
     }
+    outcome.map(|()| dir)
+}
+
+/// `pitwall race --in-process`: every controller in this process.
+fn race_in_process(scenario: &Scenario, race_id: &str, dir: &Path) -> Result<()> {
     eprintln!(
         "race {race_id}: {} on {}, {} laps, {} cars, lockstep, in process",
         scenario.name,
@@ -230,7 +312,7 @@ fn race_of(
         scenario.laps,
         scenario.cars.len()
     );
-    let results = race::run_in_process(scenario, &race_id, &dir, |p| {
+    let results = race::run_in_process(scenario, race_id, dir, |p| {
         let state = if p.over { "over" } else { "racing" };
         eprintln!(
             "[{:>7.1} s] leader {} lap {}/{}; {} running, {} finished, {} retired ({state})",
@@ -239,7 +321,7 @@ fn race_of(
     })?;
     say!("{}", race::results::leaderboard_page(&results));
     say!("run folder: {}", dir.display());
-    Ok(dir)
+    Ok(())
 }
 
 /// A duration flag, refused when negative or not finite.
@@ -387,7 +469,7 @@ fn drive_agent(
     profiles: Vec<PathBuf>,
     credential_flags: &[String],
     connect_within: std::time::Duration,
-    extra_compute: std::time::Duration,
+    (extra_compute, wait_for_server): (std::time::Duration, Option<std::time::Duration>),
     net: NetArgs,
 ) -> Result<()> {
     if cars.len() != profiles.len() {
@@ -409,7 +491,8 @@ fn drive_agent(
             Ok(AgentCar { car: CarId::new(c.as_str()).with_context(|| format!("--car {c:?}"))?, profile, credential })
         })
         .collect::<Result<Vec<_>>>()?;
-    let opts = AgentOptions { race, cars, net, connect_within, extra_compute };
+    let race_id = race.clone();
+    let opts = AgentOptions { race, cars, net, connect_within, extra_compute, wait_for_server };
     let report = runtime()?.block_on(agent::run(opts, stop_signal()))?;
     for (car, status, sent) in &report.cars {
         let status = match status {
@@ -428,6 +511,11 @@ fn drive_agent(
             Ending::ServerGone => "the server is gone before the end of the race; stopping",
         }
     );
+    if report.ending == Ending::ServerGone {
+        // Not an error of this agent, but not a finished race either: its own exit status.
+        eprintln!("race {race_id}: no result for my cars (exit status 3)");
+        std::process::exit(3);
+    }
     Ok(())
 }
 

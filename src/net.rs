@@ -206,6 +206,14 @@ impl NetArgs {
         if let Some(ms) = self.lease_ms {
             insert(&mut config, "transport/link/tx/lease", serde_json::json!(ms))?;
         }
+        if mode == Mode::Router {
+            // What a peer can make the router reassemble from fragments: Zenoh's default is
+            // 1 GiB per link, which any client could fill. The protocol's largest message (the
+            // race info) is sent by the server, never received; larger fragments are dropped
+            // by Zenoh (and the link kept).
+            let max = crate::proto::codec::LARGE_LIMIT;
+            insert(&mut config, "transport/link/rx/max_message_size", serde_json::json!(max))?;
+        }
         Ok(config)
     }
 }
@@ -524,6 +532,7 @@ mod tests {
         assert_eq!(json(&c, "scouting/gossip/enabled"), false);
         assert_eq!(json(&c, "scouting/delay"), 0);
         assert_eq!(json(&c, "transport/link/tx/lease"), 1000);
+        assert_eq!(json(&c, "transport/link/rx/max_message_size"), 4 * 1024 * 1024);
         let c = NetArgs::loopback_client(7000).config(Mode::Router).unwrap();
         assert_eq!(json(&c, "mode"), "client");
     }

@@ -307,3 +307,20 @@ async fn opening_gives_up_at_the_deadline_and_says_where_it_tried() {
     assert!(matches!(err, NetError::Open { attempts, .. } if attempts >= 2), "{msg}");
     assert!(msg.contains(&format!("127.0.0.1:{port}")) && msg.contains("in client mode"), "{msg}");
 }
+
+/// A router configured by `NetArgs` reassembles at most the protocol's largest message: a
+/// client's 8 MiB publication is dropped by Zenoh before it reaches anyone (instead of the
+/// router buffering up to Zenoh's default of 1 GiB per link), and the link goes on carrying
+/// the next one.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_router_drops_what_is_larger_than_any_message_and_keeps_the_link() {
+    let (router, client) = router_and_client().await;
+    let key = "pitwall/loopback/car/blue/cmd";
+    let sub = within!("subscribing", router.declare_subscriber(key)).expect("subscriber");
+    let publisher = within!("declaring", client.declare_publisher(key)).expect("publisher");
+    within!("matching", wait_for_subscribers(&publisher, LIMIT)).expect("matching");
+    within!("publishing 8 MiB", publisher.put(vec![b'x'; 8 << 20])).expect("put");
+    within!("publishing a small one", publisher.put(b"small".to_vec())).expect("put");
+    let got = within!("receiving", sub.recv_async()).expect("a sample");
+    assert_eq!(got.payload().to_bytes().as_ref(), b"small");
+}

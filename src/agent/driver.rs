@@ -44,17 +44,18 @@ impl Driver {
         }
     }
 
-    /// The command for tick `tick` at race time `t`, from the car's state.
+    /// The command for tick `tick` at race time `t`, from the car's state and the other running
+    /// cars' (which an opponent-aware NMPC takes as moving obstacles).
     ///
     /// CPU-bound (an NMPC solve takes milliseconds): call it off the async runtime.
-    pub fn step(&mut self, tick: u64, t: f64, state: State, obstacles: &[Obstacle]) -> Command {
+    pub fn step(&mut self, tick: u64, t: f64, state: State, obstacles: &[Obstacle], opponents: &[State]) -> Command {
         let start = Instant::now();
         let obs = Observation {
             t,
             state,
             u_prev: self.u_prev,
             obstacles,
-            opponents: &[],
+            opponents,
         };
         let c = self.controller.step(&obs);
         // Spinning, not sleeping: the knob stands for a slower solver, which keeps a core

@@ -7,7 +7,9 @@ use zenoh::Session;
 
 use super::AgentError;
 use crate::net::{self, NetError};
-use crate::proto::{keys, CarId, JoinOutcome, JoinReply, JoinRequest, RaceId, RaceInfo, Version};
+use crate::proto::{
+    keys, CarId, JoinOutcome, JoinReply, JoinRequest, RaceId, RaceInfo, Version, REFUSED_TAKEN,
+};
 
 /// How long one `info` or `join` query waits for its reply. Loopback answers in about a
 /// millisecond; the slack is for a server still busy loading its scenario.
@@ -109,5 +111,29 @@ pub async fn claim(
             car: car.clone(),
             reason,
         }),
+    }
+}
+
+/// [`claim`], asked again every [`RETRY_PAUSE`] while the server says the car is taken, until
+/// `until`: an agent restarted after a crash or a hang comes back while the server still sees
+/// its predecessor (a hung agent's token only goes when its lease expires). Any other refusal,
+/// or the car still taken at `until`, is final.
+pub async fn claim_retrying(
+    session: &Session,
+    race: &RaceId,
+    car: &CarId,
+    credential: Option<&str>,
+    until: Instant,
+) -> Result<String, AgentError> {
+    loop {
+        match claim(session, race, car, credential).await {
+            Err(AgentError::Refused { reason, .. })
+                if reason.contains(REFUSED_TAKEN) && Instant::now() + RETRY_PAUSE < until =>
+            {
+                tracing::debug!(car = %car, %reason, "car taken; asking again");
+                tokio::time::sleep(RETRY_PAUSE).await;
+            }
+            other => return other,
+        }
     }
 }

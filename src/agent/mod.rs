@@ -15,6 +15,15 @@
 //! Ticks arrive in a one-slot ring: an agent slower than the clock always works on the newest
 //! state instead of a queue of stale ones (realtime); in lockstep there is only ever one.
 //!
+//! Faults, from the agent's side:
+//! - restarted after a crash or a hang, an agent claims its car again with its credential; the
+//!   server may still see its predecessor for up to a lease, so a "taken" refusal is asked
+//!   again for [`TAKEN_RETRY_MIN`] (or two leases, if longer) before it is final;
+//! - the server gone (no router for 0.75 s, see `running`): the agent stops with
+//!   [`Ending::ServerGone`]; with [`AgentOptions::wait_for_server`] it first waits that long
+//!   for a server of the same race to answer again and joins its race (a new race: the world
+//!   of the old one died with its server).
+//!
 //! - `driver`: one car's controller, built from a profile ([`controller_from_profile`]).
 //! - `join`: race info and the claim of a car ([`race_info`], [`claim`]).
 //! - `running`: the loop once joined.
@@ -32,7 +41,7 @@ use zenoh::handlers::RingChannel;
 use zenoh::Session;
 
 pub use driver::{controller_from_profile, Driver};
-pub use join::{claim, race_info, wait_for_queryable};
+pub use join::{claim, claim_retrying, race_info, wait_for_queryable};
 
 use crate::net::{self, Mode, NetArgs, NetError, DEFAULT_ROUTER_LISTEN, FAST_LEASE_MS};
 use crate::proto::{keys, CarId, CarStatus, RaceId};
@@ -64,6 +73,9 @@ pub struct AgentOptions {
     /// Test knob: a busy wait added to every controller step, counted in its solve time, to
     /// make an agent deterministically slower than `Ts` (the realtime late-tick test).
     pub extra_compute: Duration,
+    /// When the server goes away before the end of the race, wait this long for it to come
+    /// back and join its race again; `None`: stop at once.
+    pub wait_for_server: Option<Duration>,
 }
 
 /// Why an agent stopped without error.
@@ -75,7 +87,8 @@ pub enum Ending {
     CarsOut,
     /// Asked to stop (ctrl-c).
     Shutdown,
-    /// The server went away (no router connected any more) before the race was over.
+    /// The server went away (no router connected any more) before the race was over, and did
+    /// not come back within [`AgentOptions::wait_for_server`].
     ServerGone,
 }
 
@@ -120,24 +133,82 @@ pub enum AgentError {
 
 /// How long to wait for the server's command subscriber to match a new publisher.
 const MATCH_TIMEOUT: Duration = Duration::from_secs(10);
+/// Shortest time a "car is taken" refusal is asked again (see the module documentation).
+pub const TAKEN_RETRY_MIN: Duration = Duration::from_secs(3);
 
-/// Runs an agent until the race is over, its cars are out, the server is gone or `shutdown`
-/// resolves.
+/// Runs an agent until the race is over, its cars are out, the server is gone (and did not
+/// come back within [`AgentOptions::wait_for_server`]) or `shutdown` resolves.
 pub async fn run(
     opts: AgentOptions,
     shutdown: impl Future<Output = ()>,
 ) -> Result<AgentReport, AgentError> {
-    let deadline = Instant::now() + opts.connect_within;
+    let mut deadline = Instant::now() + opts.connect_within;
     let profiles = load_profiles(&opts)?;
-    let config = agent_net(&opts.net).config(Mode::Client)?;
-    let session = net::open_with_retry(config, deadline).await?;
-    let result = race(&session, &opts, profiles, deadline, shutdown).await;
-    // Closing undeclares the tokens at once: the server sees the agent leave without waiting
-    // for the lease.
-    if let Err(e) = session.close().await {
-        tracing::debug!(error = %e, "closing the agent's session");
+    let net = agent_net(&opts.net);
+    let config = net.config(Mode::Client)?;
+    let lease = Duration::from_millis(net.lease_ms.unwrap_or(FAST_LEASE_MS));
+    let taken_for = TAKEN_RETRY_MIN.max(2 * lease);
+    let mut shutdown = std::pin::pin!(shutdown);
+    let mut before: Option<AgentReport> = None;
+    loop {
+        let open = tokio::select! {
+            biased;
+            _ = &mut shutdown => return Ok(stopped(&opts, before)),
+            s = net::open_with_retry(config.clone(), deadline) => s,
+        };
+        let result = match open {
+            Ok(session) => {
+                let r = race(&session, &opts, &profiles, (deadline, taken_for), &mut shutdown).await;
+                // Closing undeclares the tokens at once: the server sees the agent leave
+                // without waiting for the lease.
+                if let Err(e) = session.close().await {
+                    tracing::debug!(error = %e, "closing the agent's session");
+                }
+                r
+            }
+            Err(e) => Err(e.into()),
+        };
+        let report = match (result, before.take()) {
+            // Waiting for a server that did not come back: the earlier race's report.
+            (Err(AgentError::NoServer { .. } | AgentError::Net(NetError::Open { .. })), Some(b)) => {
+                return Ok(b)
+            }
+            (Err(e), _) => return Err(e),
+            (Ok(r), b) => merged(r, b),
+        };
+        match (report.ending, opts.wait_for_server) {
+            (Ending::ServerGone, Some(wait)) => {
+                tracing::warn!(
+                    race = %opts.race,
+                    "the server is gone before the end of the race; waiting up to {wait:?} for it"
+                );
+                deadline = Instant::now() + wait;
+                before = Some(report);
+            }
+            _ => return Ok(report),
+        }
     }
-    result
+}
+
+/// Stopped while waiting for a server: what the earlier races did, if any.
+fn stopped(opts: &AgentOptions, before: Option<AgentReport>) -> AgentReport {
+    let mut r = before.unwrap_or_else(|| AgentReport {
+        ending: Ending::Shutdown,
+        cars: opts.cars.iter().map(|c| (c.car.clone(), None, 0)).collect(),
+    });
+    r.ending = Ending::Shutdown;
+    r
+}
+
+/// A race's report with the commands of the earlier races (before the server came back)
+/// added in.
+fn merged(mut r: AgentReport, before: Option<AgentReport>) -> AgentReport {
+    if let Some(b) = before {
+        for ((_, _, sent), (_, _, earlier)) in r.cars.iter_mut().zip(&b.cars) {
+            *sent += earlier;
+        }
+    }
+    r
 }
 
 /// The agent's Zenoh flags with its defaults filled in.
@@ -170,11 +241,13 @@ fn load_profiles(opts: &AgentOptions) -> Result<Vec<Profile>, AgentError> {
         .collect()
 }
 
+/// One race: info, track, subscribers, claims, tokens, then the loop. `deadline` bounds the
+/// wait for the server, `taken_for` the retries of a "taken" refusal.
 async fn race(
     session: &Session,
     opts: &AgentOptions,
-    profiles: Vec<Profile>,
-    deadline: Instant,
+    profiles: &[Profile],
+    (deadline, taken_for): (Instant, Duration),
     shutdown: impl Future<Output = ()>,
 ) -> Result<AgentReport, AgentError> {
     let race = &opts.race;
@@ -193,7 +266,7 @@ async fn race(
             error,
         })?;
     let track = Arc::new(track);
-    for (c, p) in opts.cars.iter().zip(&profiles) {
+    for (c, p) in opts.cars.iter().zip(profiles) {
         if let ControllerConfig::Nmpc(t) = &p.controller {
             t.validate(info.ts)
                 .map_err(|(field, message)| AgentError::Tuning {
@@ -221,10 +294,12 @@ async fn race(
 
     let mut publishers = Vec::new();
     let mut drivers = Vec::new();
-    for (c, p) in opts.cars.iter().zip(&profiles) {
+    for (c, p) in opts.cars.iter().zip(profiles) {
         let publisher = net::control_publisher(session, keys::cmd(race, &c.car)).await?;
         net::wait_for_subscribers(&publisher, MATCH_TIMEOUT).await?;
-        let proof = join::claim(session, race, &c.car, c.credential.as_deref()).await?;
+        let until = Instant::now() + taken_for;
+        let proof =
+            join::claim_retrying(session, race, &c.car, c.credential.as_deref(), until).await?;
         let controller = controller_from_profile(p, track.clone(), info.ts);
         drivers.push(Driver::new(
             c.car.clone(),

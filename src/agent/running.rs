@@ -146,8 +146,9 @@ impl Running {
         Ok(())
     }
 
-    /// Which of our cars are running at this tick, with their states; records every status.
-    fn todo_list(&mut self, tick: &Tick) -> Vec<(usize, State)> {
+    /// Which of our cars are running at this tick, with their states and the other running
+    /// cars' (in starting order, as the in-process runner gives them); records every status.
+    fn todo_list(&mut self, tick: &Tick) -> Vec<(usize, State, Vec<State>)> {
         let mut work = Vec::new();
         for (i, d) in self.drivers.iter().enumerate() {
             let Some(c) = tick.cars.iter().find(|c| c.id == d.car) else {
@@ -159,7 +160,8 @@ impl Running {
             }
             self.status[i] = Some(c.status.clone());
             if c.status == CarStatus::Running {
-                work.push((i, c.state));
+                let running = tick.cars.iter().filter(|o| o.id != d.car && o.status == CarStatus::Running);
+                work.push((i, c.state, running.map(|o| o.state).collect()));
             }
         }
         work
@@ -196,26 +198,26 @@ impl Running {
 /// hands the drivers back with the commands.
 async fn step_all(
     mut drivers: Vec<Driver>,
-    work: Vec<(usize, State)>,
+    work: Vec<(usize, State, Vec<State>)>,
     tick: u64,
     t: f64,
     obstacles: Arc<[Obstacle]>,
 ) -> Result<(Vec<Driver>, Vec<(usize, Command)>), AgentError> {
     let joined = tokio::task::spawn_blocking(move || {
         let mut out = Vec::with_capacity(work.len());
-        if let [(i, x)] = work.as_slice() {
-            out.push((*i, drivers[*i].step(tick, t, *x, &obstacles)));
+        if let [(i, x, others)] = work.as_slice() {
+            out.push((*i, drivers[*i].step(tick, t, *x, &obstacles, others)));
         } else {
             std::thread::scope(|s| {
                 let handles: Vec<_> = drivers
                     .iter_mut()
                     .enumerate()
                     .filter_map(|(i, d)| {
-                        work.iter().find(|(j, _)| *j == i).map(|(_, x)| (i, d, *x))
+                        work.iter().find(|(j, _, _)| *j == i).map(|(_, x, others)| (i, d, *x, others))
                     })
-                    .map(|(i, d, x)| {
+                    .map(|(i, d, x, others)| {
                         let obstacles = &obstacles;
-                        s.spawn(move || (i, d.step(tick, t, x, obstacles)))
+                        s.spawn(move || (i, d.step(tick, t, x, obstacles, others)))
                     })
                     .collect();
                 for h in handles {

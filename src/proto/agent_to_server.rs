@@ -108,7 +108,8 @@ pub enum InvalidCommand {
     #[error("command of car {car} for tick {tick}: {name} = {value} is outside [{lo}, {hi}]")]
     OutOfRange { car: CarId, tick: u64, name: &'static str, value: f64, lo: f64, hi: f64 },
     #[error(
-        "command of car {car} for tick {tick}: solve_ms = {value} is not a finite number >= 0"
+        "command of car {car} for tick {tick}: solve_ms = {value} is not a number in [0, {}]",
+        Command::MAX_SOLVE_MS
     )]
     BadSolveTime { car: CarId, tick: u64, value: f64 },
 }
@@ -119,13 +120,16 @@ impl Command {
     /// Steering range the protocol admits (rad). A car's own steering limit is tighter and is
     /// the plant's business.
     pub const DELTA_RANGE: (f64, f64) = (-FRAC_PI_2, FRAC_PI_2);
+    /// Longest solve time a command may report (ms): a minute. No step of a control loop at
+    /// tens of hertz takes that, and a bound keeps one car's sums of solve times finite.
+    pub const MAX_SOLVE_MS: f64 = 60_000.0;
 
     /// Checks that the command can be applied as sent. Out-of-range inputs are **rejected, not
     /// clamped**: every controller here projects onto its input box, so an input outside the
     /// protocol's box is a bug or an attack, and the server should treat it like a missing
     /// command (hold the last valid one, count a miss) rather than silently drive with a value
-    /// the agent never meant. Non-finite solve times are rejected too: they would poison the
-    /// solve-time statistics.
+    /// the agent never meant. Solve times that are not finite, negative or above
+    /// [`Self::MAX_SOLVE_MS`] are rejected too: they would poison the solve-time statistics.
     pub fn validate(&self) -> Result<(), InvalidCommand> {
         let (car, tick) = (self.car.clone(), self.tick);
         let inputs =
@@ -139,7 +143,7 @@ impl Command {
             }
         }
         let ms = self.stats.solve_ms;
-        if !ms.is_finite() || ms < 0.0 {
+        if !(0.0..=Self::MAX_SOLVE_MS).contains(&ms) {
             return Err(InvalidCommand::BadSolveTime { car, tick, value: ms });
         }
         Ok(())

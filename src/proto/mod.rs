@@ -26,5 +26,5 @@ pub use codec::{decode, encode, DecodeError, Message, Version, PROTOCOL_VERSION}
 pub use keys::{CarId, KeyError, RaceId};
 pub use server_to_agent::{
     CarSlot, CarStatus, CarTick, ClockMode, Event, JoinOutcome, JoinReply, RaceInfo, Standings,
-    Tick, TrackInfo,
+    Tick, TrackInfo, REFUSED_TAKEN,
 };

@@ -77,6 +77,11 @@ pub enum JoinOutcome {
     Refused { reason: String },
 }
 
+/// What every refusal of a car that already has an agent says. A restarting agent asks again
+/// for a while on this one: the car's previous agent may be hung (its token goes only when its
+/// lease expires) or just killed (its token's end not yet seen by the server).
+pub const REFUSED_TAKEN: &str = "is taken";
+
 /// Answer of the `join/<car>` queryable.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

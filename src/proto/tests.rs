@@ -331,9 +331,11 @@ fn out_of_range_or_non_finite_commands_are_rejected_not_clamped() {
         // Rejected means untouched: the command still says what the agent sent.
         assert_eq!(c.input[0].to_bits(), input[0].to_bits());
     }
-    let mut c = command();
-    c.stats.solve_ms = -1.0;
-    assert!(matches!(c.validate(), Err(InvalidCommand::BadSolveTime { .. })));
+    for ms in [-1.0, Command::MAX_SOLVE_MS * 1.001, 1e300] {
+        let mut c = command();
+        c.stats.solve_ms = ms;
+        assert!(matches!(c.validate(), Err(InvalidCommand::BadSolveTime { .. })), "{ms}");
+    }
 }
 
 #[test]

@@ -17,24 +17,37 @@
 //! - [`results`]: [`RaceResults`] as written to `results.json`, and the Markdown reports.
 //! - `log`: the append-only `events.jsonl` and the buffered `telemetry.csv`.
 //! - [`run_dir`]: race ids and where a race's folder goes.
+//! - [`setup`]: [`RaceSetup`] (`race.json`) and `track.csv`, written at the start.
+//! - [`read`]: [`read_run`], a run folder back as a [`RunRecord`]; `recover`: the results of
+//!   a race that never wrote them.
 //!
 //! # The run folder
 //!
 //! | file | written | format |
 //! | --- | --- | --- |
 //! | `scenario.toml` | at the start | the scenario text as run, credentials redacted |
+//! | `track.csv` | at the start | the track's centre line (see [`setup`]) |
+//! | `race.json` | at the start | [`RaceSetup`]: cars, input bounds, tunings, obstacles, Ts |
 //! | `events.jsonl` | as events happen | one [`crate::sim::Event`] per line, each line whole |
 //! | `telemetry.csv` | every 30 ticks and at the end | one row per car per tick (see `log`) |
 //! | `results.json` | at the finish | [`RaceResults`] |
 //! | `leaderboard.md`, `collisions.md` | at the finish | Markdown tables |
+//! | `report.html` | after the race, or by `pitwall report` | [`crate::report`] |
+//!
+//! [`read`] reads a run folder back, tolerating a race that was killed: a torn last line of a
+//! log is dropped (and said so), and a race without `results.json` gets its results rebuilt
+//! from `events.jsonl` and `telemetry.csv`, marked aborted.
 //!
 //! Depends on `scenario`, `sim`, `control` and `runner`; knows no network.
 
 pub mod inprocess;
 mod log;
+pub mod read;
+mod recover;
 pub mod results;
 pub mod run_dir;
 pub mod session;
+pub mod setup;
 #[cfg(test)]
 mod tests;
 
@@ -43,8 +56,10 @@ use std::path::PathBuf;
 pub use inprocess::{run_in_process, Progress};
 pub use log::TELEMETRY_HEADER;
 pub use results::{CarInfo, RaceResults};
+pub use read::{read_run, CarTrace, Dropped, ReadError, RunRecord};
 pub use run_dir::{default_race_id, run_folder};
 pub use session::{CarCommand, CarView, Session, Snapshot};
+pub use setup::{EntrySetup, RaceSetup};
 
 /// Why a race could not start, go on or be written down. The `Display` text is complete on one
 /// line, as the CLI prints it.

@@ -14,6 +14,7 @@ use serde::Serialize;
 use super::log::{EventLog, Row, TelemetryLog};
 use super::results::{collisions_page, leaderboard_page, CarInfo, RaceResults};
 use super::run_dir::check_race_id;
+use super::setup::{track_csv, RaceSetup};
 use super::RaceError;
 use crate::model::{Input, Plant, State};
 use crate::scenario::{Clock, Scenario};
@@ -86,7 +87,8 @@ pub struct Session {
 
 impl Session {
     /// Builds the scenario's world and creates the run folder `out_dir` (which must not exist
-    /// or be empty): `scenario.toml` written, `events.jsonl` and `telemetry.csv` opened.
+    /// or be empty): `scenario.toml`, `track.csv` and `race.json` written (see
+    /// [`super::setup`]), `events.jsonl` and `telemetry.csv` opened.
     pub fn new(scenario: &Scenario, race_id: &str, out_dir: &Path) -> Result<Session, RaceError> {
         check_race_id(race_id)?;
         let mut plant = Plant::new(scenario.plant.vehicle);
@@ -109,8 +111,18 @@ impl Session {
             return Err(RaceError::RunDirInUse { path: out_dir.to_owned() });
         }
         fs::create_dir_all(out_dir).map_err(RaceError::io(out_dir, "create the run folder"))?;
-        let path = out_dir.join("scenario.toml");
-        fs::write(&path, scenario.redacted_source()).map_err(RaceError::io(path, "write"))?;
+        let setup = RaceSetup::of(scenario, race_id);
+        let setup = serde_json::to_string_pretty(&setup).unwrap_or_else(|_| "{}".into()) + "\n";
+        // What a report needs besides the logs: written before the first tick, so that a race
+        // killed at any point still has them.
+        for (name, text) in [
+            ("scenario.toml", scenario.redacted_source()),
+            ("track.csv", track_csv(scenario)),
+            ("race.json", setup),
+        ] {
+            let path = out_dir.join(name);
+            fs::write(&path, text).map_err(RaceError::io(path, "write"))?;
+        }
         let events = EventLog::create(out_dir.join("events.jsonl"))?;
         let telemetry = TelemetryLog::create(out_dir.join("telemetry.csv"))?;
 

@@ -1,8 +1,10 @@
 //! The command desk: every byte that arrives on `car/<car>/cmd` is checked here before it can
 //! reach the race, and each car's latest good command waits here for its tick.
 //!
-//! A command is dropped, and counted against its car, when it does not decode (malformed JSON,
-//! unknown fields, trailing bytes, too large; or another protocol version), names another car
+//! A command is dropped, and counted against its car, when it is larger than a command may be
+//! (`oversize`, counted without being read), does not decode (malformed JSON, unknown fields,
+//! wrong types, numbers JSON cannot hold such as `NaN` or `1e999`, trailing bytes; or another
+//! protocol version), names another car
 //! than its key, carries a proof that is not the car's session key, has inputs outside the
 //! protocol's box (see [`Command::validate`]: rejected, not clamped), or answers a tick it
 //! cannot answer (lockstep: any but the tick being waited for; realtime: a future tick, or one
@@ -11,7 +13,7 @@
 use serde::Serialize;
 
 use super::roster::Roster;
-use crate::proto::{decode, CarId, Command, DecodeError, SolveStatus};
+use crate::proto::{decode, CarId, Command, DecodeError, Message, SolveStatus};
 use crate::race::CarCommand;
 use crate::scenario::Clock;
 
@@ -30,6 +32,30 @@ pub struct WireCounts {
     pub out_of_range: u64,
     /// For a tick that cannot be answered any more, or not yet.
     pub wrong_tick: u64,
+    /// Larger than [`Command::MAX_BYTES`]: refused unread.
+    pub oversize: u64,
+    /// Dropped before the desk because the car already had a full queue (a flood); filled in
+    /// from the wire's gates for `wire.json`.
+    pub overflow: u64,
+}
+
+impl WireCounts {
+    /// Every command of the car that was not kept.
+    pub fn rejected(&self) -> u64 {
+        self.malformed
+            + self.wrong_version
+            + self.bad_proof
+            + self.out_of_range
+            + self.wrong_tick
+            + self.oversize
+            + self.overflow
+    }
+}
+
+/// Whether a command dropped for `kind` carried the car's session key: only the agent that
+/// joined can send one, so it is a sign of life even when the command itself is refused.
+pub fn proved(kind: &str) -> bool {
+    matches!(kind, "out_of_range" | "wrong_tick")
 }
 
 /// A good command, waiting for its tick.
@@ -69,6 +95,13 @@ impl Desk {
 
     pub fn counts(&self, i: usize) -> WireCounts {
         self.slots[i].counts
+    }
+
+    /// Counts a payload of `len` bytes on car `i`'s key that was too large to read.
+    pub fn too_large(&mut self, i: usize, key_car: &CarId, len: usize) -> Dropped {
+        self.slots[i].counts.oversize += 1;
+        let why = format!("car {key_car}: a {len}-byte payload, more than the {} a command may have", Command::MAX_BYTES);
+        ("oversize", why)
     }
 
     /// Checks the bytes received on car `i`'s command key (`key_car`) while tick `current`
@@ -261,6 +294,81 @@ mod tests {
             (Some([0.5, 0.1]), false, false)
         );
         assert_eq!(got.status.as_deref(), Some("converged"));
+    }
+
+    #[test]
+    fn oversized_payloads_are_counted_unread() {
+        let (mut desk, _, car, _) = setup(Clock::Lockstep);
+        let (kind, why) = desk.too_large(0, &car, 1 << 20);
+        assert_eq!(kind, "oversize");
+        assert!(why.contains("1048576-byte"), "{why}");
+        assert_eq!((desk.counts(0).oversize, desk.counts(0).rejected()), (1, 1));
+    }
+
+    /// Hostile input on one car's key, in any order: random bytes, valid commands with a
+    /// byte changed or cut short, and commands with the car's own key for any tick and any
+    /// finite inputs.
+    fn hostile(key: String) -> impl proptest::strategy::Strategy<Value = Vec<u8>> {
+        use proptest::prelude::*;
+        let a = CarId::new("a").unwrap();
+        let (a1, a2) = (a.clone(), a.clone());
+        prop_oneof![
+            proptest::collection::vec(any::<u8>(), 0..300),
+            (any::<u64>(), any::<f64>(), any::<proptest::sample::Index>(), any::<u8>(), any::<bool>())
+                .prop_map(move |(tick, d, at, byte, cut)| {
+                    let mut b = cmd(&a1, tick % 4, "guess", d);
+                    let i = at.index(b.len());
+                    if cut {
+                        b.truncate(i);
+                    } else {
+                        b[i] = byte;
+                    }
+                    b
+                }),
+            (0u64..4, any::<f64>(), any::<f64>())
+                .prop_map(move |(tick, d, delta)| {
+                    let mut b = cmd(&a2, tick, &key, d);
+                    let text = String::from_utf8(b.clone()).unwrap();
+                    b = text.replacen("0.1]", &format!("{delta:e}]"), 1).into_bytes();
+                    b
+                }),
+        ]
+    }
+
+    proptest::proptest! {
+        /// The command path as the loop drives it: nothing panics, every message is counted
+        /// once, only an in-range command of the car's own key for the tick on can be kept,
+        /// and the other car is untouched.
+        #[test]
+        fn hostile_commands_are_counted_and_never_reach_another_car(
+            msgs in proptest::collection::vec(hostile("K".repeat(32)), 1..60),
+        ) {
+            let (a, b) = (CarId::new("a").unwrap(), CarId::new("b").unwrap());
+            let mut roster = Roster::new(RaceId::new("r").unwrap(), vec![(a.clone(), None), (b.clone(), None)]);
+            let ask = |car: &CarId| crate::proto::JoinRequest {
+                v: Version, car: car.clone(), credential: String::new(), agent: "t".into(),
+            };
+            let phase = super::super::roster::Phase::Racing;
+            let ka = roster.join(&a, &ask(&a), phase, true).unwrap();
+            let kb = roster.join(&b, &ask(&b), phase, true).unwrap();
+            let mut desk = Desk::new(Clock::Lockstep, 2);
+            desk.receive(1, &b, &cmd(&b, 2, &kb, 0.25), &roster, 2).unwrap();
+            for m in &msgs {
+                // The strategy's stand-in key becomes the real one.
+                let m = String::from_utf8_lossy(m).replace(&"K".repeat(32), &ka).into_bytes();
+                let _ = desk.receive(0, &a, &m, &roster, 2);
+            }
+            let c = desk.counts(0);
+            proptest::prop_assert_eq!(c.accepted + c.rejected(), msgs.len() as u64);
+            if let Some(p) = &desk.slots[0].pending {
+                proptest::prop_assert_eq!(p.tick, 2);
+                proptest::prop_assert!((0.0..=1.0).contains(&p.input[0]));
+                proptest::prop_assert!(p.input[1].abs() <= std::f64::consts::FRAC_PI_2);
+            }
+            proptest::prop_assert_eq!(desk.counts(1), WireCounts { accepted: 1, ..WireCounts::default() });
+            let got = desk.take(1, 2, true);
+            proptest::prop_assert_eq!(got.input, Some([0.25, 0.1]));
+        }
     }
 
     #[test]

@@ -15,22 +15,29 @@
 //!    scenario has one) and its agent's liveliness token is alive, or the join timeout —
 //!    then the cars without an agent are retired (`agent_lost`);
 //! 3. race under the scenario's clock (`referee`): lockstep or realtime;
-//! 4. a car whose token disappears is held for [`ServerOptions::lost_grace`] (a new agent may
-//!    take it over meanwhile), then retired `agent_lost`;
+//! 4. a car whose token disappears is held until [`ServerOptions::lost_grace`] after its agent
+//!    was last heard from (a new agent may take it over meanwhile, with the car's credential
+//!    and a new session key), then retired `agent_lost`: a killed agent's token goes at once,
+//!    a hung one's when the lease expires, and either way a lockstep clock waits no longer
+//!    than the grace (see `roster`);
 //! 5. at the end: final standings, the `race_over` event (the world's, or one saying the race
 //!    was aborted), the run folder finished, `wire.json` written, and a bounded wait for the
 //!    agents to leave.
 //!
 //! `wire.json` in the run folder: per car, the commands accepted and dropped by reason (see
-//! `desk`), and the inputs the loop could not take (queue overflow, unknown cars).
+//! `desk`; `overflow` is a flood the car's queue could not take, see `wire`), and the queries
+//! dropped (`overflow`) and samples for no car of the race (`unknown_car`).
 //!
-//! - `referee`: the loop and the two clocks.
+//! - `referee`: the loop and the two clocks. `inputs`: what it does with each input.
 //! - `roster`: joins, session keys, presence and holds. `desk`: command checks.
-//! - `wire`: the Zenoh declarations and callbacks. `publish`: sim → wire messages.
+//! - `wire`: the Zenoh declarations and callbacks, per-car admission. `publish`: sim → wire
+//!   messages. `limiter`: one warning per car per second.
 //! - [`launch`]: `pitwall race`'s server and agents as child processes.
 
 mod desk;
+mod inputs;
 pub mod launch;
+mod limiter;
 mod publish;
 mod referee;
 mod roster;
@@ -44,6 +51,7 @@ use std::time::Duration;
 use serde::Serialize;
 
 pub use desk::WireCounts;
+pub use wire::{PER_CAR_QUEUE, QUERY_QUEUE};
 pub use publish::track_csv;
 
 use crate::net::{Mode, NetArgs, NetError, FAST_LEASE_MS};
@@ -78,6 +86,8 @@ pub struct ServerOptions {
     /// hung agent's token disappears in about a second.
     pub net: NetArgs,
     pub join_timeout: Duration,
+    /// How long a car whose agent's token is gone is held, counted from the agent's last sign
+    /// of life; should be at least the lease, which is how long a hung agent's token lasts.
     pub lost_grace: Duration,
     pub standings_every: Duration,
     /// Called every few seconds of race time and at the end.
@@ -142,7 +152,7 @@ pub enum ServerError {
 #[derive(Debug, Serialize)]
 struct WireReport<'a> {
     cars: Vec<CarWire<'a>>,
-    /// Inputs dropped because the race loop's queue was full.
+    /// Queries dropped because the race loop had too many waiting.
     overflow: u64,
     /// Commands, tokens and joins naming no car of the race.
     unknown_car: u64,
@@ -179,7 +189,14 @@ pub async fn run(
     let ids = (0..roster.len()).map(|i| roster.car(i).clone()).collect();
     let session = Session::new(scenario, race.as_str(), &opts.out_dir)?;
 
-    opts.net.lease_ms.get_or_insert(FAST_LEASE_MS);
+    let lease = *opts.net.lease_ms.get_or_insert(FAST_LEASE_MS);
+    if opts.lost_grace < Duration::from_millis(lease) {
+        tracing::warn!(
+            "the lost grace ({:?}) is shorter than the Zenoh lease ({lease} ms): a hung agent's car \
+             is retired only when its lease expires",
+            opts.lost_grace
+        );
+    }
     let config = opts.net.config(Mode::Router)?;
     let endpoints = config
         .get_json("listen/endpoints")
@@ -229,7 +246,10 @@ pub async fn run(
             .enumerate()
             .map(|(i, c)| CarWire {
                 car: c.as_str(),
-                counts: desk.counts(i),
+                counts: WireCounts {
+                    overflow: wire.dropped.cars[i].overflow.load(Ordering::Relaxed),
+                    ..desk.counts(i)
+                },
             })
             .collect(),
         overflow: wire.dropped.overflow.load(Ordering::Relaxed),

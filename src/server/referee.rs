@@ -10,12 +10,12 @@ use std::time::{Duration, Instant};
 use tokio::sync::mpsc;
 
 use super::desk::Desk;
+use super::limiter::{Limiter, WARN_EVERY};
 use super::publish;
 use super::roster::{Phase, Roster};
 use super::wire::{Input, Presence, Wire};
 use super::{ServerError, ServerOptions};
-use crate::net;
-use crate::proto::{CarId, JoinOutcome, JoinReply, JoinRequest, RaceId, Version};
+use crate::proto::{CarId, RaceId};
 use crate::race::inprocess::PROGRESS_EVERY_S;
 use crate::race::{CarCommand, Progress, Session};
 use crate::scenario::{Clock, Scenario};
@@ -56,11 +56,15 @@ pub struct Referee<'a> {
     /// Publish the current tick again: an agent came (back) while the clock waited for it,
     /// and a publication it did not subscribe in time for would stall lockstep until the
     /// timeout.
-    republish: bool,
+    pub(super) republish: bool,
     last_standings: Instant,
     next_progress_s: f64,
     /// The tick of the last progress report, so that the end is not reported twice.
     progress_tick: Option<u64>,
+    /// At most one warning per car per second about the commands it drops.
+    pub(super) warnings: Limiter,
+    /// Each car's queue overflows as last seen by the loop, to warn about new ones.
+    pub(super) overflow_seen: Vec<u64>,
 }
 
 impl<'a> Referee<'a> {
@@ -76,7 +80,8 @@ impl<'a> Referee<'a> {
         presence: mpsc::UnboundedReceiver<Presence>,
         shutdown: Pin<Box<dyn Future<Output = ()> + Send + 'a>>,
     ) -> Self {
-        let ids = (0..roster.len()).map(|i| roster.car(i).clone()).collect();
+        let ids: Vec<CarId> = (0..roster.len()).map(|i| roster.car(i).clone()).collect();
+        let cars = ids.len();
         Self {
             desk: Desk::new(scenario.clock, roster.len()),
             race: opts.race_id.clone(),
@@ -95,6 +100,8 @@ impl<'a> Referee<'a> {
             last_standings: Instant::now(),
             next_progress_s: PROGRESS_EVERY_S,
             progress_tick: None,
+            warnings: Limiter::new(cars, WARN_EVERY),
+            overflow_seen: vec![0; cars],
         }
     }
 
@@ -111,7 +118,10 @@ impl<'a> Referee<'a> {
             biased;
             _ = &mut self.shutdown => Next::Shutdown,
             Some(p) = self.presence.recv() => Next::Presence(p),
-            Some(i) = self.inputs.recv() => Next::Input(i),
+            Some(i) = self.inputs.recv() => {
+                self.wire.dropped.release(&i);
+                Next::Input(i)
+            }
             _ = sleep => Next::Deadline,
         }
     }
@@ -125,87 +135,6 @@ impl<'a> Referee<'a> {
             Next::Shutdown => return true,
         }
         false
-    }
-
-    async fn input(&mut self, input: Input) {
-        match input {
-            Input::Command { car, bytes } => {
-                let Some(i) = self.roster.index(&car) else {
-                    return;
-                };
-                let current = self.session.observations().tick;
-                if let Err((kind, why)) = self.desk.receive(i, &car, &bytes, &self.roster, current)
-                {
-                    // The first of each kind is worth a line; the rest are in wire.json. Stale
-                    // ticks are routine (a late realtime answer, a command sent twice after a
-                    // republished tick), so they only go to the debug log.
-                    let counts = self.desk.counts(i);
-                    let first = match kind {
-                        "malformed" => counts.malformed == 1,
-                        "wrong_version" => counts.wrong_version == 1,
-                        "bad_proof" => counts.bad_proof == 1,
-                        "out_of_range" => counts.out_of_range == 1,
-                        _ => false,
-                    };
-                    if first {
-                        tracing::warn!(car = %car, kind, "dropping a command: {why}");
-                    } else {
-                        tracing::debug!(car = %car, kind, "dropping a command: {why}");
-                    }
-                }
-            }
-            Input::Info(q) => {
-                let info = publish::race_info(&self.race, self.scenario, &self.csv, &self.roster);
-                self.wire.reply(&q, &info).await;
-            }
-            Input::Standings(q) => {
-                let s = publish::standings(self.session.world());
-                self.wire.reply(&q, &s).await;
-            }
-            Input::Join { car, query } => {
-                let outcome = match net::decode_query::<JoinRequest>(&query) {
-                    Err(e) => Err(format!("the join request does not decode: {e}")),
-                    Ok(req) => {
-                        let running = self.roster.index(&car).is_none_or(|i| {
-                            self.session.observations().cars[i].status == CarStatus::Running
-                        });
-                        self.roster.join(&car, &req, self.phase, running)
-                    }
-                };
-                let outcome = match outcome {
-                    Ok(session_key) => {
-                        tracing::info!(car = %car, "join accepted");
-                        JoinOutcome::Accepted { session_key }
-                    }
-                    Err(reason) => {
-                        tracing::info!(car = %car, %reason, "join refused");
-                        JoinOutcome::Refused { reason }
-                    }
-                };
-                self.wire
-                    .reply(
-                        &query,
-                        &JoinReply {
-                            v: Version,
-                            car,
-                            outcome,
-                        },
-                    )
-                    .await;
-            }
-        }
-    }
-
-    fn arrived_or_left(&mut self, p: Presence) {
-        let Some(i) = self.roster.index(&p.car) else {
-            return;
-        };
-        if self.roster.presence(i, p.alive, Instant::now()) {
-            tracing::info!(car = %p.car, alive = p.alive, "agent presence changed");
-            if p.alive && self.phase == Phase::Racing {
-                self.republish = true;
-            }
-        }
     }
 
     fn running(&self, i: usize) -> bool {
@@ -233,6 +162,7 @@ impl<'a> Referee<'a> {
         }
         self.phase = Phase::Racing;
         self.republish = false;
+        self.roster.start(Instant::now());
         let ready = (0..self.roster.len())
             .filter(|&i| self.roster.is_ready(i))
             .count();
@@ -244,7 +174,8 @@ impl<'a> Referee<'a> {
 
     /// Lockstep: publish tick k, wait until every running car's command for k is in (or its
     /// wait is over: `tick_timeout_ms` for a present agent, the end of the hold for one whose
-    /// token is gone), step. While it waits, tick k is published again every
+    /// token is gone: the grace after its last sign of life, so a dead agent stalls the clock
+    /// for at most the grace, however the timeout and the lease compare), step. While it waits, tick k is published again every
     /// [`REPUBLISH_EVERY`]: ticks and commands go with congestion control `Drop`, and a lost
     /// one would otherwise cost a whole timeout and a miss (agents answer a repeated tick with
     /// the command they already sent), which would make the race depend on the network.
@@ -254,13 +185,23 @@ impl<'a> Referee<'a> {
         while !self.session.is_over() {
             let k = self.session.observations().tick;
             self.publish_tick().await;
-            let tick_deadline = Instant::now() + timeout;
+            let mut tick_deadline = Instant::now() + timeout;
             let mut republish_at = Instant::now() + REPUBLISH_EVERY;
+            let mut extended = false;
             loop {
                 let now = Instant::now();
-                if std::mem::take(&mut self.republish) || now >= republish_at {
+                let arrived = std::mem::take(&mut self.republish);
+                if arrived || now >= republish_at {
                     self.publish_tick().await;
                     republish_at = now + REPUBLISH_EVERY;
+                }
+                // An agent that (re)joined while the clock waited gets the whole timeout for
+                // its first answer: it may have taken over a held car near the end of the
+                // tick's wait, and missing the tick would be for nothing it did. Once per
+                // tick, so that tokens coming and going cannot stall the clock.
+                if arrived && !extended {
+                    tick_deadline = tick_deadline.max(now + timeout);
+                    extended = true;
                 }
                 let until = (0..self.ids.len())
                     .filter(|&i| self.running(i) && !self.desk.has(i, k))
@@ -363,6 +304,11 @@ impl<'a> Referee<'a> {
 
     async fn publish_events(&mut self, events: &[Event]) {
         for e in events {
+            // One line per retirement, whatever its cause: operators (and the fault tests)
+            // time retirements by it.
+            if let crate::sim::EventKind::Retired { car, reason } = &e.kind {
+                tracing::warn!("car {car} retired ({}) at {:.3} s", reason.name(), e.t_s);
+            }
             self.wire.put(&self.wire.events, &publish::event(e)).await;
         }
     }

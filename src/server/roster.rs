@@ -1,12 +1,21 @@
 //! Who drives which car: claims (`join/<car>`), presence (liveliness tokens `agents/<car>`),
 //! and the hold a car is in when its agent's token disappears. Pure: the caller passes the
 //! time and the car's race status, so every rule here is a unit test.
+//!
+//! The hold counts from the agent's last sign of life, not from the moment its token is seen
+//! to go: a killed agent's token goes within milliseconds, but a hung (SIGSTOPped) one's only
+//! when the Zenoh lease expires, and counting the grace from there would stall a lockstep race
+//! for lease + grace. Signs of life are the accepted join, the token appearing, and every
+//! command carrying the car's session key (see [`Roster::heard`]); the race start resets them,
+//! since agents send nothing while the grid fills. The bound on a stall is then the grace,
+//! provided the grace is at least the lease (else the lease: the token is all that says an
+//! agent is gone).
 
 use std::collections::hash_map::RandomState;
 use std::hash::BuildHasher;
 use std::time::{Duration, Instant};
 
-use crate::proto::{CarId, JoinRequest, RaceId};
+use crate::proto::{CarId, JoinRequest, RaceId, REFUSED_TAKEN};
 use crate::scenario::Scenario;
 
 /// One car's seat.
@@ -19,8 +28,11 @@ struct Seat {
     claim: Option<String>,
     /// The agent's liveliness token is alive.
     present: bool,
-    /// When the token disappeared, for a claimed car whose token was once alive.
+    /// When the car's agent was last heard from, for a claimed car whose token was once alive
+    /// and is gone: the start of the hold.
     lost_at: Option<Instant>,
+    /// The agent's last sign of life (see the module documentation).
+    heard: Option<Instant>,
 }
 
 /// Where the race is, for the join rules.
@@ -52,6 +64,7 @@ impl Roster {
                 claim: None,
                 present: false,
                 lost_at: None,
+                heard: None,
             })
             .collect();
         Self {
@@ -104,8 +117,9 @@ impl Roster {
         (0..self.seats.len()).all(|i| self.is_ready(i))
     }
 
-    /// When the car's hold ends: its agent's token disappeared at `lost_at`, and after
-    /// `grace` without it coming back the car is retired. None for a car that is not held.
+    /// When the car's hold ends: its agent's token is gone, the agent was last heard from at
+    /// `lost_at`, and after `grace` without it coming back the car is retired. None for a car
+    /// that is not held.
     pub fn hold_ends(&self, i: usize, grace: Duration) -> Option<Instant> {
         let s = &self.seats[i];
         if s.present {
@@ -169,7 +183,7 @@ impl Roster {
         // hold) a new agent may take over, and the old session key stops proving anything.
         if seat.claim.is_some() && (seat.present || seat.lost_at.is_none()) {
             return Err(format!(
-                "car {key_car} is taken: another agent has joined for it"
+                "car {key_car} {REFUSED_TAKEN}: another agent has joined for it"
             ));
         }
         self.issued += 1;
@@ -179,19 +193,31 @@ impl Roster {
         Ok(key)
     }
 
+    /// Car `i`'s agent showed a sign of life at `now` (a command with its session key).
+    pub fn heard(&mut self, i: usize, now: Instant) {
+        self.seats[i].heard = Some(now);
+    }
+
+    /// The race starts at `now`: every agent counts as just heard from.
+    pub fn start(&mut self, now: Instant) {
+        for s in &mut self.seats {
+            s.heard = Some(now);
+        }
+    }
+
     /// The car's token appeared (`alive`) or disappeared at `now`. Returns whether anything
     /// changed. A token without a claim is only noted: presence alone drives no car.
     pub fn presence(&mut self, i: usize, alive: bool, now: Instant) -> bool {
         let s = &mut self.seats[i];
         match (alive, s.present) {
             (true, false) => {
-                (s.present, s.lost_at) = (true, None);
+                (s.present, s.lost_at, s.heard) = (true, None, Some(now));
                 true
             }
             (false, true) => {
                 s.present = false;
                 if s.claim.is_some() {
-                    s.lost_at = Some(now);
+                    s.lost_at = Some(s.heard.map_or(now, |h| h.min(now)));
                 }
                 true
             }
@@ -300,6 +326,24 @@ mod tests {
         assert_ne!(first, second);
         assert!(!r.proves(0, &first) && r.proves(0, &second));
         assert_eq!(r.hold_ends(0, Duration::from_secs(2)), None);
+    }
+
+    #[test]
+    fn the_hold_counts_from_the_last_sign_of_life_not_from_the_token_s_end() {
+        let (mut r, t0) = (roster(), Instant::now());
+        let grace = Duration::from_secs(2);
+        r.join(&car("a"), &ask("a", ""), Phase::Gathering, true).unwrap();
+        r.presence(0, true, t0);
+        r.start(t0 + Duration::from_secs(5));
+        r.heard(0, t0 + Duration::from_secs(6));
+        // A hung agent: its token goes only when the lease (here 1 s) expires.
+        r.presence(0, false, t0 + Duration::from_secs(7));
+        assert_eq!(r.hold_ends(0, grace), Some(t0 + Duration::from_secs(8)));
+        // Back (a network blip): no hold; a later loss counts from the return.
+        r.presence(0, true, t0 + Duration::from_secs(9));
+        assert_eq!(r.hold_ends(0, grace), None);
+        r.presence(0, false, t0 + Duration::from_secs(10));
+        assert_eq!(r.hold_ends(0, grace), Some(t0 + Duration::from_secs(11)));
     }
 
     #[test]

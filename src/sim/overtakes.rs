@@ -13,6 +13,17 @@ use super::events::{Event, EventKind};
 /// How far ahead (m of race distance) a car must be to lead a pair.
 pub const CLEAR_M: f64 = 0.5;
 
+/// One car as the tracker sees it at a tick.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct PassView<'a> {
+    /// Race distance (m).
+    pub distance: f64,
+    pub running: bool,
+    pub id: &'a str,
+    /// Laps completed.
+    pub laps: u32,
+}
+
 /// Clear leaders of every pair, `leader[i * n + j]` for `i < j`: +1 `i`, −1 `j`, 0 neither yet.
 #[derive(Debug, Clone, Default)]
 pub(super) struct PassTracker {
@@ -33,20 +44,15 @@ impl PassTracker {
         t
     }
 
-    /// One tick: `distances` and `running` per car, `ids` for the events, `laps[i]` the lap car
-    /// `i` is on. Pushes an [`EventKind::Overtake`] per change of clear leader and returns,
-    /// per car, how many it made this tick (into `made`).
-    pub fn update(
-        &mut self,
-        t_s: f64,
-        distances: &[f64],
-        running: &[bool],
-        ids: &[&str],
-        laps: &[u32],
-        made: &mut [u32],
-        events: &mut Vec<Event>,
-    ) {
+    /// One tick: per car its race distance, whether it runs, its id (for the events) and the
+    /// laps it has completed. Pushes an [`EventKind::Overtake`] per change of clear leader and
+    /// adds, per car, the overtakes it made into `made`.
+    pub fn update(&mut self, t_s: f64, cars: &[PassView<'_>], made: &mut [u32], events: &mut Vec<Event>) {
         let n = self.n;
+        let distances: Vec<f64> = cars.iter().map(|c| c.distance).collect();
+        let running: Vec<bool> = cars.iter().map(|c| c.running).collect();
+        let ids: Vec<&str> = cars.iter().map(|c| c.id).collect();
+        let laps: Vec<u32> = cars.iter().map(|c| c.laps).collect();
         for i in 0..n {
             for j in i + 1..n {
                 if !(running[i] && running[j]) {
@@ -92,21 +98,24 @@ mod tests {
     #[test]
     fn a_pass_counts_once_and_side_by_side_does_not_flicker() {
         let mut t = PassTracker::new(&[0.0, -0.6, -1.2]);
-        let (ids, laps, running) = (["a", "b", "c"], [0, 0, 0], [true; 3]);
+        let view = |d: [f64; 3], running: [bool; 3]| -> Vec<PassView<'static>> {
+            let ids = ["a", "b", "c"];
+            (0..3).map(|i| PassView { distance: d[i], running: running[i], id: ids[i], laps: 0 }).collect()
+        };
         let mut made = [0; 3];
         let mut ev = Vec::new();
         // b draws alongside a, then dices within the margin: nothing yet.
         for gap in [0.3, -0.2, 0.4, -0.4] {
-            t.update(1.0, &[10.0, 10.0 + gap, 5.0], &running, &ids, &laps, &mut made, &mut ev);
+            t.update(1.0, &view([10.0, 10.0 + gap, 5.0], [true; 3]), &mut made, &mut ev);
         }
         assert!(ev.is_empty());
         // b clears a: one overtake.
-        t.update(2.0, &[10.0, 10.8, 5.0], &running, &ids, &laps, &mut made, &mut ev);
-        t.update(2.1, &[10.0, 11.0, 5.0], &running, &ids, &laps, &mut made, &mut ev);
+        t.update(2.0, &view([10.0, 10.8, 5.0], [true; 3]), &mut made, &mut ev);
+        t.update(2.1, &view([10.0, 11.0, 5.0], [true; 3]), &mut made, &mut ev);
         assert_eq!(made, [0, 1, 0]);
         assert!(matches!(&ev[0].kind, EventKind::Overtake { car, passed, lap: 1 } if car == "b" && passed == "a"));
         // c passes a while a is retired: not an overtake.
-        t.update(3.0, &[10.0, 12.0, 11.0], &[false, true, true], &ids, &laps, &mut made, &mut ev);
+        t.update(3.0, &view([10.0, 12.0, 11.0], [false, true, true]), &mut made, &mut ev);
         assert_eq!(ev.len(), 1);
     }
 }

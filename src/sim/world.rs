@@ -26,7 +26,7 @@ use crate::track::{Obstacle, Track};
 use super::collide::{Motion, Place, Shapes};
 use super::events::{Event, EventKind, OverReason};
 use super::laps::{LapTracker, StartLine};
-use super::overtakes::PassTracker;
+use super::overtakes::{PassTracker, PassView};
 use super::results::Incident;
 use super::rules::{grid, RaceRules, RetireReason};
 
@@ -378,12 +378,18 @@ impl World {
         if self.cars.len() < 2 {
             return;
         }
-        let distances: Vec<f64> = self.cars.iter().map(|c| c.start_m + c.laps.progress).collect();
-        let running: Vec<bool> = self.cars.iter().map(Car::running).collect();
-        let ids: Vec<&str> = self.cars.iter().map(|c| c.spec.id.as_str()).collect();
-        let laps: Vec<u32> = self.cars.iter().map(|c| c.laps.laps.len() as u32).collect();
+        let view: Vec<PassView> = self
+            .cars
+            .iter()
+            .map(|c| PassView {
+                distance: c.start_m + c.laps.progress,
+                running: c.running(),
+                id: &c.spec.id,
+                laps: c.laps.laps.len() as u32,
+            })
+            .collect();
         self.made.iter_mut().for_each(|m| *m = 0);
-        self.passes.update(t1, &distances, &running, &ids, &laps, &mut self.made, events);
+        self.passes.update(t1, &view, &mut self.made, events);
         for (c, m) in self.cars.iter_mut().zip(&self.made) {
             c.overtakes += m;
         }

@@ -9,7 +9,8 @@
 //!
 //! No I/O here: the caller reads the file and passes its text to [`Track::from_csv_str`].
 //!
-//! - [`parse`]: the CSV and its errors ([`TrackError`]).
+//! - [`parse`]: the CSV and its errors ([`TrackError`]), a centre line that crosses itself
+//!   and one of absurd length included.
 //! - [`seam`]: closing the loop cleanly at the start/finish line.
 //! - `resample`: fixed-spacing samples, heading, curvature.
 //! - `project`: nearest sample, projection, excess.
@@ -98,6 +99,7 @@ impl Track {
         }
         let mut rows = parse::parse_rows(text)?;
         let seam = seam::close(&mut rows);
+        parse::check_simple(&rows)?;
         let r = resample::resample(&rows, spacing)?;
         let k = r.points.len();
         let max_half_width =

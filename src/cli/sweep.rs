@@ -1,0 +1,84 @@
+//! `pitwall sweep SWEEP.toml`: every variant raced (in process, lockstep, in parallel up to
+//! the number of cores), reported and recorded in the results database under the sweep's
+//! name, then the ranked table — the same query as `pitwall leaderboard --sweep NAME`.
+//!
+//! Run folders: `runs/sweeps/<sweep>-<n>/<variant>/` (`--out DIR` for another root), the
+//! `-<n>` the first free suffix, so a sweep run again never mixes with the last one; its
+//! races are recorded under the label `<sweep>-<n>` too.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::mpsc;
+
+use anyhow::{bail, Context, Result};
+
+use pitwall::db::{Db, Filter, RankBy};
+use pitwall::race::run_in_process;
+use pitwall::sweep::{load_sweep, scenario_of};
+
+use crate::report_cli::{print_leaderboard, write_report, DbArgs};
+
+pub fn sweep(path: &Path, out: Option<&Path>, jobs: Option<usize>, by: RankBy, db: &DbArgs) -> Result<()> {
+    let sweep = load_sweep(path)?;
+    let root = out.map_or_else(|| PathBuf::from("runs/sweeps"), Path::to_owned);
+    let (label, dir) = (1..10_000)
+        .map(|n| {
+            let label = if n == 1 { sweep.name.clone() } else { format!("{}-{n}", sweep.name) };
+            (label.clone(), root.join(label))
+        })
+        .find(|(_, d)| !d.exists())
+        .context("no free sweep folder")?;
+    let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
+    let total = sweep.variants.len();
+    eprintln!(
+        "sweep {label}: {total} variants of car {} on {} ({}), {jobs} at a time, into {}",
+        sweep.variants[0].car.profile_path.display(),
+        sweep.base.name,
+        sweep.base.track.name(),
+        dir.display()
+    );
+    for v in &sweep.variants {
+        let o: Vec<String> = v.overrides.iter().map(|(k, v)| format!("{k} = {v}")).collect();
+        eprintln!("  {}: {}", v.label, o.join(", "));
+    }
+    let next = AtomicUsize::new(0);
+    let (tx, rx) = mpsc::channel::<(usize, Result<PathBuf>)>();
+    let mut done: Vec<Option<Result<PathBuf>>> = (0..total).map(|_| None).collect();
+    std::thread::scope(|s| {
+        for _ in 0..jobs.min(total) {
+            let (tx, next, sweep, dir, label) = (tx.clone(), &next, &sweep, &dir, &label);
+            s.spawn(move || loop {
+                let i = next.fetch_add(1, Ordering::SeqCst);
+                let Some(v) = sweep.variants.get(i) else { break };
+                let run = dir.join(&v.label);
+                let race_id = format!("{label}-{}", v.label);
+                let result = run_in_process(&scenario_of(sweep, v), &race_id, &run, |_| {})
+                    .map(|_| run)
+                    .with_context(|| format!("variant {}", v.label));
+                if tx.send((i, result)).is_err() {
+                    break;
+                }
+            });
+        }
+        drop(tx);
+        for (count, (i, result)) in rx.iter().enumerate() {
+            let filled = 30 * (count + 1) / total;
+            eprintln!("[{}{}] {}/{total} {}", "#".repeat(filled), ".".repeat(30 - filled), count + 1, sweep.variants[i].label);
+            done[i] = Some(result);
+        }
+    });
+    let mut store = (!db.no_db).then(|| Db::open(&db.db)).transpose()?;
+    for (v, result) in sweep.variants.iter().zip(done) {
+        let run = result.unwrap_or_else(|| Err(anyhow::anyhow!("variant {} did not run", v.label)))?;
+        let record = write_report(&run)?;
+        if let Some(store) = store.as_mut() {
+            store.record(&record, Some(&label))?;
+        }
+    }
+    if db.no_db {
+        bail!("--no-db: the {total} races are in {}, but without the database there is no ranking", dir.display());
+    }
+    let _ = writeln!(std::io::stdout(), "sweep {label}, ranked (pitwall leaderboard --sweep {label}):");
+    print_leaderboard(&db.db, &Filter { sweep: Some(label), ..Filter::default() }, by, false)
+}
