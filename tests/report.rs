@@ -271,29 +271,40 @@ fn a_race_killed_mid_way_is_reported_and_recorded_as_aborted() {
     assert_eq!(runs.iter().map(|r| r.status.as_str()).collect::<Vec<_>>(), ["finished", "aborted"]);
 }
 
+/// Five networked races whose server is SIGKILLed, after 5, 10, ..., 25 s of race time: each
+/// leaves a run folder that `pitwall race` (on its way out) and `pitwall report` turn into a
+/// report and a record of an aborted race, with what the logs had.
 #[test]
-fn a_race_whose_server_is_killed_is_recorded_as_aborted_by_the_race_command() {
+fn five_races_whose_server_is_killed_are_recorded_as_aborted() {
     if !cfg!(target_os = "linux") {
         eprintln!("skipped: finds the server child through /proc");
         return;
     }
     let tmp = tempfile::tempdir().unwrap();
-    let (dir, db) = (tmp.path().join("net"), tmp.path().join("db.sqlite"));
     let scenario = root().join("scenarios/paper-track1-obstacles.toml");
-    let mut race = Proc::spawn(&["race", s(&scenario), "--out", s(&dir), "--db", s(&db)]);
-    race.wait_progress();
-    let server = children(race.pid)
-        .into_iter()
-        .find(|pid| cmdline(*pid).iter().any(|a| a == "server"))
-        .expect("the race's server process");
-    let status = Command::new("kill").args(["-KILL", &server.to_string()]).status().unwrap();
-    assert!(status.success());
-    assert!(!race.exit().success(), "a race whose server died fails");
-    // `pitwall race` reported and recorded it on its way out.
-    assert!(dir.join("report.html").is_file());
-    let runs = Db::open(&db).unwrap().runs(&Filter::default(), 10).unwrap();
-    assert_eq!((runs.len(), runs[0].status.as_str(), runs[0].recovered), (1, "aborted", true));
-    killed_race_is_reported_and_recorded(&dir, &db);
+    for k in 1..=5 {
+        // Each race its own folder root and database, so that nothing sweeps up another's.
+        let (dir, db) = (tmp.path().join(format!("{k}/net-{k}")), tmp.path().join(format!("db-{k}.sqlite")));
+        let mut race = Proc::spawn(&["race", s(&scenario), "--out", s(&dir), "--db", s(&db)]);
+        for _ in 0..k {
+            race.wait_progress();
+        }
+        let server = children(race.pid)
+            .into_iter()
+            .find(|pid| cmdline(*pid).iter().any(|a| a == "server"))
+            .expect("the race's server process");
+        let status = Command::new("kill").args(["-KILL", &server.to_string()]).status().unwrap();
+        assert!(status.success());
+        assert!(!race.exit().success(), "a race whose server died fails");
+        // `pitwall race` reported and recorded it on its way out.
+        assert!(dir.join("report.html").is_file());
+        let runs = Db::open(&db).unwrap().runs(&Filter::default(), 10).unwrap();
+        assert_eq!(runs.len(), 1);
+        let run = runs.iter().find(|r| Path::new(&r.run_dir).ends_with(format!("net-{k}"))).expect("recorded");
+        assert_eq!((run.status.as_str(), run.recovered), ("aborted", true));
+        assert!(run.time_s >= 5.0 * k as f64 - 1.0, "killed after {k} progress lines: {run:?}");
+        killed_race_is_reported_and_recorded(&dir, &db);
+    }
 }
 
 /// The child processes of `pid` (every thread's, as tokio spawns from worker threads).
