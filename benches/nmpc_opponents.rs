@@ -13,24 +13,14 @@ use std::path::Path;
 use criterion::{criterion_group, criterion_main, Criterion};
 use pitwall::control::{Controller, Observation};
 use pitwall::model::State;
-use pitwall::race::run_in_process;
+use pitwall::race::{read_run, run_in_process};
 use pitwall::runner::controller_for;
 use pitwall::scenario::load_scenario;
 
-/// Per car, per tick: state and applied input, from `telemetry.csv`.
-fn telemetry(path: &Path) -> HashMap<String, Vec<(State, [f64; 2])>> {
-    let text = std::fs::read_to_string(path).unwrap();
-    let mut cars: HashMap<String, Vec<(State, [f64; 2])>> = HashMap::new();
-    for line in text.lines().skip(1) {
-        let f: Vec<&str> = line.split(',').collect();
-        let v = |i: usize| f[i].parse::<f64>().unwrap();
-        if f[15] != "running" {
-            continue;
-        }
-        let x = [v(3), v(4), v(5), v(6), v(7), v(8)];
-        cars.entry(f[2].to_owned()).or_default().push((x, [v(9), v(10)]));
-    }
-    cars
+/// Per car, per tick while it ran: state and applied input, from the run folder.
+fn telemetry(dir: &Path) -> HashMap<String, Vec<(State, [f64; 2])>> {
+    let run = read_run(dir).unwrap();
+    run.cars.iter().map(|c| (c.car.clone(), c.running().map(|k| (c.x[k], c.u[k])).collect())).collect()
 }
 
 fn bench(c: &mut Criterion) {
@@ -38,7 +28,7 @@ fn bench(c: &mut Criterion) {
     let scenario = load_scenario(&root.join("scenarios/aware-track1.toml")).unwrap();
     let tmp = tempfile::tempdir().unwrap();
     run_in_process(&scenario, "bench-aware", &tmp.path().join("run"), |_| {}).unwrap();
-    let cars = telemetry(&tmp.path().join("run/telemetry.csv"));
+    let cars = telemetry(&tmp.path().join("run"));
     let mut group = c.benchmark_group("controller_step_among");
     for car in scenario.cars.iter().filter(|c| c.id == "paper-1" || c.id == "strict-1") {
         let own = &cars[&car.id];

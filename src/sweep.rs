@@ -23,7 +23,7 @@ use std::path::{Path, PathBuf};
 
 use toml_edit::{DocumentMut, Item, Table, Value};
 
-use crate::scenario::{load_scenario, parse_profile, CarEntry, ConfigError, ControllerConfig, Scenario};
+use crate::scenario::{file_stem, load_scenario, parse_profile, CarEntry, ConfigError, ControllerConfig, Scenario};
 
 /// A variant: its label (also its car id) and the car as it races.
 #[derive(Debug, Clone)]
@@ -163,8 +163,4 @@ fn variant(path: &Path, base: &Scenario, car: &CarEntry, text: &str, i: usize, s
     }
     let label = format!("v{:02}", i + 1);
     Ok(Variant { label: label.clone(), overrides: shown, car: CarEntry { id: label, profile, ..car.clone() } })
-}
-
-fn file_stem(path: &Path) -> String {
-    path.file_stem().map_or_else(String::new, |s| s.to_string_lossy().into_owned())
 }

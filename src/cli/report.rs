@@ -68,11 +68,6 @@ impl FilterArgs {
     }
 }
 
-macro_rules! say {
-    ($($arg:tt)*) => {{
-        let _ = writeln!(std::io::stdout(), $($arg)*);
-    }};
-}
 
 /// Writes `dir/report.html` from the run folder; returns what was read.
 pub fn write_report(dir: &Path) -> Result<RunRecord> {

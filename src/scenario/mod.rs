@@ -26,7 +26,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 pub use error::{ConfigError, Location};
-pub use profile::{load_profile, parse_profile, ControllerConfig, Profile};
+pub use profile::{file_stem, load_profile, parse_profile, ControllerConfig, Profile};
 pub use rules::{Clock, Credential, RulesConfig, DEFAULT_CONTACT_THRESHOLD_M};
 
 use crate::model::VehicleParams;

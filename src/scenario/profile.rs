@@ -159,6 +159,6 @@ pub(crate) fn validate_vehicle(
 }
 
 /// The default name of a scenario or profile: its file name without the extension.
-pub(crate) fn file_stem(path: &Path) -> String {
+pub fn file_stem(path: &Path) -> String {
     path.file_stem().map_or_else(String::new, |s| s.to_string_lossy().into_owned())
 }

@@ -49,16 +49,12 @@ impl PassTracker {
     /// adds, per car, the overtakes it made into `made`.
     pub fn update(&mut self, t_s: f64, cars: &[PassView<'_>], made: &mut [u32], events: &mut Vec<Event>) {
         let n = self.n;
-        let distances: Vec<f64> = cars.iter().map(|c| c.distance).collect();
-        let running: Vec<bool> = cars.iter().map(|c| c.running).collect();
-        let ids: Vec<&str> = cars.iter().map(|c| c.id).collect();
-        let laps: Vec<u32> = cars.iter().map(|c| c.laps).collect();
         for i in 0..n {
             for j in i + 1..n {
-                if !(running[i] && running[j]) {
+                if !(cars[i].running && cars[j].running) {
                     continue;
                 }
-                let now = clear(distances[i] - distances[j]);
+                let now = clear(cars[i].distance - cars[j].distance);
                 let was = &mut self.leader[i * n + j];
                 if now == 0 || now == *was {
                     continue;
@@ -69,9 +65,9 @@ impl PassTracker {
                     events.push(Event {
                         t_s,
                         kind: EventKind::Overtake {
-                            car: ids[car].to_owned(),
-                            passed: ids[passed].to_owned(),
-                            lap: laps[car] + 1,
+                            car: cars[car].id.to_owned(),
+                            passed: cars[passed].id.to_owned(),
+                            lap: cars[car].laps + 1,
                         },
                     });
                 }

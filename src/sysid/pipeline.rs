@@ -16,7 +16,7 @@ use super::report::{self, ReportInput};
 use super::validate::{multi_step, HorizonError};
 use super::{Dataset, NZ, ZETA_NAMES};
 use crate::model::VehicleParams;
-use crate::scenario::{parse_profile, ConfigError, Profile};
+use crate::scenario::{file_stem, parse_profile, ConfigError, Profile};
 
 /// The validation horizons (s): the 1 s and 2 s.
 pub const HORIZONS_S: [f64; 2] = [1.0, 2.0];
@@ -74,9 +74,6 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> PipelineError + '_ {
     move |error| PipelineError::Io { path: path.to_owned(), error }
 }
 
-fn file_stem(path: &Path) -> String {
-    path.file_stem().map_or_else(|| "identified".to_owned(), |s| s.to_string_lossy().into_owned())
-}
 
 /// Runs a [`FitJob`].
 pub fn run_fit(job: &FitJob) -> Result<FitOutcome, PipelineError> {

@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 
 use super::programme::Programme;
 use super::{Dataset, Sample, Segment};
-use crate::race::TELEMETRY_HEADER;
+use crate::race::{read_run, ReadError};
 use crate::scenario::{ControllerConfig, Scenario};
 
 /// Why an experiment cannot be run or read back.
@@ -30,9 +30,7 @@ pub enum RecordError {
     #[error("{path}: time_limit_s = {limit} s ends the race before the programme of car `{car}` does ({duration} s); raise time_limit_s")]
     TooShort { path: PathBuf, car: String, limit: f64, duration: f64 },
     #[error("{path}: {error}")]
-    Io { path: PathBuf, error: std::io::Error },
-    #[error("{path}:{line}: {message}")]
-    Telemetry { path: PathBuf, line: usize, message: String },
+    Run { path: PathBuf, error: ReadError },
     #[error("{path}: no telemetry rows of car `{car}` while its programme played")]
     Empty { path: PathBuf, car: String },
 }
@@ -79,64 +77,36 @@ pub fn experiment_car<'a>(
     Ok((index, programme))
 }
 
-/// The dataset of car number `car` of `scenario` from the run folder `run_dir` of its race.
+/// The dataset of car number `car` of `scenario` from the run folder `run_dir` of its race
+/// (read back with [`read_run`], as the report reads it).
 pub fn dataset_from_run(
     scenario: &Scenario,
     car: usize,
     programme: &Programme,
     run_dir: &Path,
 ) -> Result<Dataset, RecordError> {
-    let path = run_dir.join("telemetry.csv");
-    let text = std::fs::read_to_string(&path)
-        .map_err(|error| RecordError::Io { path: path.clone(), error })?;
-    dataset_from_telemetry(scenario, car, programme, &path, &text)
-}
-
-/// [`dataset_from_run`] on the telemetry text; `path` is only used in messages.
-pub fn dataset_from_telemetry(
-    scenario: &Scenario,
-    car: usize,
-    programme: &Programme,
-    path: &Path,
-    text: &str,
-) -> Result<Dataset, RecordError> {
     let id = &scenario.cars[car].id;
-    let bad = |line: usize, message: String| RecordError::Telemetry {
-        path: path.to_owned(),
-        line,
-        message,
-    };
-    let mut lines = text.lines().enumerate();
-    match lines.next() {
-        Some((_, h)) if h == TELEMETRY_HEADER => {}
-        _ => return Err(bad(1, format!("expected the header `{TELEMETRY_HEADER}`"))),
-    }
+    let run = read_run(run_dir).map_err(|error| RecordError::Run { path: run_dir.to_owned(), error })?;
+    let trace = run
+        .cars
+        .iter()
+        .find(|c| &c.car == id)
+        .ok_or_else(|| RecordError::Empty { path: run_dir.to_owned(), car: id.clone() })?;
     let segments = programme
         .segment
         .iter()
         .map(|s| Segment { name: s.name.clone(), role: s.role })
         .collect();
     let mut samples = Vec::new();
-    for (i, line) in lines {
-        let f: Vec<&str> = line.split(',').collect();
-        if f.len() != 16 {
-            return Err(bad(i + 1, format!("{} fields, expected 16", f.len())));
-        }
-        if f[2] != id || f[15] != "running" {
-            continue;
-        }
-        let num = |k: usize| -> Result<f64, RecordError> {
-            f[k].parse::<f64>().map_err(|_| bad(i + 1, format!("field {} is not a number: {:?}", k + 1, f[k])))
-        };
-        let tick: u64 = f[0].parse().map_err(|_| bad(i + 1, format!("tick {:?} is not a whole number", f[0])))?;
+    for k in trace.running() {
+        let tick = trace.tick[k];
         let t = tick as f64 * scenario.ts;
         let Some((segment, _)) = programme.at(t) else { continue };
-        let truth = [num(3)?, num(4)?, num(5)?, num(6)?, num(7)?, num(8)?];
-        let x = scenario.sensors.measure(scenario.seed, tick, car, &truth);
-        samples.push(Sample { t, segment, x, u: [num(9)?, num(10)?] });
+        let x = scenario.sensors.measure(scenario.seed, tick, car, &trace.x[k]);
+        samples.push(Sample { t, segment, x, u: trace.u[k] });
     }
     if samples.is_empty() {
-        return Err(RecordError::Empty { path: path.to_owned(), car: id.clone() });
+        return Err(RecordError::Empty { path: run_dir.to_owned(), car: id.clone() });
     }
     Ok(Dataset { ts: scenario.ts, segments, samples })
 }
