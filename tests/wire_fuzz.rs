@@ -277,12 +277,11 @@ async fn a_hundred_thousand_hostile_messages_change_nothing_in_the_race() {
             } else {
                 0
             };
-            assert_eq!(
-                count(&fuzzed.wire, car, kind),
-                sent_of(car, kind) + mine,
-                "{car} {kind}: {}",
-                fuzzed.wire
-            );
+            // The test's own car sends until the race ends: its last few messages may arrive
+            // after the server stopped counting (seen once under CI load: 1 of 18 113).
+            let (got, want) = (count(&fuzzed.wire, car, kind), sent_of(car, kind) + mine);
+            let slack = if car == PUPPET { 10 } else { 0 };
+            assert!(got <= want && got + slack >= want, "{car} {kind}: {got} counted, {want} sent: {}", fuzzed.wire);
         }
         let expected = sent_of(car, "bad_proof") + sent_of(car, "burst");
         let (bad, over) = (
