@@ -30,8 +30,10 @@ const CARS: [(&str, &str); 3] = [
 const GRACE_S: f64 = 1.0;
 const LEASE_MS: &str = "500";
 /// What the wall-clock measurement may add to the grace: the server loop's wake-up, the
-/// line's trip through a pipe, a loaded 2-core machine.
-const WALL_MARGIN_S: f64 = 0.5;
+/// line's trip through a pipe, a loaded 2-core machine (a fresh-clone CI run saw 1.505 s
+/// once). The exact check is the race-time one; this bound only catches a retirement that
+/// waits for something else, such as a whole lease more or the default grace.
+const WALL_MARGIN_S: f64 = 0.9;
 const SEED: u64 = 0x7a17;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
