@@ -30,6 +30,92 @@ pub fn quantile(sorted: &[f64], q: f64) -> f64 {
     sorted[rank.clamp(1, sorted.len()) - 1]
 }
 
+/// A summary that takes values one at a time in constant memory: exact count, mean, minimum
+/// and maximum; quantiles to within [`LogHistogram::RATIO`] (1 %) of the true value, from
+/// log-spaced buckets over [`LogHistogram::LOW`, `LogHistogram::HIGH`). What a race keeps of
+/// every car's solve time per tick: a 20-minute race of 16 cars would otherwise hold half a
+/// million values (the telemetry on disk still has each one).
+#[derive(Debug, Clone, Default)]
+pub struct LogHistogram {
+    counts: Vec<u32>,
+    n: u64,
+    sum: f64,
+    min: f64,
+    max: f64,
+}
+
+impl LogHistogram {
+    /// Smallest value with a bucket of its own; anything below counts as the minimum.
+    pub const LOW: f64 = 1e-3;
+    /// Largest bucket edge; anything above counts as the maximum.
+    pub const HIGH: f64 = 1e6;
+    /// Ratio between bucket edges.
+    pub const RATIO: f64 = 1.01;
+
+    fn buckets() -> usize {
+        ((Self::HIGH / Self::LOW).ln() / Self::RATIO.ln()).ceil() as usize + 2
+    }
+
+    /// Bucket 0 is below LOW, the last one at or above HIGH.
+    fn bucket(v: f64) -> usize {
+        if v < Self::LOW {
+            return 0;
+        }
+        let k = ((v / Self::LOW).ln() / Self::RATIO.ln()).floor() as usize + 1;
+        k.min(Self::buckets() - 1)
+    }
+
+    /// Adds `v`; NaN is ignored.
+    pub fn add(&mut self, v: f64) {
+        if v.is_nan() {
+            return;
+        }
+        if self.counts.is_empty() {
+            self.counts = vec![0; Self::buckets()];
+            (self.min, self.max) = (v, v);
+        }
+        self.counts[Self::bucket(v)] += 1;
+        self.n += 1;
+        self.sum += v;
+        (self.min, self.max) = (self.min.min(v), self.max.max(v));
+    }
+
+    pub fn count(&self) -> u64 {
+        self.n
+    }
+
+    /// Nearest-rank quantile: the geometric middle of the bucket that holds it, kept within
+    /// the minimum and maximum seen.
+    pub fn quantile(&self, q: f64) -> f64 {
+        if self.n == 0 {
+            return 0.0;
+        }
+        let rank = ((q * self.n as f64).ceil() as u64).clamp(1, self.n);
+        let mut seen = 0u64;
+        for (k, &c) in self.counts.iter().enumerate() {
+            seen += u64::from(c);
+            if seen >= rank {
+                if k == 0 {
+                    return self.min;
+                }
+                if k == self.counts.len() - 1 {
+                    return self.max;
+                }
+                let lo = Self::LOW * Self::RATIO.powi(k as i32 - 1);
+                return (lo * Self::RATIO.sqrt()).clamp(self.min, self.max);
+            }
+        }
+        self.max
+    }
+
+    pub fn summary(&self) -> Summary {
+        if self.n == 0 {
+            return Summary::default();
+        }
+        Summary { mean: self.sum / self.n as f64, p50: self.quantile(0.5), p99: self.quantile(0.99), max: self.max }
+    }
+}
+
 /// FNV-1a over 64-bit words: a digest of a trajectory, for determinism checks.
 #[derive(Debug, Clone, Copy)]
 pub struct Digest(u64);
@@ -75,6 +161,30 @@ pub fn hash_normal(seed: u64, a: u64, b: u64) -> f64 {
     let u1 = hash_uniform(seed, a, b.wrapping_mul(2));
     let u2 = hash_uniform(seed, a, b.wrapping_mul(2).wrapping_add(1));
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+#[cfg(test)]
+mod histogram_tests {
+    use super::*;
+
+    #[test]
+    fn the_histogram_agrees_with_the_exact_summary_to_its_resolution() {
+        let values: Vec<f64> = (0..10_000).map(|i| 0.05 + (i as f64 * 0.618_034).fract() * (1.0 + (i % 97) as f64)).collect();
+        let mut h = LogHistogram::default();
+        values.iter().for_each(|&v| h.add(v));
+        h.add(f64::NAN);
+        let (exact, approx) = (Summary::of(&values), h.summary());
+        assert_eq!(h.count(), 10_000);
+        assert!((exact.mean - approx.mean).abs() < 1e-9 * exact.mean);
+        assert_eq!(exact.max, approx.max);
+        for (e, a) in [(exact.p50, approx.p50), (exact.p99, approx.p99)] {
+            assert!((a / e - 1.0).abs() <= LogHistogram::RATIO - 1.0, "{e} vs {a}");
+        }
+        let mut tiny = LogHistogram::default();
+        [0.0, 0.0, 2e7].iter().for_each(|&v| tiny.add(v));
+        assert_eq!((tiny.quantile(0.5), tiny.quantile(1.0)), (0.0, 2e7));
+        assert_eq!(LogHistogram::default().summary(), Summary::default());
+    }
 }
 
 #[cfg(test)]

@@ -96,6 +96,13 @@ fn standing(
         laps: laps.len() as u32,
         progress_m: trace.progress_m.last().copied().unwrap_or(0.0),
         total_time_s: total,
+        penalty_s: events
+            .iter()
+            .filter_map(|e| match &e.kind {
+                EventKind::Penalty { car: c, seconds, .. } if c == car => Some(*seconds),
+                _ => None,
+            })
+            .sum(),
         best_lap_s: laps.iter().copied().min_by(f64::total_cmp),
         lap_times_s: laps,
         sector_times_s: sectors,
@@ -118,7 +125,7 @@ fn incidents(setup: &RaceSetup, track: &Track, events: &[Event], cars: &[CarTrac
     let mut by_index: BTreeMap<usize, Incident> = BTreeMap::new();
     for e in events {
         match &e.kind {
-            EventKind::IncidentStarted { incident, kind, cars: who, x, y } => {
+            EventKind::IncidentStarted { incident, kind, cars: who, x, y, fault } => {
                 let obstacle = (*kind == IncidentKind::CarObstacle)
                     .then(|| nearest_obstacle(setup, *x, *y))
                     .flatten();
@@ -148,6 +155,7 @@ fn incidents(setup: &RaceSetup, track: &Track, events: &[Event], cars: &[CarTrac
                         s_m: track.project([*x, *y], None).s,
                         max_penetration_m: 0.0,
                         relative_speed_mps,
+                        fault: fault.clone(),
                     },
                 );
             }

@@ -56,7 +56,7 @@ pub(super) fn leaderboard(run: &RunRecord) -> String {
         let _ = writeln!(
             out,
             "<tr><td>{}</td><td>{}{}</td><td>{}</td><td>{}</td><td>{status}</td><td>{}</td>\
-             <td>{:.3}</td><td>{}</td><td>{gap}</td><td>{}</td><td>{:.3} / {:.3} / {:.3}</td>\
+             <td>{}</td><td>{}</td><td>{gap}</td><td>{}</td><td>{:.3} / {:.3} / {:.3}</td>\
              <td>{}</td><td>{}</td></tr>",
             s.position,
             swatch(i),
@@ -64,7 +64,7 @@ pub(super) fn leaderboard(run: &RunRecord) -> String {
             escape(&s.profile),
             escape(&controller),
             s.laps,
-            s.total_time_s,
+            s.time_text(),
             secs(s.best_lap_s),
             s.incidents,
             m.mean,
@@ -182,7 +182,7 @@ pub(super) fn incidents(run: &RunRecord) -> String {
             "<tr><td>{}</td><td>{}</td><td>{}</td><td>{:.3}</td><td>{}</td>\
              <td>x {:.2}, y {:.2} m<br>s = {:.1} m</td><td>{:.3}</td><td>{:.2}</td><td>{map}</td></tr>",
             k + 1,
-            inc.kind.name().replace('_', "–"),
+            escape(&inc.kind_text().replacen('_', "–", 1)),
             cars.join(" × "),
             inc.t_start_s,
             inc.duration_s().map_or_else(|| "ongoing".into(), |d| format!("{d:.3}")),

@@ -92,6 +92,12 @@ pub struct RawRules {
     /// Lockstep: wall-clock wait for a command before the last one is held (ms).
     #[serde(default = "default_tick_timeout_ms")]
     pub tick_timeout_ms: u64,
+    /// Seconds added to the race time of the car behind in a rear-end contact (0: none).
+    #[serde(default)]
+    pub rear_end_penalty_s: f64,
+    /// Seconds added to the race time of the car ahead that blocked into a contact (0: none).
+    #[serde(default)]
+    pub blocking_penalty_s: f64,
 }
 
 impl Default for RawRules {
@@ -103,6 +109,8 @@ impl Default for RawRules {
             max_missed_ticks: default_max_missed_ticks(),
             stuck_after_s: default_stuck_after_s(),
             tick_timeout_ms: default_tick_timeout_ms(),
+            rear_end_penalty_s: 0.0,
+            blocking_penalty_s: 0.0,
         }
     }
 }

@@ -56,6 +56,9 @@ pub struct RulesConfig {
     /// Lockstep only: how long (ms of wall-clock time) the server waits for a car's command
     /// before it holds the last one and counts a miss.
     pub tick_timeout_ms: u64,
+    /// Time penalties for the car at fault in a car–car contact (s; 0: none).
+    pub rear_end_penalty_s: f64,
+    pub blocking_penalty_s: f64,
 }
 
 /// The longest lockstep wait allowed (ms): ten minutes is already a stalled race, and a bound
@@ -108,6 +111,12 @@ pub(super) fn rules(doc: &Doc<'_>, raw: &RawRules) -> Result<RulesConfig, Config
             return Err(doc.invalid(&keys!["rules", key], msg));
         }
     }
+    for (key, v) in [("rear_end_penalty_s", raw.rear_end_penalty_s), ("blocking_penalty_s", raw.blocking_penalty_s)] {
+        if !(v.is_finite() && v >= 0.0) {
+            let msg = format!("must be a finite number of seconds >= 0 (got {v}); 0 gives no penalty");
+            return Err(doc.invalid(&keys!["rules", key], msg));
+        }
+    }
     let timeout = raw.tick_timeout_ms;
     if !(1..=MAX_TICK_TIMEOUT_MS).contains(&timeout) {
         let msg = format!(
@@ -122,6 +131,8 @@ pub(super) fn rules(doc: &Doc<'_>, raw: &RawRules) -> Result<RulesConfig, Config
         max_missed_ticks: raw.max_missed_ticks,
         stuck_after_s: raw.stuck_after_s,
         tick_timeout_ms: timeout,
+        rear_end_penalty_s: raw.rear_end_penalty_s,
+        blocking_penalty_s: raw.blocking_penalty_s,
     })
 }
 
@@ -191,6 +202,8 @@ impl Scenario {
             contact: self.rules.contact,
             max_missed_ticks: self.rules.max_missed_ticks,
             stuck_after_s: self.rules.stuck_after_s,
+            rear_end_penalty_s: self.rules.rear_end_penalty_s,
+            blocking_penalty_s: self.rules.blocking_penalty_s,
             ..RaceRules::default()
         }
     }

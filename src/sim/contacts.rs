@@ -14,10 +14,11 @@
 
 use parry2d::shape::Shape;
 
-use crate::model::{State, PHI, VX, VY};
+use crate::model::{State, PHI, PX, PY, VX, VY};
 
 use super::collide::{check, clearance, Hit, Motion, Place};
 use super::events::{Event, EventKind};
+use super::fault::{judge, Fault, FaultKind, Party};
 use super::results::{Incident, IncidentKind};
 use super::rules::{ContactPolicy, RetireReason};
 use super::world::World;
@@ -238,6 +239,7 @@ impl World {
         }
         let id = self.incidents.len();
         let s_m = self.track.project(point, None).s;
+        let fault = b.map(|b| self.judge(a, b, point));
         events.push(Event {
             t_s: t,
             kind: EventKind::IncidentStarted {
@@ -246,8 +248,22 @@ impl World {
                 cars: cars.clone(),
                 x: point[0],
                 y: point[1],
+                fault: fault.clone(),
             },
         });
+        if let Some((f, c)) = fault.as_ref().zip(fault.as_ref().and_then(|f| f.at_fault.as_ref())) {
+            if f.penalty_s > 0.0 {
+                let i = [Some(a), b].into_iter().flatten().find(|&i| &self.cars[i].spec.id == c);
+                if let Some(i) = i {
+                    self.cars[i].penalty_s += f.penalty_s;
+                }
+                let car = c.clone();
+                events.push(Event {
+                    t_s: t,
+                    kind: EventKind::Penalty { car, incident: id, kind: f.kind, seconds: f.penalty_s },
+                });
+            }
+        }
         self.incidents.push(Incident {
             kind,
             cars,
@@ -259,8 +275,34 @@ impl World {
             s_m,
             max_penetration_m: 0.0,
             relative_speed_mps: speed,
+            fault,
         });
         id
+    }
+
+    /// The judgement of a contact between cars `a` and `b` that begins at `point` (see
+    /// `fault`), with the penalty the rules set for it.
+    fn judge(&self, a: usize, b: usize, point: [f64; 2]) -> Fault {
+        let party = |c: &super::world::Car, distance| Party {
+            x: c.prev,
+            distance,
+            track_heading: self.track.project([c.prev[PX], c.prev[PY]], Some(c.hint)).heading,
+        };
+        let (ca, cb) = (&self.cars[a], &self.cars[b]);
+        let (pa, pb) = (party(ca, 0.0), party(cb, self.track.progress_delta(ca.s, cb.s)));
+        let (kind, a_behind) = judge(&pa, &pb, point, 0.5 * self.body.length);
+        let (behind, ahead) = if a_behind { (a, b) } else { (b, a) };
+        let (culprit, penalty_s) = match kind {
+            FaultKind::RearEnd => (Some(behind), self.rules.rear_end_penalty_s),
+            FaultKind::Blocking => (Some(ahead), self.rules.blocking_penalty_s),
+            FaultKind::RacingIncident => (None, 0.0),
+        };
+        Fault {
+            kind,
+            behind: self.cars[behind].spec.id.clone(),
+            at_fault: culprit.map(|c| self.cars[c].spec.id.clone()),
+            penalty_s: if culprit.is_some() { penalty_s } else { 0.0 },
+        }
     }
 
     fn close(&mut self, id: usize, t: f64, events: &mut Vec<Event>) {

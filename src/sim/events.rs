@@ -32,6 +32,9 @@ pub enum EventKind {
         cars: Vec<String>,
         x: f64,
         y: f64,
+        /// For a car–car contact: the judgement (see `fault`).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        fault: Option<super::fault::Fault>,
     },
     IncidentEnded {
         incident: usize,
@@ -52,6 +55,13 @@ pub enum EventKind {
     },
     RaceOver {
         reason: OverReason,
+    },
+    /// `car` was at fault in `incident` and gets `seconds` added to its race time.
+    Penalty {
+        car: String,
+        incident: usize,
+        kind: super::fault::FaultKind,
+        seconds: f64,
     },
     /// `car` took `passed`'s place in the race order (see `overtakes`), on its lap `lap`.
     Overtake {

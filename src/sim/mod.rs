@@ -16,6 +16,7 @@
 //! - [`world`]: [`World`], [`CarSpec`], the step and the caller's reports.
 //! - [`collide`]: parry2d shapes and the continuous check over a tick.
 //! - `contacts`: the contact phase of a step, edge-triggered incidents.
+//! - [`fault`]: who was at fault in a car–car contact (rear end, blocking), and penalties.
 //! - [`laps`]: start/finish crossings, progress, lap and sector times.
 //! - [`rules`]: [`RaceRules`], [`ContactPolicy`], [`RetireReason`], the grid.
 //! - [`sensors`]: [`SensorNoise`], what the agents are told of the cars' states.
@@ -27,6 +28,7 @@
 
 pub mod collide;
 mod contacts;
+pub mod fault;
 mod overtakes;
 pub mod events;
 pub mod laps;
@@ -40,6 +42,7 @@ mod tests;
 pub mod world;
 
 pub use events::{Event, EventKind, OverReason};
+pub use fault::{Fault, FaultKind};
 pub use render::{collisions_md, leaderboard_md};
 pub use results::{rank, CarStatus, Incident, IncidentKind, Results, SolveMs, Standing};
 pub use rules::{grid, ContactPolicy, RaceRules, RetireReason};

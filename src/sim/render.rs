@@ -37,12 +37,12 @@ pub fn leaderboard_md(r: &Results) -> String {
         let m = s.solve_ms;
         let _ = writeln!(
             out,
-            "| {} | {} | {} | {status} | {} | {:.3} | {} | {gap} | {} | {:.2} / {:.2} / {:.2} | {} | {} |",
+            "| {} | {} | {} | {status} | {} | {} | {} | {gap} | {} | {:.2} / {:.2} / {:.2} | {} | {} |",
             s.position,
             s.car,
             s.profile,
             s.laps,
-            s.total_time_s,
+            s.time_text(),
             secs(s.best_lap_s),
             s.incidents,
             m.mean,
@@ -76,7 +76,7 @@ pub fn collisions_md(r: &Results) -> String {
             out,
             "| {} | {} | {cars} | {:.3} | {} | {} | {:.2} | {:.2} | {:.1} | {:.3} | {:.2} |",
             i + 1,
-            c.kind.name(),
+            c.kind_text(),
             c.t_start_s,
             secs(c.t_end_s),
             c.duration_s().map_or_else(|| "ongoing".into(), |d| format!("{d:.3}")),

@@ -51,9 +51,20 @@ pub struct Incident {
     pub max_penetration_m: f64,
     /// At the start: |v₁ − v₂| between two cars, the car's speed otherwise (m/s).
     pub relative_speed_mps: f64,
+    /// For `car_car`: who was behind, who was at fault, and the penalty (see `fault`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fault: Option<super::fault::Fault>,
 }
 
 impl Incident {
+    /// The kind as tables print it, with the judgement of a car–car contact.
+    pub fn kind_text(&self) -> String {
+        match &self.fault {
+            Some(f) => format!("{} ({})", self.kind.name(), f.describe()),
+            None => self.kind.name().to_owned(),
+        }
+    }
+
     pub fn duration_s(&self) -> Option<f64> {
         self.t_end_s.map(|t| t - self.t_start_s)
     }
@@ -98,6 +109,10 @@ pub struct Standing {
     pub progress_m: f64,
     /// Race time at which the car finished, retired, or the race ended (s).
     pub total_time_s: f64,
+    /// Time penalties for incidents it was at fault in (s): finished cars are ranked, and
+    /// their gaps taken, by `total_time_s + penalty_s`.
+    #[serde(default)]
+    pub penalty_s: f64,
     pub best_lap_s: Option<f64>,
     pub lap_times_s: Vec<f64>,
     pub sector_times_s: Vec<[f64; 3]>,
@@ -116,6 +131,22 @@ pub struct Standing {
     /// The closest the car came to another car or an obstacle (m, negative: penetration), when
     /// that was within the near-miss margin.
     pub min_clearance_m: Option<f64>,
+}
+
+impl Standing {
+    /// The race time as tables print it, with penalties: `41.250` or `41.250 + 5 pen.`.
+    pub fn time_text(&self) -> String {
+        if self.penalty_s > 0.0 {
+            format!("{:.3} + {} pen.", self.total_time_s, self.penalty_s)
+        } else {
+            format!("{:.3}", self.total_time_s)
+        }
+    }
+
+    /// The time a finished car is ranked by: its race time plus its penalties.
+    pub fn ranked_time_s(&self) -> f64 {
+        self.total_time_s + self.penalty_s
+    }
 }
 
 /// Everything a race produced.
@@ -140,7 +171,7 @@ pub fn rank(standings: &mut [Standing]) {
     standings.sort_by(|a, b| {
         let (fa, fb) = (a.status == CarStatus::Finished, b.status == CarStatus::Finished);
         match (fa, fb) {
-            (true, true) => a.total_time_s.total_cmp(&b.total_time_s),
+            (true, true) => a.ranked_time_s().total_cmp(&b.ranked_time_s()),
             (true, false) => std::cmp::Ordering::Less,
             (false, true) => std::cmp::Ordering::Greater,
             (false, false) => b.laps.cmp(&a.laps).then(b.progress_m.total_cmp(&a.progress_m)),
@@ -148,11 +179,11 @@ pub fn rank(standings: &mut [Standing]) {
     });
     let Some(leader) = standings.first() else { return };
     let (finished, time, laps) =
-        (leader.status == CarStatus::Finished, leader.total_time_s, leader.laps);
+        (leader.status == CarStatus::Finished, leader.ranked_time_s(), leader.laps);
     for (i, s) in standings.iter_mut().enumerate() {
         s.position = i as u32 + 1;
         if finished && s.status == CarStatus::Finished {
-            (s.gap_s, s.laps_down) = (Some(s.total_time_s - time), None);
+            (s.gap_s, s.laps_down) = (Some(s.ranked_time_s() - time), None);
         } else {
             (s.gap_s, s.laps_down) = (None, Some(laps.saturating_sub(s.laps)));
         }

@@ -73,6 +73,10 @@ pub struct RaceRules {
     pub max_steer_rad: f64,
     /// Gaps to other cars and obstacles under this (m) count as near misses.
     pub near_miss_m: f64,
+    /// Seconds added to the race time of a car at fault in a rear-end contact (0: none).
+    pub rear_end_penalty_s: f64,
+    /// Seconds added to the race time of a car at fault for blocking (0: none).
+    pub blocking_penalty_s: f64,
 }
 
 impl Default for RaceRules {
@@ -89,6 +93,8 @@ impl Default for RaceRules {
             stuck_progress_m: 0.5,
             max_steer_rad: std::f64::consts::FRAC_PI_6,
             near_miss_m: 0.1,
+            rear_end_penalty_s: 0.0,
+            blocking_penalty_s: 0.0,
         }
     }
 }
@@ -111,6 +117,8 @@ impl RaceRules {
             ("grace_s", self.grace_s),
             ("stuck_progress_m", self.stuck_progress_m),
             ("near_miss_m", self.near_miss_m),
+            ("rear_end_penalty_s", self.rear_end_penalty_s),
+            ("blocking_penalty_s", self.blocking_penalty_s),
         ];
         for (name, v) in non_negative {
             if !v.is_finite() || v < 0.0 {

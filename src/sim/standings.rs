@@ -1,8 +1,6 @@
 //! The live standings and the final results, built from the world's state at any tick: the
 //! server publishes them while the race runs, and writes them when it is over.
 
-use crate::stats::Summary;
-
 use super::results::{rank, CarStatus, Results, SolveMs, Standing};
 use super::world::{Status, World};
 
@@ -28,6 +26,7 @@ impl World {
                     laps: c.laps.laps.len() as u32,
                     progress_m: c.laps.progress,
                     total_time_s: total,
+                    penalty_s: c.penalty_s,
                     best_lap_s: c.laps.best_lap(),
                     lap_times_s: c.laps.laps.iter().map(|l| l.time_s).collect(),
                     sector_times_s: c.laps.laps.iter().map(|l| l.sectors_s).collect(),
@@ -35,7 +34,7 @@ impl World {
                     laps_down: None,
                     incidents: c.incidents,
                     overtakes: c.overtakes,
-                    solve_ms: SolveMs::from(Summary::of(&c.solve_ms)),
+                    solve_ms: SolveMs::from(c.solve_ms.summary()),
                     missed_ticks: c.missed,
                     late_ticks: c.late,
                     min_clearance_m: c.min_clearance,

@@ -555,6 +555,7 @@ fn entry(car: &str, status: CarStatus, laps: u32, progress: f64, total: f64) -> 
         laps,
         progress_m: progress,
         total_time_s: total,
+        penalty_s: 0.0,
         best_lap_s: None,
         lap_times_s: vec![],
         sector_times_s: vec![],
@@ -642,6 +643,7 @@ fn results_and_events_serialise_with_the_promised_names() {
         "gap_s",
         "incidents",
         "overtakes",
+        "penalty_s",
     ] {
         assert!(s.get(key).is_some(), "leaderboard entry lacks {key}: {s}");
     }
@@ -650,7 +652,9 @@ fn results_and_events_serialise_with_the_promised_names() {
     }
     let i = &v["incidents"][0];
     assert_eq!(i["kind"], "car_car");
-    for key in ["cars", "t_start_s", "t_end_s", "x", "y", "max_penetration_m", "relative_speed_mps"]
+    assert_eq!(i["fault"]["kind"], "rear_end");
+    assert_eq!(i["fault"]["at_fault"], "rammer");
+    for key in ["cars", "t_start_s", "t_end_s", "x", "y", "max_penetration_m", "relative_speed_mps", "fault"]
     {
         assert!(i.get(key).is_some(), "incident lacks {key}: {i}");
     }
@@ -664,7 +668,8 @@ fn results_and_events_serialise_with_the_promised_names() {
         assert_eq!(&serde_json::from_str::<Event>(&j).expect("reads back"), e);
     }
     let md = collisions_md(&r);
-    assert!(md.contains("| 1 | car_car | parked × rammer |"), "{md}");
+    assert!(md.contains("| 1 | car_car (rear end, rammer behind, at fault rammer) | parked × rammer |"), "{md}");
+
 }
 
 /// Missed ticks: more than the limit in a row retires the car; a tick on time resets the run.
@@ -716,3 +721,39 @@ fn bad_inputs_do_not_break_the_world() {
     assert!(w.observation(5).is_none() && !w.is_running(5));
 }
 
+
+/// Rear end: the rammer (behind) is at fault, and with a penalty its race time grows by it,
+/// with a `penalty` event; without one, the judgement is recorded and nothing added.
+#[test]
+fn a_rear_end_is_the_fault_of_the_car_behind_and_can_cost_it_time() {
+    for penalty in [0.0, 5.0] {
+        let rules = RaceRules { rear_end_penalty_s: penalty, ..RaceRules::default() };
+        let mut w = world(track1(), vec![], rules, &["parked", "rammer"]);
+        w.place(0, [5.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        w.place(1, [2.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        let events = run(&mut w, |_| vec![[0.0, 0.0], [1.0, 0.0]], 2.5);
+        let r = w.results();
+        let f = r.incidents[0].fault.as_ref().expect("car-car contacts are judged");
+        assert_eq!((f.kind, f.behind.as_str(), f.at_fault.as_deref()), (FaultKind::RearEnd, "rammer", Some("rammer")));
+        assert_eq!(f.penalty_s, penalty);
+        assert_eq!(standing(&r, "rammer").penalty_s, penalty);
+        assert_eq!(standing(&r, "parked").penalty_s, 0.0);
+        let given = events.iter().filter(|e| matches!(&e.kind, EventKind::Penalty { car, .. } if car == "rammer"));
+        assert_eq!(given.count(), usize::from(penalty > 0.0));
+    }
+}
+
+/// A penalty moves a finisher down: ranked, and gapped, by race time plus penalties.
+#[test]
+fn penalties_count_in_the_ranking() {
+    let mut board = vec![
+        entry("a", CarStatus::Finished, 3, 300.0, 60.0),
+        entry("b", CarStatus::Finished, 3, 300.0, 61.0),
+    ];
+    board[0].penalty_s = 5.0;
+    rank(&mut board);
+    assert_eq!(board[0].car, "b");
+    assert_eq!(board[1].car, "a");
+    assert!((board[1].gap_s.unwrap() - 4.0).abs() < 1e-12, "{:?}", board[1]);
+    assert_eq!(board[1].time_text(), "60.000 + 5 pen.");
+}

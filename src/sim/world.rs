@@ -20,7 +20,7 @@ use std::sync::Arc;
 
 use crate::drive::Body;
 use crate::model::{Input, Plant, State, PHI, PX, PY, VX};
-use crate::stats::Digest;
+use crate::stats::{Digest, LogHistogram};
 use crate::track::{Obstacle, Track};
 
 use super::collide::{Motion, Place, Shapes};
@@ -78,12 +78,14 @@ pub(super) struct Car {
     pub missed_run: u32,
     pub missed_now: bool,
     pub late: u32,
-    pub solve_ms: Vec<f64>,
+    pub solve_ms: LogHistogram,
     pub incidents: usize,
     pub min_clearance: Option<f64>,
     /// Race distance at the grid: the slot's arc length behind the line (m, ≤ 0).
     pub start_m: f64,
     pub overtakes: u32,
+    /// Time penalties given (s).
+    pub penalty_s: f64,
 }
 
 impl Car {
@@ -172,11 +174,12 @@ impl World {
                     missed_run: 0,
                     missed_now: false,
                     late: 0,
-                    solve_ms: Vec::new(),
+                    solve_ms: LogHistogram::default(),
                     incidents: 0,
                     min_clearance: None,
                     start_m: track.progress_delta(0.0, proj.s).min(0.0),
                     overtakes: 0,
+                    penalty_s: 0.0,
                 }
             })
             .collect::<Vec<Car>>();
@@ -417,7 +420,7 @@ impl World {
     pub fn report_solve(&mut self, car: usize, solve_ms: f64) {
         if let Some(c) = self.cars.get_mut(car).filter(|c| c.running()) {
             if solve_ms.is_finite() && solve_ms >= 0.0 {
-                c.solve_ms.push(solve_ms);
+                c.solve_ms.add(solve_ms);
             }
         }
     }
