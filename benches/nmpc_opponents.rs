@@ -47,7 +47,7 @@ fn bench(c: &mut Criterion) {
                     k += 1;
                     let u_prev = if i == 0 { [0.0, 0.0] } else { own[i - 1].1 };
                     let opponents: &[State] = if with { &others[i] } else { &[] };
-                    let o = Observation { t: 0.0, state: own[i].0, u_prev, obstacles: &scenario.obstacles, opponents };
+                    let o = Observation { t: 0.0, state: own[i].0, u_prev, obstacles: &scenario.obstacles, opponents, plans: &[] };
                     let cmd = std::hint::black_box(controller.step(&o));
                     if let Controller::Nmpc(n) = &controller {
                         let chosen = n.opponents_in_last_solve();

@@ -33,7 +33,7 @@ fn bench(c: &mut Criterion) {
             b.iter(|| {
                 let (state, u_prev) = obs[k % obs.len()];
                 k += 1;
-                let o = Observation { t: 0.0, state, u_prev, obstacles: &scenario.obstacles, opponents: &[] };
+                let o = Observation { t: 0.0, state, u_prev, obstacles: &scenario.obstacles, opponents: &[], plans: &[] };
                 std::hint::black_box(controller.step(&o))
             })
         });

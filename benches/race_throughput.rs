@@ -180,6 +180,7 @@ fn world_step(n: usize) -> f64 {
                     u_prev: inputs[i],
                     obstacles: &[],
                     opponents: &[],
+                    plans: &[],
                 };
                 inputs[i] = d.step(&obs).u;
             }

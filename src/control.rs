@@ -12,7 +12,7 @@ use serde::Serialize;
 use crate::model::{Input, State, VehicleParams};
 use crate::nmpc::tuning::NmpcTuning;
 use crate::nmpc::{Nmpc, Opponent, SolveReport, SolveStatus};
-use crate::opponents;
+use crate::opponents::{self, PlanView};
 use crate::planner::{Reference, ReferenceGenerator};
 use crate::pure_pursuit::{PurePursuit, PurePursuitTuning};
 use crate::scenario::{ControllerConfig, Profile};
@@ -32,6 +32,9 @@ pub struct Observation<'a> {
     pub obstacles: &'a [Obstacle],
     /// The other cars still racing, as measured (empty when alone or not told).
     pub opponents: &'a [State],
+    /// The plans those cars published, where known: `plans[i]` for `opponents[i]` (empty, or
+    /// `None` at i, when not known). A usable plan replaces the CTRV prediction.
+    pub plans: &'a [Option<PlanView<'a>>],
 }
 
 /// What a controller answers.
@@ -62,19 +65,33 @@ pub struct NmpcController {
     /// Scratch for the opponents of a step: chosen indices and their predicted paths.
     chosen: Vec<usize>,
     paths: Vec<Vec<[f64; 2]>>,
+    /// Opponent predictions made so far: from the opponent's plan, by CTRV.
+    predictions: (u64, u64),
 }
 
 impl NmpcController {
     pub fn new(tuning: NmpcTuning, vehicle: VehicleParams, track: Arc<Track>, ts: f64) -> Self {
         let planner = ReferenceGenerator::new(tuning.lookahead, tuning.n);
         let paths = vec![Vec::with_capacity(tuning.n); tuning.max_opponents];
-        let nmpc = Nmpc::new(tuning, vehicle, ts);
-        Self { nmpc, planner, reference: Reference::default(), track, ts, chosen: Vec::new(), paths }
+        let nmpc = Nmpc::new(tuning, vehicle, ts).with_track(track.clone());
+        let chosen = Vec::new();
+        Self { nmpc, planner, reference: Reference::default(), track, ts, chosen, paths, predictions: (0, 0) }
     }
 
     /// How many other cars the last step put in the horizon as moving obstacles.
     pub fn opponents_in_last_solve(&self) -> usize {
         self.chosen.len()
+    }
+
+    /// The plan of the last step, to publish: the predicted centres p_1..p_N, one per period
+    /// after the step's tick (see [`PlanView`]).
+    pub fn plan(&self) -> Vec<[f64; 2]> {
+        self.nmpc.predicted_states().iter().skip(1).map(|x| [x[0], x[1]]).collect()
+    }
+
+    /// Opponent predictions made so far: (from their plans, by CTRV).
+    pub fn predictions(&self) -> (u64, u64) {
+        self.predictions
     }
 
     /// The reference of the last step (p_d and the corridor).
@@ -95,7 +112,14 @@ impl NmpcController {
         let reach = vmax * n as f64 * self.ts + 1.0;
         opponents::select(&self.track, &x, obs.opponents, k, reach, &mut self.chosen);
         for (path, &i) in self.paths.iter_mut().zip(&self.chosen) {
-            opponents::predict_ctrv(&obs.opponents[i], self.ts, n, path);
+            let x = &obs.opponents[i];
+            let planned = obs.plans.get(i).copied().flatten();
+            if planned.is_some_and(|p| opponents::predict_from_plan(x, &p, n, path)) {
+                self.predictions.0 += 1;
+            } else {
+                opponents::predict_ctrv(x, self.ts, n, path);
+                self.predictions.1 += 1;
+            }
         }
         let gamma = 2.0 * r_c + margin;
         let mut cars = [Opponent { path: &[], gamma }; 8];
@@ -152,6 +176,22 @@ impl Controller {
             ControllerConfig::Excitation(p) => {
                 Controller::Excitation(Box::new(Excitation::new(p.clone(), vehicle, track)))
             }
+        }
+    }
+
+    /// The plan of the last step, for controllers that have one (the NMPC's).
+    pub fn plan(&self) -> Option<Vec<[f64; 2]>> {
+        match self {
+            Controller::Nmpc(c) => Some(c.plan()),
+            _ => None,
+        }
+    }
+
+    /// The NMPC's opponent predictions so far: (from their plans, by CTRV).
+    pub fn predictions(&self) -> Option<(u64, u64)> {
+        match self {
+            Controller::Nmpc(c) => Some(c.predictions()),
+            _ => None,
         }
     }
 

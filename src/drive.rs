@@ -186,7 +186,7 @@ pub fn drive_car(
 
     while !world.is_over() {
         let t = world.time();
-        let obs = Observation { t, state: x, u_prev, obstacles, opponents: &[] };
+        let obs = Observation { t, state: x, u_prev, obstacles, opponents: &[], plans: &[] };
         let cmd = controller.step(&obs);
         let u = cmd.u;
         world.report_solve(0, cmd.compute_s * 1e3);

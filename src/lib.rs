@@ -17,10 +17,13 @@
 //!   across races.
 //! - [`proto`] (edge, still pure): the wire's key expressions and versioned JSON messages.
 //! - [`net`] (edge: Zenoh and tokio): shared flags, session config, open with retry, readiness.
+//! - [`secure`] (edge: files): `pitwall secure init` (TLS certificates, Zenoh accounts, access
+//!   control, the Zenoh configuration files) and the reading of `--zenoh-config` files.
 //! - [`server`] (edge): the race server: one task owns the race session and the clock
 //!   (lockstep or realtime), Zenoh queryables and subscribers feed it events.
 //! - [`agent`] (edge): a car agent: joins a race, turns each tick into a controller step and
 //!   a command.
+//! - [`live`] (edge: Zenoh and HTTP): the live view of a race in the browser.
 //!
 //! Dependencies point one way: `model` ← `track` ← `planner` ← `nmpc`, `pure_pursuit` ←
 //! `control`; `sim` ← `race` ← `report`, `db` (both read a run folder through
@@ -31,6 +34,7 @@ pub mod control;
 pub mod db;
 pub mod drive;
 pub mod embedded;
+pub mod live;
 pub mod model;
 pub mod net;
 pub mod nmpc;
@@ -42,6 +46,7 @@ pub mod race;
 pub mod report;
 pub mod runner;
 pub mod scenario;
+pub mod secure;
 pub mod server;
 pub mod sim;
 pub mod sweep;

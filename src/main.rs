@@ -27,10 +27,14 @@ macro_rules! say {
 
 #[path = "cli/report.rs"]
 mod report_cli;
+#[path = "cli/secure.rs"]
+mod secure_cli;
 #[path = "cli/sweep.rs"]
 mod sweep_cli;
 #[path = "cli/sysid.rs"]
 mod sysid_cli;
+#[path = "cli/view.rs"]
+mod view_cli;
 
 #[derive(Parser)]
 #[command(name = "pitwall", version, about = "Race orchestrator for 1:10 autonomous racing cars")]
@@ -86,6 +90,8 @@ enum Command {
         race_id: Option<String>,
         #[command(flatten)]
         db: report_cli::DbArgs,
+        #[command(flatten)]
+        watch: view_cli::RaceViewArgs,
     },
     /// Write a run folder's report.html (figures, tables, replay; it opens offline) and record
     /// the race in the results database. A race killed mid-way is reported (and recorded) as
@@ -148,7 +154,17 @@ enum Command {
         #[arg(long, value_name = "S", default_value_t = 2.0)]
         lost_grace_s: f64,
         #[command(flatten)]
+        pace: view_cli::PaceArgs,
+        #[command(flatten)]
         net: NetArgs,
+    },
+    /// Watch a running race in the browser: serves a live view (cars on the track, plans,
+    /// leaderboard, incidents) on 127.0.0.1 until the race is over, then a few seconds more.
+    View(view_cli::ViewArgs),
+    /// Transport security for a race over Zenoh: TLS, user/password accounts, access control.
+    Secure {
+        #[command(subcommand)]
+        command: secure_cli::SecureCommand,
     },
     /// System identification, the paper's section II-B: record an experiment on the race
     /// server, fit the tyre and drivetrain parameters to it.
@@ -211,18 +227,21 @@ fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Drive { scenario, cars, json, telemetry } => drive(scenario, &cars, json, telemetry),
         Command::Bench { scenarios, repeat, json } => bench(&scenarios, repeat, json),
-        Command::Race { scenario, out, in_process, race_id, db } => {
+        Command::Race { scenario, out, in_process, race_id, db, watch } => {
+            watch.check(in_process)?;
             let path = scenario.as_deref();
-            race_with(&load(path)?, path, out.as_deref(), in_process, race_id.as_deref(), &db).map(|_| ())
+            race_with(&load(path)?, path, out.as_deref(), in_process, race_id.as_deref(), &db, &watch).map(|_| ())
         }
+        Command::View(args) => view_cli::view(args),
         Command::Report { run_dir, db } => report_cli::report(&run_dir, &db),
         Command::Leaderboard { filter, by } => report_cli::leaderboard(&filter, by),
         Command::Runs { filter, limit } => report_cli::runs(&filter, limit),
         Command::Sweep { sweep, out, jobs, by, db } => sweep_cli::sweep(&sweep, out.as_deref(), jobs, by, &db),
         Command::Sysid { command } => sysid_cli::run(command),
-        Command::Server { scenario, out, race_id, join_timeout_s, lost_grace_s, net } => {
+        Command::Secure { command } => secure_cli::run(command),
+        Command::Server { scenario, out, race_id, join_timeout_s, lost_grace_s, pace, net } => {
             let timeouts = (seconds("--join-timeout-s", join_timeout_s)?, seconds("--lost-grace-s", lost_grace_s)?);
-            serve(scenario.as_deref(), out.as_deref(), race_id.as_deref(), timeouts, net)
+            serve(scenario.as_deref(), out.as_deref(), race_id.as_deref(), timeouts, pace.pace, net)
         }
         Command::Agent { race, cars, profiles, credentials, connect_timeout_s, extra_compute_ms, wait_for_server_s, net } => {
             let connect = seconds("--connect-timeout-s", connect_timeout_s)?;
@@ -276,7 +295,7 @@ fn race_of(
     in_process: bool,
     race_id: Option<&str>,
 ) -> Result<PathBuf> {
-    race_with(scenario, path, out, in_process, race_id, &report_cli::DbArgs::default())
+    race_with(scenario, path, out, in_process, race_id, &report_cli::DbArgs::default(), &Default::default())
 }
 
 /// [`race_of`] with the results database given. The report and the record follow every race
@@ -289,13 +308,14 @@ fn race_with(
     in_process: bool,
     race_id: Option<&str>,
     db: &report_cli::DbArgs,
+    watch: &view_cli::RaceViewArgs,
 ) -> Result<PathBuf> {
     let (race_id, dir) = race::run_folder(scenario, race_id, out)?;
     let taken = dir.join("race.json").exists();
     let outcome = if in_process {
         race_in_process(scenario, &race_id, &dir)
     } else {
-        race_networked(scenario, path, &race_id, &dir)
+        race_networked(scenario, path, &race_id, &dir, watch)
     };
     if !taken && dir.join("race.json").exists() {
         report_cli::after_race(&dir, db);
@@ -361,7 +381,13 @@ async fn stop_signal() {
 }
 
 /// `pitwall race` without `--in-process`: a server and one agent per car as child processes.
-fn race_networked(scenario: &Scenario, path: Option<&Path>, race_id: &str, dir: &Path) -> Result<()> {
+fn race_networked(
+    scenario: &Scenario,
+    path: Option<&Path>,
+    race_id: &str,
+    dir: &Path,
+    watch: &view_cli::RaceViewArgs,
+) -> Result<()> {
     let exe = std::env::current_exe().context("finding the pitwall binary to start the server and agents")?;
     eprintln!(
         "race {race_id}: {} on {}, {} laps, {} cars, {}, networked",
@@ -382,14 +408,21 @@ fn race_networked(scenario: &Scenario, path: Option<&Path>, race_id: &str, dir: 
         }
     };
     let scenario = materialized.as_ref().unwrap_or(scenario);
-    let l = launch::Launch {
+    let mut l = launch::Launch {
         exe,
         scenario_path,
         race_id: race_id.to_owned(),
         out_dir: dir.to_owned(),
         server_args: Vec::new(),
     };
-    let outcome = runtime()?.block_on(launch::launch(scenario, &l, stop_signal()));
+    let outcome: Result<()> = if watch.view {
+        runtime()?.block_on(view_cli::launch_watched(scenario, l, watch))
+    } else {
+        if let Some(pace) = watch.pace() {
+            l.server_args.extend(["--pace".to_owned(), pace.to_string()]);
+        }
+        runtime()?.block_on(launch::launch(scenario, &l, stop_signal())).map_err(Into::into)
+    };
     if path.is_none() {
         let _ = std::fs::remove_dir_all(&scratch);
     }
@@ -406,13 +439,14 @@ fn serve(
     out: Option<&Path>,
     race_id: Option<&str>,
     (join_timeout, lost_grace): (std::time::Duration, std::time::Duration),
+    pace: Option<f64>,
     net: NetArgs,
 ) -> Result<()> {
     let scenario = load(path)?;
     let (id, dir) = race::run_folder(&scenario, race_id, out)?;
-    let listen = if net.listen.is_empty() { vec![pitwall::net::DEFAULT_ROUTER_LISTEN.to_owned()] } else { net.listen.clone() };
+    let listen = net.router_listen()?;
     let mut opts = ServerOptions::new(RaceId::new(id.clone())?, dir.clone(), net);
-    (opts.join_timeout, opts.lost_grace) = (join_timeout, lost_grace);
+    (opts.join_timeout, opts.lost_grace, opts.pace) = (join_timeout, lost_grace, pace);
     let ready = launch::ready_line(&id, &listen);
     opts.on_ready = Some(Box::new(move || eprintln!("{ready}")));
     let (start_id, cars) = (id.clone(), scenario.cars.len());
@@ -494,13 +528,18 @@ fn drive_agent(
     let race_id = race.clone();
     let opts = AgentOptions { race, cars, net, connect_within, extra_compute, wait_for_server };
     let report = runtime()?.block_on(agent::run(opts, stop_signal()))?;
-    for (car, status, sent) in &report.cars {
+    for ((car, status, sent), (planned, ctrv)) in report.cars.iter().zip(&report.predictions) {
         let status = match status {
             Some(CarStatus::Running) | None => "still running".to_owned(),
             Some(CarStatus::Finished) => "finished".to_owned(),
             Some(CarStatus::Retired { reason }) => format!("retired ({reason})"),
         };
-        eprintln!("car {car}: {status}; {sent} commands sent");
+        let seen = if planned + ctrv > 0 {
+            format!("; other cars predicted {planned} times from their plans, {ctrv} times by CTRV")
+        } else {
+            String::new()
+        };
+        eprintln!("car {car}: {status}; {sent} commands sent{seen}");
     }
     eprintln!(
         "{}",
@@ -643,7 +682,12 @@ fn bench(paths: &[PathBuf], repeat: usize, json: bool) -> Result<()> {
             out.push(BenchRow {
                 scenario: s.name.clone(),
                 car: car.id.clone(),
-                preset: car.profile.controller.preset().map_or("-", |p| p.name()).to_owned(),
+                preset: match &car.profile.controller {
+                    // The progress cost runs on a preset's solver but is its own variant here.
+                    pitwall::scenario::ControllerConfig::Nmpc(t) if t.progress.is_some() => "progress",
+                    c => c.preset().map_or("-", |p| p.name()),
+                }
+                .to_owned(),
                 steps: best.len(),
                 repeats: repeat,
                 solve_ms: summary,
@@ -668,7 +712,7 @@ fn bench(paths: &[PathBuf], repeat: usize, json: bool) -> Result<()> {
             r.solve_ms.max, r.mean_inner_iterations, r.p99_over_ts
         );
     }
-    for preset in ["paper", "strict"] {
+    for preset in ["paper", "strict", "progress"] {
         let rows: Vec<&BenchRow> = out.iter().filter(|r| r.preset == preset).collect();
         if !rows.is_empty() {
             let mean = rows.iter().map(|r| r.solve_ms.mean).sum::<f64>() / rows.len() as f64;

@@ -13,6 +13,7 @@
 //!   [`FAST_LEASE_MS`] brings that to about a second.
 
 use std::future::IntoFuture;
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use zenoh::bytes::Encoding;
@@ -25,6 +26,7 @@ use zenoh::sample::{Sample, SampleKind};
 use zenoh::{Config, Session};
 
 use crate::proto::{decode, encode, DecodeError, Message};
+use crate::secure::zenoh_file;
 
 /// Where a router listens when no `--listen` is given: loopback only, on Zenoh's usual port.
 /// Serving remote agents is a deliberate `--listen tcp/0.0.0.0:7447`.
@@ -125,6 +127,12 @@ pub struct NetArgs {
     /// [Zenoh's default: 10000].
     #[arg(long, value_name = "MS", value_parser = clap::value_parser!(u64).range(100..))]
     pub lease_ms: Option<u64>,
+    /// Zenoh's own JSON5 configuration file as the base (TLS, user/password, access control:
+    /// see `pitwall secure init`); the flags above are applied on top of it. Relative file
+    /// names in it are taken from the file's folder. A file that sets listen (or connect)
+    /// endpoints keeps them unless --listen (or --connect) is given.
+    #[arg(long, value_name = "FILE")]
+    pub zenoh_config: Option<PathBuf>,
 }
 
 /// Checks an endpoint when the command line is parsed, so that a typo is reported with the
@@ -149,6 +157,7 @@ impl NetArgs {
             listen: vec![loopback_endpoint(port)],
             no_multicast_scouting: true,
             lease_ms: Some(FAST_LEASE_MS),
+            zenoh_config: None,
         }
     }
 
@@ -160,6 +169,7 @@ impl NetArgs {
             listen: Vec::new(),
             no_multicast_scouting: true,
             lease_ms: Some(FAST_LEASE_MS),
+            zenoh_config: None,
         }
     }
 
@@ -170,32 +180,45 @@ impl NetArgs {
 
     /// The Zenoh configuration these flags describe.
     ///
-    /// Always writes `listen/endpoints` (Zenoh's default binds 7447 on every interface): the
-    /// `--listen` endpoints, else [`DEFAULT_ROUTER_LISTEN`] for a router and nothing for a peer
-    /// or client. `--no-multicast-scouting` turns off gossip scouting as well, so that the
-    /// session talks only to the endpoints given. Refuses a client with nothing to connect to.
+    /// The base is `--zenoh-config` (Zenoh's own JSON5 file: TLS, user/password, access
+    /// control), else Zenoh's defaults; the flags are applied on top. The mode is always set
+    /// (the flag, else the command's role). Always writes `listen/endpoints` (Zenoh's default
+    /// binds 7447 on every interface), unless the file sets them and no `--listen` is given:
+    /// the `--listen` endpoints, else [`DEFAULT_ROUTER_LISTEN`] for a router and nothing for a
+    /// peer or client. `--no-multicast-scouting` turns off gossip scouting as well, so that
+    /// the session talks only to the endpoints given. Refuses a client with nothing to connect
+    /// to.
     pub fn config(&self, default_mode: Mode) -> Result<Config, NetError> {
         let mode = self.mode_or(default_mode);
-        if mode == Mode::Client && self.connect.is_empty() && self.no_multicast_scouting {
+        let (mut config, file) = match &self.zenoh_config {
+            Some(path) => zenoh_file::load(path)?,
+            None => (Config::default(), zenoh_file::Sets::default()),
+        };
+        if mode == Mode::Client
+            && self.connect.is_empty()
+            && !file.connect
+            && self.no_multicast_scouting
+        {
             return Err(NetError::Config(
                 "client mode with multicast scouting off has no way to find a router: \
                  give --connect ENDPOINT (e.g. --connect tcp/127.0.0.1:7447)"
                     .into(),
             ));
         }
-        let mut config = Config::default();
         insert(&mut config, "mode", serde_json::json!(mode.as_str()))?;
         if !self.connect.is_empty() {
             insert(&mut config, "connect/endpoints", serde_json::json!(self.connect))?;
         }
-        let listen: Vec<String> = if !self.listen.is_empty() {
-            self.listen.clone()
-        } else if mode == Mode::Router {
-            vec![DEFAULT_ROUTER_LISTEN.to_string()]
-        } else {
-            Vec::new()
-        };
-        insert(&mut config, "listen/endpoints", serde_json::json!(listen))?;
+        if !self.listen.is_empty() || !file.listen {
+            let listen: Vec<String> = if !self.listen.is_empty() {
+                self.listen.clone()
+            } else if mode == Mode::Router {
+                vec![DEFAULT_ROUTER_LISTEN.to_string()]
+            } else {
+                Vec::new()
+            };
+            insert(&mut config, "listen/endpoints", serde_json::json!(listen))?;
+        }
         if self.no_multicast_scouting {
             insert(&mut config, "scouting/multicast/enabled", serde_json::json!(false))?;
             insert(&mut config, "scouting/gossip/enabled", serde_json::json!(false))?;
@@ -215,6 +238,30 @@ impl NetArgs {
             insert(&mut config, "transport/link/rx/max_message_size", serde_json::json!(max))?;
         }
         Ok(config)
+    }
+
+    /// Whether `--zenoh-config` names a file that sets connect endpoints itself: a caller
+    /// that fills in a default `--connect` must not, or the file's endpoints are replaced.
+    pub fn file_connects(&self) -> Result<bool, NetError> {
+        match &self.zenoh_config {
+            Some(path) => Ok(zenoh_file::load(path)?.1.connect),
+            None => Ok(false),
+        }
+    }
+
+    /// The endpoints a router opened with these flags listens on, for its ready line: the
+    /// `--listen` endpoints, else the file's, else [`DEFAULT_ROUTER_LISTEN`].
+    pub fn router_listen(&self) -> Result<Vec<String>, NetError> {
+        if !self.listen.is_empty() {
+            return Ok(self.listen.clone());
+        }
+        if let Some(path) = &self.zenoh_config {
+            let (config, file) = zenoh_file::load(path)?;
+            if file.listen {
+                return Ok(zenoh_file::endpoints(&config, "listen/endpoints", Mode::Router));
+            }
+        }
+        Ok(vec![DEFAULT_ROUTER_LISTEN.to_string()])
     }
 }
 

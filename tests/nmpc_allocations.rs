@@ -52,7 +52,7 @@ fn an_nmpc_step_allocates_only_what_optimization_engine_does() {
         let mut u = [0.0, 0.0];
         let (mut during, mut budget) = (0, 0);
         for k in 0..400 {
-            let obs = Observation { t: 0.0, state: x, u_prev: u, obstacles: &scenario.obstacles, opponents: &[] };
+            let obs = Observation { t: 0.0, state: x, u_prev: u, obstacles: &scenario.obstacles, opponents: &[], plans: &[] };
             let before = allocations();
             let cmd = controller.step(&obs);
             if k >= 200 {

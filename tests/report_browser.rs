@@ -4,11 +4,12 @@
 //! figure type into `target/report-screenshots/` (beside the report itself), and the replay's
 //! Play button moves a car.
 //!
-//! Needs node, /usr/bin/chromium (or `PITWALL_CHROMIUM`) and `tests/browser/node_modules`
-//! (`npm ci` there); `.ci/run` installs them. Without them the test says so and passes, unless
-//! `PITWALL_REQUIRE_BROWSER=1` (set by `.ci/run`), when it fails.
+//! What it needs, and when it may skip: `tests/support/browser.rs`.
 
-use std::path::{Path, PathBuf};
+#[path = "support/browser.rs"]
+mod browser;
+
+use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
 
@@ -18,43 +19,22 @@ use pitwall::scenario::load_scenario;
 /// Longest the browser script may run.
 const LIMIT: Duration = Duration::from_secs(180);
 
-fn chromium() -> PathBuf {
-    std::env::var_os("PITWALL_CHROMIUM").map_or_else(|| PathBuf::from("/usr/bin/chromium"), PathBuf::from)
-}
-
-/// What is missing to run the browser, if anything.
-fn missing(browser_dir: &Path) -> Vec<String> {
-    let mut out = Vec::new();
-    if Command::new("node").arg("--version").output().map_or(true, |o| !o.status.success()) {
-        out.push("node (apt-get install nodejs)".to_owned());
-    }
-    if !chromium().is_file() {
-        out.push(format!("{} (apt-get install chromium)", chromium().display()));
-    }
-    if !browser_dir.join("node_modules/playwright-core/package.json").is_file() {
-        out.push(format!("{}/node_modules (npm ci there)", browser_dir.display()));
-    }
-    out
-}
-
 #[test]
 fn the_report_renders_in_chromium_and_its_replay_plays() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let browser_dir = root.join("tests/browser");
-    let lacking = missing(&browser_dir);
-    if !lacking.is_empty() {
-        let msg = format!("the browser test needs {}", lacking.join(", "));
-        if std::env::var("PITWALL_REQUIRE_BROWSER").is_ok_and(|v| v == "1") {
-            panic!("{msg}; PITWALL_REQUIRE_BROWSER=1 says it must run (.ci/run installs them)");
-        }
-        eprintln!("SKIPPED: {msg}");
-        return;
-    }
+    let Some(browser_dir) = browser::browser_dir() else { return };
 
     // Into target/report-screenshots/: the test suite's output, kept after the run.
     let out = Path::new(env!("CARGO_TARGET_TMPDIR")).parent().unwrap().join("report-screenshots");
     let run = out.join("run");
-    let _ = std::fs::remove_dir_all(&out);
+    // Only this test's own files: the live view's screenshots share the folder.
+    let _ = std::fs::remove_dir_all(&run);
+    for e in std::fs::read_dir(&out).into_iter().flatten().flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if name.ends_with(".png") && !name.starts_with("live-") {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
     std::fs::create_dir_all(&out).unwrap();
     let scenario = load_scenario(&root.join("scenarios/paper-track1-obstacles.toml")).unwrap();
     run_in_process(&scenario, "paper-track1-obstacles-browser", &run, |_| {}).unwrap();

@@ -302,13 +302,13 @@ async fn a_hundred_thousand_hostile_messages_change_nothing_in_the_race() {
         fuzzed.wire["unknown_car"].as_u64(),
         Some(sent_of("nobody", "unknown_car"))
     );
-    assert_eq!(
-        count(&fuzzed.wire, PUPPET, "out_of_range"),
-        p.hostile["out_of_range"]
-    );
+    // As above: the puppet's last few messages may arrive after the server stopped counting.
+    const END_SLACK: u64 = 10;
+    let oor = count(&fuzzed.wire, PUPPET, "out_of_range");
+    assert!(oor <= p.hostile["out_of_range"] && oor + END_SLACK >= p.hostile["out_of_range"], "{oor} vs {p:?}");
     let wt = count(&fuzzed.wire, PUPPET, "wrong_tick");
     assert!(
-        wt >= p.hostile["wrong_tick"] && wt <= p.hostile["wrong_tick"] + p.repeats,
+        wt + END_SLACK >= p.hostile["wrong_tick"] && wt <= p.hostile["wrong_tick"] + p.repeats,
         "{wt} vs {p:?}"
     );
     // Without the fuzzer, nothing is dropped (stale repeats aside).

@@ -4,9 +4,11 @@
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use super::plans::Kept;
 use crate::control::{Controller, Observation};
 use crate::model::{Input, State};
-use crate::proto::{CarId, Command, SolveStats, Version};
+use crate::opponents::PlanView;
+use crate::proto::{CarId, Command, Plan, SolveStats, Version};
 use crate::scenario::Profile;
 use crate::track::{Obstacle, Track};
 
@@ -30,6 +32,8 @@ pub struct Driver {
     extra_compute: Duration,
     /// Commands computed so far, for the exit message.
     pub steps: u64,
+    /// The tick of the last step.
+    last_tick: u64,
 }
 
 impl Driver {
@@ -41,21 +45,46 @@ impl Driver {
             proof,
             extra_compute,
             steps: 0,
+            last_tick: 0,
         }
     }
 
+    /// Opponent predictions so far: (from their plans, by CTRV); zeros without an NMPC.
+    pub fn predictions(&self) -> (u64, u64) {
+        self.controller.predictions().unwrap_or((0, 0))
+    }
+
+    /// The plan of the last step, for `car/<car>/plan` (NMPC cars only).
+    pub fn plan(&self) -> Option<Plan> {
+        let positions = self.controller.plan()?;
+        Some(Plan { v: Version, car: self.car.clone(), tick: self.last_tick, positions })
+    }
+
     /// The command for tick `tick` at race time `t`, from the car's state and the other running
-    /// cars' (which an opponent-aware NMPC takes as moving obstacles).
+    /// cars' with the plans kept of them (which an opponent-aware NMPC takes as moving
+    /// obstacles).
     ///
     /// CPU-bound (an NMPC solve takes milliseconds): call it off the async runtime.
-    pub fn step(&mut self, tick: u64, t: f64, state: State, obstacles: &[Obstacle], opponents: &[State]) -> Command {
+    pub fn step(
+        &mut self,
+        tick: u64,
+        t: f64,
+        state: State,
+        obstacles: &[Obstacle],
+        (opponents, kept): (&[State], &[Option<Kept>]),
+    ) -> Command {
         let start = Instant::now();
+        let plans: Vec<Option<PlanView>> = kept
+            .iter()
+            .map(|k| k.as_ref().map(|k| PlanView { age: tick.saturating_sub(k.tick), positions: &k.positions }))
+            .collect();
         let obs = Observation {
             t,
             state,
             u_prev: self.u_prev,
             obstacles,
             opponents,
+            plans: &plans,
         };
         let c = self.controller.step(&obs);
         // Spinning, not sleeping: the knob stands for a slower solver, which keeps a core
@@ -67,6 +96,7 @@ impl Driver {
         stats.solve_ms = start.elapsed().as_secs_f64() * 1e3;
         self.u_prev = c.u;
         self.steps += 1;
+        self.last_tick = tick;
         Command {
             v: Version,
             car: self.car.clone(),

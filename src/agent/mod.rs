@@ -26,27 +26,32 @@
 //!
 //! - `driver`: one car's controller, built from a profile ([`controller_from_profile`]).
 //! - `join`: race info and the claim of a car ([`race_info`], [`claim`]).
+//! - `plans`: the other cars' plans heard on `car/*/plan` (subscribed only by an agent with
+//!   an opponent-aware car), kept for the opponents' predictions.
 //! - `running`: the loop once joined.
 
 mod driver;
 mod join;
+mod plans;
 mod running;
 
 use std::future::Future;
 use std::path::PathBuf;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use zenoh::handlers::RingChannel;
 use zenoh::Session;
 
 pub use driver::{controller_from_profile, Driver};
+pub use plans::Kept;
 pub use join::{claim, claim_retrying, race_info, wait_for_queryable};
 
 use crate::net::{self, Mode, NetArgs, NetError, DEFAULT_ROUTER_LISTEN, FAST_LEASE_MS};
 use crate::proto::{keys, CarId, CarStatus, RaceId};
 use crate::scenario::{load_profile, ConfigError, ControllerConfig, Profile};
 use crate::track::{Track, TrackError};
+use plans::PlanBook;
 use running::Running;
 
 /// One car an agent process drives.
@@ -98,6 +103,8 @@ pub struct AgentReport {
     pub ending: Ending,
     /// Each car, its last status seen in a tick, and the commands it sent.
     pub cars: Vec<(CarId, Option<CarStatus>, u64)>,
+    /// Per car: how many times an opponent's motion was predicted from its plan, and by CTRV.
+    pub predictions: Vec<(u64, u64)>,
 }
 
 /// What stopped an agent.
@@ -195,6 +202,7 @@ fn stopped(opts: &AgentOptions, before: Option<AgentReport>) -> AgentReport {
     let mut r = before.unwrap_or_else(|| AgentReport {
         ending: Ending::Shutdown,
         cars: opts.cars.iter().map(|c| (c.car.clone(), None, 0)).collect(),
+        predictions: vec![(0, 0); opts.cars.len()],
     });
     r.ending = Ending::Shutdown;
     r
@@ -207,6 +215,9 @@ fn merged(mut r: AgentReport, before: Option<AgentReport>) -> AgentReport {
         for ((_, _, sent), (_, _, earlier)) in r.cars.iter_mut().zip(&b.cars) {
             *sent += earlier;
         }
+        for (now, earlier) in r.predictions.iter_mut().zip(&b.predictions) {
+            (now.0, now.1) = (now.0 + earlier.0, now.1 + earlier.1);
+        }
     }
     r
 }
@@ -214,7 +225,8 @@ fn merged(mut r: AgentReport, before: Option<AgentReport>) -> AgentReport {
 /// The agent's Zenoh flags with its defaults filled in.
 fn agent_net(given: &NetArgs) -> NetArgs {
     let mut n = given.clone();
-    if n.connect.is_empty() && n.mode_or(Mode::Client) == Mode::Client {
+    // A --zenoh-config file that names its own connect endpoints keeps them.
+    if n.connect.is_empty() && n.mode_or(Mode::Client) == Mode::Client && !n.file_connects().unwrap_or(false) {
         n.connect.push(DEFAULT_ROUTER_LISTEN.to_string());
     }
     n.lease_ms.get_or_insert(FAST_LEASE_MS);
@@ -292,9 +304,31 @@ async fn race(
         .await
         .map_err(zerr(format!("subscribing to {events_key}")))?;
 
+    // Subscribed before any claim, so that it is routed before the race can start.
+    let aware = profiles.iter().any(|p| matches!(&p.controller, ControllerConfig::Nmpc(t) if t.max_opponents > 0));
+    let book: Option<plans::SharedBook> =
+        aware.then(|| Arc::new(Mutex::new(PlanBook::new(info.cars.iter().map(|c| c.id.clone())))));
+    let _plan_subscriber = match &book {
+        Some(book) => {
+            let (book, race_id) = (book.clone(), race.clone());
+            let key = keys::plan_all(race);
+            let sub = session
+                .declare_subscriber(&key)
+                .callback(move |sample| {
+                    book.lock().unwrap_or_else(|p| p.into_inner()).offer_sample(&race_id, &sample)
+                })
+                .await
+                .map_err(zerr(format!("subscribing to {key}")))?;
+            Some(sub)
+        }
+        None => None,
+    };
+
     let mut publishers = Vec::new();
+    let mut plan_publishers = Vec::new();
     let mut drivers = Vec::new();
     for (c, p) in opts.cars.iter().zip(profiles) {
+        plan_publishers.push(net::control_publisher(session, keys::plan(race, &c.car)).await?);
         let publisher = net::control_publisher(session, keys::cmd(race, &c.car)).await?;
         net::wait_for_subscribers(&publisher, MATCH_TIMEOUT).await?;
         let until = Instant::now() + taken_for;
@@ -321,8 +355,14 @@ async fn race(
         tokens.push(token);
     }
     tracing::info!(race = %race, cars = drivers.len(), "joined; waiting for ticks");
-    let run = Running::new(drivers, publishers, info.obstacles.clone().into());
+    let run = Running::new(drivers, (publishers, plan_publishers), book.clone(), info.obstacles.clone().into());
     let report = run.drive(session, &ticks, &events, shutdown).await;
+    if let Some(b) = &book {
+        let dropped = b.lock().unwrap_or_else(|p| p.into_inner()).dropped;
+        if dropped > 0 {
+            tracing::warn!(dropped, "plans dropped: not from the car their key names, or malformed");
+        }
+    }
     // The tokens go last: until here, the server sees the cars' agents as present.
     drop(tokens);
     report

@@ -11,6 +11,7 @@ use zenoh::sample::Sample;
 use zenoh::Session;
 
 use super::driver::Driver;
+use super::plans::{Kept, SharedBook};
 use super::{AgentError, AgentReport, Ending};
 use crate::model::State;
 use crate::net::{self, NetError};
@@ -22,10 +23,17 @@ use crate::track::Obstacle;
 const WATCHDOG_PERIOD: Duration = Duration::from_millis(250);
 const WATCHDOG_MISSES: u32 = 3;
 
+/// One car's work at a tick: its index, state, the other running cars and their kept plans.
+type Work = (usize, State, Vec<State>, Vec<Option<Kept>>);
+
 /// The cars of a joined agent and what it last did.
 pub struct Running {
     drivers: Vec<Driver>,
     publishers: Vec<Publisher<'static>>,
+    /// Each car's `car/<car>/plan` publisher.
+    plan_publishers: Vec<Publisher<'static>>,
+    /// The other cars' plans, when one of our cars takes opponents into account.
+    book: Option<SharedBook>,
     obstacles: Arc<[Obstacle]>,
     /// Each car's last status, from ticks and events; none before the first tick.
     status: Vec<Option<CarStatus>>,
@@ -37,13 +45,16 @@ pub struct Running {
 impl Running {
     pub fn new(
         drivers: Vec<Driver>,
-        publishers: Vec<Publisher<'static>>,
+        (publishers, plan_publishers): (Vec<Publisher<'static>>, Vec<Publisher<'static>>),
+        book: Option<SharedBook>,
         obstacles: Arc<[Obstacle]>,
     ) -> Self {
         let status = vec![None; drivers.len()];
         Self {
             drivers,
             publishers,
+            plan_publishers,
+            book,
             obstacles,
             status,
             last_tick: None,
@@ -58,6 +69,7 @@ impl Running {
             cars: cars
                 .map(|(d, s)| (d.car.clone(), s.clone(), d.steps))
                 .collect(),
+            predictions: self.drivers.iter().map(|d| d.predictions()).collect(),
         }
     }
 
@@ -139,6 +151,11 @@ impl Running {
         let (drivers, commands) =
             step_all(drivers, work, tick.tick, tick.t, self.obstacles.clone()).await?;
         self.drivers = drivers;
+        // Each plan before its command: on the same link and priority, it reaches the other
+        // agents before the tick that the command completes (see `plans`).
+        for (i, _) in &commands {
+            self.publish_plan(*i).await?;
+        }
         for (i, cmd) in &commands {
             net::put_json(&self.publishers[*i], cmd).await?;
         }
@@ -146,10 +163,29 @@ impl Running {
         Ok(())
     }
 
+    /// Publishes car `i`'s plan of its last step, if it has one. Always, even when nobody
+    /// seems to listen: the publisher's matching status lags a new subscriber's declaration,
+    /// and a plan skipped for it would change what an opponent predicts.
+    async fn publish_plan(&mut self, i: usize) -> Result<(), AgentError> {
+        let Some(plan) = self.drivers[i].plan() else {
+            return Ok(());
+        };
+        if let Some(book) = &self.book {
+            let car = plan.car.clone();
+            book.lock().unwrap_or_else(|p| p.into_inner()).offer(&car, plan.clone());
+        }
+        net::put_json(&self.plan_publishers[i], &plan).await?;
+        Ok(())
+    }
+
     /// Which of our cars are running at this tick, with their states and the other running
     /// cars' (in starting order, as the in-process runner gives them); records every status.
-    fn todo_list(&mut self, tick: &Tick) -> Vec<(usize, State, Vec<State>)> {
+    fn todo_list(&mut self, tick: &Tick) -> Vec<Work> {
         let mut work = Vec::new();
+        let mut book = self.book.as_ref().map(|b| b.lock().unwrap_or_else(|p| p.into_inner()));
+        if let Some(b) = book.as_mut() {
+            b.now = b.now.max(tick.tick);
+        }
         for (i, d) in self.drivers.iter().enumerate() {
             let Some(c) = tick.cars.iter().find(|c| c.id == d.car) else {
                 tracing::warn!(car = %d.car, tick = tick.tick, "the tick does not list this car");
@@ -160,8 +196,10 @@ impl Running {
             }
             self.status[i] = Some(c.status.clone());
             if c.status == CarStatus::Running {
-                let running = tick.cars.iter().filter(|o| o.id != d.car && o.status == CarStatus::Running);
-                work.push((i, c.state, running.map(|o| o.state).collect()));
+                let running: Vec<_> =
+                    tick.cars.iter().filter(|o| o.id != d.car && o.status == CarStatus::Running).collect();
+                let plans = running.iter().map(|o| book.as_ref().and_then(|b| b.before(&o.id, tick.tick))).collect();
+                work.push((i, c.state, running.iter().map(|o| o.state).collect(), plans));
             }
         }
         work
@@ -198,26 +236,26 @@ impl Running {
 /// hands the drivers back with the commands.
 async fn step_all(
     mut drivers: Vec<Driver>,
-    work: Vec<(usize, State, Vec<State>)>,
+    work: Vec<Work>,
     tick: u64,
     t: f64,
     obstacles: Arc<[Obstacle]>,
 ) -> Result<(Vec<Driver>, Vec<(usize, Command)>), AgentError> {
     let joined = tokio::task::spawn_blocking(move || {
         let mut out = Vec::with_capacity(work.len());
-        if let [(i, x, others)] = work.as_slice() {
-            out.push((*i, drivers[*i].step(tick, t, *x, &obstacles, others)));
+        if let [(i, x, others, plans)] = work.as_slice() {
+            out.push((*i, drivers[*i].step(tick, t, *x, &obstacles, (others, plans))));
         } else {
             std::thread::scope(|s| {
                 let handles: Vec<_> = drivers
                     .iter_mut()
                     .enumerate()
                     .filter_map(|(i, d)| {
-                        work.iter().find(|(j, _, _)| *j == i).map(|(_, x, others)| (i, d, *x, others))
+                        work.iter().find(|w| w.0 == i).map(|(_, x, others, plans)| (i, d, *x, others, plans))
                     })
-                    .map(|(i, d, x, others)| {
+                    .map(|(i, d, x, others, plans)| {
                         let obstacles = &obstacles;
-                        s.spawn(move || (i, d.step(tick, t, x, obstacles, others)))
+                        s.spawn(move || (i, d.step(tick, t, x, obstacles, (others, plans))))
                     })
                     .collect();
                 for h in handles {

@@ -5,11 +5,18 @@
 //! Jacobians), the ALM/PANOC cache, the warm start and the multipliers. A solve allocates
 //! nothing. Non-convergence is a [`SolveStatus`], not an error; `Err` is for a non-finite
 //! computation, after which the caller holds the shifted plan.
+//!
+//! With `cost = "progress"` the cost is the MPCC of [`progress`] and the solver also owns the
+//! N virtual speeds v_θ (after the 2N inputs in the decision vector); that cost reads the
+//! centre line, so such an NMPC needs [`Nmpc::with_track`].
 
 pub mod ocp;
+pub mod progress;
+pub mod progress_line;
 pub mod tuning;
 
 use std::cell::RefCell;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use optimization_engine::alm::{AlmCache, AlmOptimizer, AlmProblem};
@@ -19,10 +26,13 @@ use optimization_engine::panoc::PANOCCache;
 use optimization_engine::{FunctionCallResult, SolverError};
 use serde::Serialize;
 
-use crate::model::{Input, Prediction, State, VehicleParams, NU, PX, PY};
+use crate::model::{Input, Prediction, State, VehicleParams, NU, PX, PY, VX};
 use crate::planner::Reference;
-use crate::track::Obstacle;
+use crate::track::{Obstacle, Track};
 use ocp::{CorridorSet, Ocp, Violations, Weights};
+use progress::Progress;
+use progress_line::RacingLine;
+use tuning::ProgressLine;
 
 /// Another car over the horizon, as a moving obstacle: its predicted centre for each stage
 /// (`path[j]` for `p_{j+1}`; the last one is held if the path is short) and Γ.
@@ -32,6 +42,9 @@ pub struct Opponent<'a> {
     pub gamma: f64,
 }
 use tuning::NmpcTuning;
+
+/// Centre-line samples per sample of the minimum-curvature line (0.5 m at 0.1 m spacing).
+const LINE_EVERY: usize = 5;
 
 /// Bound on each ALM multiplier (OpEn projects them on a compact set Y).
 const MAX_MULTIPLIER: f64 = 1e6;
@@ -93,6 +106,10 @@ pub struct Nmpc {
     y_zero: Vec<f64>,
     solved_once: bool,
     positions: Vec<[f64; 2]>,
+    /// The line the progress cost follows (none with the paper's cost).
+    line: Option<RacingLine>,
+    /// v_θ,0 of the last solve: the progress cost's previous virtual speed.
+    v_prev: f64,
 }
 
 impl Nmpc {
@@ -109,6 +126,8 @@ impl Nmpc {
         };
         let weights = Weights { q1: tuning.q1, q2: tuning.q2, slip: tuning.slip_weight };
         let mut ocp = Ocp::new(model, n, weights, set, tuning.max_obstacles + tuning.max_opponents);
+        ocp.progress = tuning.progress.map(|w| Progress::new(w, n, ts));
+        let nz = ocp.n_vars();
         // The model's own clamp sits one box-width outside the box, so that the cost stays
         // smooth across the box (PANOC's Lipschitz estimate probes just outside it).
         for i in 0..NU {
@@ -117,23 +136,40 @@ impl Nmpc {
             ocp.u_max[i] = tuning.u_max[i] + width;
         }
         let (n1, n2) = (ocp.n1(), ocp.n2());
-        let panoc = PANOCCache::new(NU * n, tuning.tolerance, tuning.lbfgs_memory);
+        let panoc = PANOCCache::new(nz, tuning.tolerance, tuning.lbfgs_memory);
         let alm_cache = AlmCache::new(panoc, n1, n2);
-        let u_lo = (0..NU * n).map(|i| tuning.u_min[i % NU]).collect();
-        let u_hi = (0..NU * n).map(|i| tuning.u_max[i % NU]).collect();
+        // The inputs' box (7f), then v_θ in [0, v_θ,max].
+        let v_max = tuning.progress.map_or(0.0, |w| w.v_theta_max);
+        let u_lo = (0..nz).map(|i| if i < NU * n { tuning.u_min[i % NU] } else { 0.0 }).collect();
+        let u_hi = (0..nz).map(|i| if i < NU * n { tuning.u_max[i % NU] } else { v_max }).collect();
         Self {
             ocp: RefCell::new(ocp),
             alm_cache,
             u_lo,
             u_hi,
-            u: vec![0.0; NU * n],
-            u_warm: vec![0.0; NU * n],
+            u: vec![0.0; nz],
+            u_warm: vec![0.0; nz],
             y: vec![0.0; n1],
             y_zero: vec![0.0; n1],
             solved_once: false,
             positions: vec![[0.0; 2]; n],
+            line: None,
+            v_prev: 0.0,
             tuning,
         }
+    }
+
+    /// The track, from which the progress cost builds its line (needed with `cost =
+    /// "progress"`, ignored otherwise): the centre line or the minimum-curvature line,
+    /// computed here once.
+    pub fn with_track(mut self, track: Arc<Track>) -> Self {
+        if let Some(w) = self.tuning.progress {
+            self.line = Some(match w.line {
+                ProgressLine::Centre => RacingLine::centre(&track),
+                ProgressLine::MinCurvature => RacingLine::min_curvature(&track, w.line_margin, LINE_EVERY),
+            });
+        }
+        self
     }
 
     pub fn tuning(&self) -> &NmpcTuning {
@@ -144,12 +180,14 @@ impl Nmpc {
         self.tuning.n
     }
 
-    /// Forgets the warm start (a new race).
+    /// Forgets the warm start (a new race); the virtual speeds v_θ start at 0.
     pub fn reset(&mut self, u_prev: Input) {
         for k in 0..self.tuning.n {
             self.u[NU * k] = u_prev[0];
             self.u[NU * k + 1] = u_prev[1];
         }
+        self.u[NU * self.tuning.n..].fill(0.0);
+        self.v_prev = 0.0;
         self.y.fill(0.0);
         self.solved_once = false;
     }
@@ -161,9 +199,14 @@ impl Nmpc {
             return;
         }
         let n = self.tuning.n;
-        self.u.copy_within(NU.., 0);
+        let (u, v) = self.u.split_at_mut(NU * n);
+        u.copy_within(NU.., 0);
         let last = NU * (n - 1);
-        self.u.copy_within(last - NU..last, last);
+        u.copy_within(last - NU..last, last);
+        // The last v_θ stays where it was: repeated, like the last input.
+        if !v.is_empty() {
+            v.copy_within(1.., 0);
+        }
         let s = self.y.len() / n;
         self.y.copy_within(s.., 0);
         let lasty = s * (n - 1);
@@ -189,7 +232,12 @@ impl Nmpc {
 
     /// The inputs u_0..u_{N−1}, flattened.
     pub fn inputs(&self) -> &[f64] {
-        &self.u
+        &self.u[..NU * self.tuning.n]
+    }
+
+    /// The virtual speeds v_θ0..v_θ,N−1 of the progress cost (empty with the paper's).
+    pub fn virtual_speeds(&self) -> &[f64] {
+        &self.u[NU * self.tuning.n..]
     }
 
     /// The predicted states x_0..x_N of the last solve.
@@ -253,6 +301,12 @@ impl Nmpc {
             ocp.set_moving(slot, |j| opp.path[j.min(last)], opp.gamma * opp.gamma);
             ocp.active_obstacles = slot + 1;
         }
+        if let Some(p) = ocp.progress.as_mut() {
+            // The line from two samples behind the car's nearest centre-line sample i*.
+            let line = self.line.as_ref().expect("the progress cost needs Nmpc::with_track");
+            let j0 = line.index_for(reference.i_star) + line.len() - 2;
+            p.load([x0[PX], x0[PY]], self.v_prev, |j| line.sample(j0 + j), &self.u[NU * t.n..]);
+        }
         ocp.invalidate();
     }
 
@@ -282,6 +336,10 @@ impl Nmpc {
         let start = Instant::now();
         if !self.solved_once {
             self.reset(*u_prev);
+            // The virtual speeds start at the car's speed.
+            let n = self.tuning.n;
+            self.u[NU * n..].fill(x0[VX].max(0.0));
+            self.v_prev = x0[VX].max(0.0);
             self.warm_positions(x0);
         }
         self.load(x0, u_prev, reference, obstacles, opponents);
@@ -291,6 +349,7 @@ impl Nmpc {
         match result {
             Ok((status, inner, outer, penalty)) => {
                 self.solved_once = true;
+                self.v_prev = self.u.get(NU * self.tuning.n).copied().unwrap_or(0.0);
                 let ocp = self.ocp.get_mut();
                 let violations = ocp.violations(&self.u)?;
                 let cost = ocp.psi(&self.u, &[])?;

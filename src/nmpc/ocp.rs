@@ -13,6 +13,10 @@
 //!   stage, another car its predicted position at `t_{i+j+1}` (the paper's "dynamic
 //!   obstacles", its future work).
 //!
+//! With a [`Progress`] cost (the MPCC variant) the decision vector is `z = (u, v_θ)`: the 2N
+//! inputs then the N virtual speeds; its terms join f(u) and the adjoint pass, and F1, F2 and
+//! the rollout read only the inputs. Without it `z = u`.
+//!
 //! The gradient is hand-derived: one forward rollout (states and discrete Jacobians cached),
 //! then one adjoint pass. PANOC evaluates the gradient at the point whose cost it has just
 //! evaluated, so the rollout is cached by input vector. Nothing here allocates after
@@ -21,6 +25,7 @@
 use optimization_engine::constraints::Constraint;
 use optimization_engine::{FunctionCallResult, SolverError};
 
+use super::progress::Progress;
 use crate::model::{Forces, Input, JacU, JacX, Prediction, SlipPartials, State, NU, NX, OMEGA, PHI, PX, PY, VX, VY};
 
 /// The ALM set C: a product over the N stages of (2-D ball) × (interval) × (optional box).
@@ -130,6 +135,8 @@ pub struct Ocp {
     res_cost: f64,
     /// Number of forward rollouts since construction (a cost/gradient evaluation counter).
     pub rollouts: u64,
+    /// The progress cost (MPCC) and its N extra decision variables; none: the paper's cost.
+    pub progress: Option<Progress>,
 }
 
 impl Ocp {
@@ -164,7 +171,13 @@ impl Ocp {
             res_xi: Vec::with_capacity(5 * n + 1),
             res_cost: 0.0,
             rollouts: 0,
+            progress: None,
         }
+    }
+
+    /// Length of the decision vector: 2N inputs, and N virtual speeds with a progress cost.
+    pub fn n_vars(&self) -> usize {
+        NU * self.n + if self.progress.is_some() { self.n } else { 0 }
     }
 
     /// Dimension of F1.
@@ -292,7 +305,8 @@ impl Ocp {
     }
 
     /// F1(u): the ALM mapping.
-    pub fn f1(&mut self, u: &[f64], out: &mut [f64]) -> FunctionCallResult {
+    pub fn f1(&mut self, z: &[f64], out: &mut [f64]) -> FunctionCallResult {
+        let u = &z[..NU * self.n];
         self.rollout(u)?;
         let s = self.set.stride();
         let mut t = [0.0; 5];
@@ -304,8 +318,8 @@ impl Ocp {
     }
 
     /// F2(u): the penalty mapping.
-    pub fn f2(&mut self, u: &[f64], out: &mut [f64]) -> FunctionCallResult {
-        self.rollout(u)?;
+    pub fn f2(&mut self, z: &[f64], out: &mut [f64]) -> FunctionCallResult {
+        self.rollout(&z[..NU * self.n])?;
         let m = self.gamma2.len();
         for j in 0..self.n {
             let x = &self.xs[j + 1];
@@ -335,10 +349,14 @@ impl Ocp {
         cost
     }
 
-    /// ψ(u; ξ) with ξ = (c, y).
-    pub fn psi(&mut self, u: &[f64], xi: &[f64]) -> Result<f64, SolverError> {
+    /// ψ(z; ξ) with ξ = (c, y).
+    pub fn psi(&mut self, z: &[f64], xi: &[f64]) -> Result<f64, SolverError> {
+        let (u, v) = z.split_at(NU * self.n);
         self.rollout(u)?;
-        let cost = self.cost_f(u) + self.penalties(u, xi);
+        let mut cost = self.cost_f(u) + self.penalties(u, xi);
+        if let Some(p) = &self.progress {
+            cost += p.cost(&self.xs, v);
+        }
         if cost.is_finite() {
             Ok(cost)
         } else {
@@ -401,7 +419,8 @@ impl Ocp {
     /// ∇ψ(u; ξ): state-gradient accumulation, then one adjoint pass through the cached
     /// Jacobians: `λ_N = ∂ψ/∂x_N`, `λ_k = ∂ψ/∂x_k + A_kᵀ λ_{k+1}`,
     /// `∂ψ/∂u_k = ∂ψ/∂u_k|direct + B_kᵀ λ_{k+1}`.
-    pub fn grad(&mut self, u: &[f64], xi: &[f64], g: &mut [f64]) -> FunctionCallResult {
+    pub fn grad(&mut self, z: &[f64], xi: &[f64], g: &mut [f64]) -> FunctionCallResult {
+        let (u, v) = z.split_at(NU * self.n);
         self.rollout(u)?;
         self.jacobians();
         let n = self.n;
@@ -477,6 +496,13 @@ impl Ocp {
             }
         }
 
+        // The progress cost: its state gradients join the adjoint pass; its v_θ gradient is
+        // direct.
+        if let Some(p) = &self.progress {
+            let (_, gv) = g.split_at_mut(NU * n);
+            p.add_gradient(&self.xs, v, &mut self.gx, gv);
+        }
+
         // Adjoint pass, using the structure of eq. (4): the kinematic rows (px, py, phi) of
         // A_d are the identity plus Ts times entries in columns phi, vx, vy (omega for phi),
         // and B has entries only in the dynamic rows (vx, vy, omega).
@@ -515,7 +541,8 @@ impl Ocp {
 
     /// Worst violation of each constraint family at the cached rollout of `u`, in their own
     /// units (m for the corridor and obstacles, m/s for vx, input units for the rates).
-    pub fn violations(&mut self, u: &[f64]) -> Result<Violations, SolverError> {
+    pub fn violations(&mut self, z: &[f64]) -> Result<Violations, SolverError> {
+        let u = &z[..NU * self.n];
         self.rollout(u)?;
         let mut v = Violations::default();
         let mut t = [0.0; 5];

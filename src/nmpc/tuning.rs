@@ -11,6 +11,10 @@
 //!   outer iteration (with updated multipliers) does better than more inner ones. With 10
 //!   outer iterations the penalty reached 1e11 on hard steps and the ill-conditioned solves
 //!   sent a car from an offset grid slot into track 3's second obstacle.
+//!
+//! Either preset takes the paper's cost (a target point p_d on the centre line) or, with
+//! `cost = "progress"` and the weights of [`ProgressWeights`], the progress-maximising cost of
+//! [`super::progress`] (MPCC); the constraints are the same.
 
 use serde::{Deserialize, Serialize};
 
@@ -30,6 +34,59 @@ impl Preset {
             Preset::Paper => "paper",
             Preset::Strict => "strict",
         }
+    }
+}
+
+/// Which cost problem (7) minimises; the constraints are the same for both.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CostKind {
+    /// The paper's: reach the target point p_d (Q1), smooth inputs (Q2), slip balance.
+    #[default]
+    Target,
+    /// Progress along the track with contouring and lag errors (MPCC, [`super::progress`]).
+    Progress,
+}
+
+/// The line the progress cost contours against and measures progress along.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ProgressLine {
+    /// The track's centre line (Liniger's choice).
+    Centre,
+    /// The minimum-curvature line through the track, computed once per controller
+    /// ([`super::progress_line`]).
+    #[default]
+    MinCurvature,
+}
+
+/// Weights and bound of the progress cost (`cost = "progress"`): see [`super::progress`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ProgressWeights {
+    /// q_c: contouring error, across the centre line (1/m²); small, so the car may use the
+    /// track's width.
+    pub q_c: f64,
+    /// q_l: lag error, between θ_k and the car's progress (1/m²); large, so that θ follows
+    /// the car.
+    pub q_l: f64,
+    /// q_v: reward per metre of progress over the horizon.
+    pub q_v: f64,
+    /// Weight of the virtual speed's rate `(v_θk − v_θ,k−1)²`.
+    pub q_dv: f64,
+    /// q_t: reward per m/s of the terminal speed vx_N, the value of the speed the plan
+    /// carries beyond the horizon (progress alone is myopic: it cuts a corner and pays later).
+    pub q_t: f64,
+    /// Upper bound of v_θ (m/s); the lower is 0.
+    pub v_theta_max: f64,
+    /// Which line e_c, e_l and θ refer to.
+    pub line: ProgressLine,
+    /// How far the minimum-curvature line keeps the car's centre inside the track's edges (m).
+    pub line_margin: f64,
+}
+
+impl Default for ProgressWeights {
+    fn default() -> Self {
+        Self { q_c: 0.1, q_l: 100.0, q_v: 20.0, q_dv: 1.0, q_t: 0.0, v_theta_max: 6.0, line: ProgressLine::MinCurvature, line_margin: 0.4 }
     }
 }
 
@@ -88,6 +145,9 @@ pub struct NmpcTuning {
     /// Wall-clock budget of one solve (s). Absent by default: in lockstep nothing that decides a
     /// command may depend on the wall clock, so the iteration limits above bound the solve.
     pub time_budget_s: Option<f64>,
+    /// The progress cost's weights with `cost = "progress"`; none: the paper's cost.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub progress: Option<ProgressWeights>,
 }
 
 impl NmpcTuning {
@@ -120,6 +180,7 @@ impl NmpcTuning {
             lbfgs_memory: 10,
             warm_start_multipliers: false,
             time_budget_s: None,
+            progress: None,
         };
         match preset {
             Preset::Paper => paper,
@@ -214,6 +275,21 @@ impl NmpcTuning {
         if self.lbfgs_memory == 0 {
             return Err(("lbfgs_memory", "must be at least 1".into()));
         }
+        if let Some(w) = &self.progress {
+            nonneg("q_c", w.q_c)?;
+            nonneg("q_l", w.q_l)?;
+            nonneg("q_v", w.q_v)?;
+            nonneg("q_dv", w.q_dv)?;
+            nonneg("q_t", w.q_t)?;
+            nonneg("line_margin", w.line_margin)?;
+            if w.line_margin > 1.5 {
+                return Err(("line_margin", format!("must be at most 1.5 m (got {})", w.line_margin)));
+            }
+            pos("v_theta_max", w.v_theta_max)?;
+            if w.v_theta_max > 20.0 {
+                return Err(("v_theta_max", format!("must be at most 20 m/s (got {})", w.v_theta_max)));
+            }
+        }
         if let Some(b) = self.time_budget_s {
             pos("time_budget_s", b)?;
             if b >= ts {
@@ -259,6 +335,17 @@ pub struct TuningOverrides {
     pub lbfgs_memory: Option<usize>,
     pub warm_start_multipliers: Option<bool>,
     pub time_budget_s: Option<f64>,
+    /// `"target"` (the paper's, the default) or `"progress"`; the next eight keys are the
+    /// progress cost's and are read only with `cost = "progress"`.
+    pub cost: Option<CostKind>,
+    pub q_c: Option<f64>,
+    pub q_l: Option<f64>,
+    pub q_v: Option<f64>,
+    pub q_dv: Option<f64>,
+    pub q_t: Option<f64>,
+    pub v_theta_max: Option<f64>,
+    pub line: Option<ProgressLine>,
+    pub line_margin: Option<f64>,
 }
 
 /// Either the two limits or `false` for none.
@@ -270,6 +357,33 @@ pub enum RateLimit {
 }
 
 impl TuningOverrides {
+    /// Names a progress weight given without `cost = "progress"`: it would be silently
+    /// ignored.
+    pub fn check(&self) -> Result<(), (&'static str, String)> {
+        if self.cost == Some(CostKind::Progress) {
+            return Ok(());
+        }
+        let given = [
+            ("q_c", self.q_c),
+            ("q_l", self.q_l),
+            ("q_v", self.q_v),
+            ("q_dv", self.q_dv),
+            ("q_t", self.q_t),
+            ("v_theta_max", self.v_theta_max),
+        ];
+        let line = self.line.is_some().then_some(0.0);
+        let given = [given.as_slice(), &[("line", line), ("line_margin", self.line_margin)]].concat();
+        match given.iter().find(|(_, v)| v.is_some()) {
+            Some((name, _)) => Err((
+                name,
+                "is a weight of the progress cost, read only with cost = \"progress\": \
+                 add that key or remove this one"
+                    .into(),
+            )),
+            None => Ok(()),
+        }
+    }
+
     /// The preset named (default `paper`) with every given field replaced.
     pub fn resolve(&self) -> NmpcTuning {
         let mut t = NmpcTuning::preset(self.preset.unwrap_or(Preset::Paper));
@@ -289,6 +403,18 @@ impl TuningOverrides {
         }
         if self.time_budget_s.is_some() {
             t.time_budget_s = self.time_budget_s;
+        }
+        if self.cost == Some(CostKind::Progress) {
+            let mut w = ProgressWeights::default();
+            macro_rules! weight {
+                ($($f:ident),*) => { $( if let Some(v) = self.$f { w.$f = v; } )* };
+            }
+            weight!(q_c, q_l, q_v, q_dv, q_t, v_theta_max, line, line_margin);
+            t.progress = Some(w);
+            // The progress reward replaces the target point; q1 may still add a pull to p_d.
+            if self.q1.is_none() {
+                t.q1 = [0.0, 0.0];
+            }
         }
         t
     }
@@ -312,6 +438,24 @@ mod tests {
         assert_eq!(t.n, 30);
         assert_eq!(t.du_max, None);
         assert_eq!(t.max_outer_iterations, NmpcTuning::preset(Preset::Strict).max_outer_iterations);
+    }
+
+    #[test]
+    fn progress_cost_takes_its_weights_and_drops_the_target() {
+        let o: TuningOverrides = toml::from_str("preset = 'strict'\ncost = 'progress'\nq_v = 5.0").unwrap();
+        o.check().unwrap();
+        let t = o.resolve();
+        let w = t.progress.expect("progress weights");
+        assert_eq!((w.q_v, w.q_l), (5.0, ProgressWeights::default().q_l));
+        assert_eq!(t.q1, [0.0, 0.0]);
+        t.validate(0.033).unwrap();
+        // Without the cost key a weight would be ignored: named instead.
+        let o: TuningOverrides = toml::from_str("preset = 'strict'\nq_l = 5.0").unwrap();
+        assert_eq!(o.check().unwrap_err().0, "q_l");
+        let mut t = o.resolve();
+        assert!(t.progress.is_none());
+        t.progress = Some(ProgressWeights { v_theta_max: 0.0, ..Default::default() });
+        assert_eq!(t.validate(0.033).unwrap_err().0, "v_theta_max");
     }
 
     #[test]

@@ -15,6 +15,7 @@ use super::results::RaceResults;
 use super::session::{CarCommand, Session};
 use super::RaceError;
 use crate::control::{Controller, Observation};
+use crate::opponents::PlanView;
 use crate::runner::controller_for;
 use crate::scenario::{Clock, Scenario};
 use crate::sim::CarStatus;
@@ -62,6 +63,10 @@ pub fn run_in_process(
     let mut commands = vec![CarCommand::default(); controllers.len()];
     let mut next_report = PROGRESS_EVERY_S;
     let mut others = Vec::with_capacity(controllers.len());
+    // Each car's plan of its last step and that step's tick, as its agent would publish it:
+    // at tick k every car sees the others' plans of tick k − 1, as networked agents do.
+    let mut plans: Vec<Option<(u64, Vec<[f64; 2]>)>> = vec![None; controllers.len()];
+    let mut tick = 0u64;
     while !session.is_over() {
         let snapshot = session.observations();
         for ((car, controller), command) in snapshot
@@ -75,21 +80,35 @@ pub fn run_in_process(
                 continue;
             }
             others.clear();
+            let mut views = Vec::with_capacity(plans.len());
             let me = &car.id;
-            let running = snapshot.cars.iter().filter(|c| &c.id != me && c.status == CarStatus::Running);
-            others.extend(running.map(|c| c.measured));
+            let running = snapshot.cars.iter().zip(&plans).filter(|(c, _)| &c.id != me && c.status == CarStatus::Running);
+            for (c, plan) in running {
+                others.push(c.measured);
+                views.push(plan.as_ref().map(|(k, p)| PlanView { age: tick - k, positions: p }));
+            }
             let obs = Observation {
                 t: snapshot.t_s,
                 state: car.measured,
                 u_prev: car.input,
                 obstacles: &scenario.obstacles,
                 opponents: &others,
+                plans: &views,
             };
             let c = controller.step(&obs);
             command.input = Some(c.u);
             command.solve_ms = Some(c.compute_s * 1e3);
             command.status = Some(c.status().name().to_owned());
         }
+        // Published after every car's step: none of this tick's plans is seen at this tick.
+        for (((car, controller), plan), command) in snapshot.cars.iter().zip(&controllers).zip(&mut plans).zip(&commands) {
+            if car.status == CarStatus::Running && command.input.is_some() {
+                if let Some(p) = controller.plan() {
+                    *plan = Some((tick, p));
+                }
+            }
+        }
+        tick += 1;
         session.step(&commands)?;
         if session.observations().t_s >= next_report - 1e-9 {
             next_report += PROGRESS_EVERY_S;

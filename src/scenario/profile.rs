@@ -105,7 +105,9 @@ pub(crate) fn parse_profile_for(
     }
     let controller = match kind {
         ControllerKind::Nmpc => {
-            let tuning = raw.nmpc.unwrap_or_default().resolve();
+            let overrides = raw.nmpc.unwrap_or_default();
+            overrides.check().map_err(|(field, msg)| doc.invalid(&keys!["nmpc", field], msg))?;
+            let tuning = overrides.resolve();
             tuning
                 .validate(ts.unwrap_or(f64::INFINITY))
                 .map_err(|(field, msg)| doc.invalid(&keys!["nmpc", field], msg))?;

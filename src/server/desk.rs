@@ -37,6 +37,9 @@ pub struct WireCounts {
     /// Dropped before the desk because the car already had a full queue (a flood); filled in
     /// from the wire's gates for `wire.json`.
     pub overflow: u64,
+    /// Joins for the car that were refused (no or a wrong credential, the car taken, the race
+    /// over): not commands, so not in [`WireCounts::rejected`]; security events all the same.
+    pub join_refused: u64,
 }
 
 impl WireCounts {
@@ -95,6 +98,11 @@ impl Desk {
 
     pub fn counts(&self, i: usize) -> WireCounts {
         self.slots[i].counts
+    }
+
+    /// Counts a refused join for car `i`.
+    pub fn join_refused(&mut self, i: usize) {
+        self.slots[i].counts.join_refused += 1;
     }
 
     /// Counts a payload of `len` bytes on car `i`'s key that was too large to read.

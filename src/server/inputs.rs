@@ -11,7 +11,7 @@ use super::referee::Referee;
 use super::roster::Phase;
 use super::wire::{Input, Payload, Presence};
 use crate::net;
-use crate::proto::{JoinOutcome, JoinReply, JoinRequest, Version};
+use crate::proto::{CarId, JoinOutcome, JoinReply, JoinRequest, Version};
 use crate::sim::CarStatus;
 
 impl Referee<'_> {
@@ -42,7 +42,7 @@ impl Referee<'_> {
                         JoinOutcome::Accepted { session_key }
                     }
                     Err(reason) => {
-                        tracing::info!(car = %car, %reason, "join refused");
+                        self.join_refused(&car, &reason);
                         JoinOutcome::Refused { reason }
                     }
                 };
@@ -98,6 +98,22 @@ impl Referee<'_> {
             tracing::warn!(
                 "car {car}: dropping commands ({what}); {more} more dropped since the last \
                  warning (counts by kind in wire.json)"
+            );
+        }
+    }
+
+    /// A refused join: counted against the car in `wire.json` and warned of at the rate limit
+    /// (a join for a car the race does not have is only logged: it has no count to go to).
+    fn join_refused(&mut self, car: &CarId, reason: &str) {
+        let Some(i) = self.roster.index(car) else {
+            tracing::info!(car = %car, %reason, "join refused");
+            return;
+        };
+        self.desk.join_refused(i);
+        if let Some(more) = self.join_warnings.note(i, 1, Instant::now()) {
+            tracing::warn!(
+                "car {car}: join refused ({reason}); {more} more refused since the last warning \
+                 (join_refused in wire.json)"
             );
         }
     }

@@ -90,6 +90,12 @@ pub struct ServerOptions {
     /// of life; should be at least the lease, which is how long a hung agent's token lasts.
     pub lost_grace: Duration,
     pub standings_every: Duration,
+    /// Lockstep only: race time may run at most this many times as fast as wall time (1.0:
+    /// real time), for a race people watch (`pitwall race --view`). Pacing only adds waits
+    /// before a tick is published when the race is ahead of the wall clock; the clock still
+    /// waits for every command, so the results are the same byte for byte. `None`: as fast as
+    /// the agents compute. A realtime race ignores it (it runs at real time already).
+    pub pace: Option<f64>,
     /// Called every few seconds of race time and at the end.
     pub progress: Option<ProgressFn>,
     /// Called once the server listens and can be heard: agents started after it find their
@@ -110,6 +116,7 @@ impl ServerOptions {
             join_timeout: DEFAULT_JOIN_TIMEOUT,
             lost_grace: DEFAULT_LOST_GRACE,
             standings_every: STANDINGS_EVERY,
+            pace: None,
             progress: None,
             on_ready: None,
             on_start: None,

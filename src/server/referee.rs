@@ -63,6 +63,8 @@ pub struct Referee<'a> {
     progress_tick: Option<u64>,
     /// At most one warning per car per second about the commands it drops.
     pub(super) warnings: Limiter,
+    /// The same for refused joins, apart: a flood of joins must not hide dropped commands.
+    pub(super) join_warnings: Limiter,
     /// Each car's queue overflows as last seen by the loop, to warn about new ones.
     pub(super) overflow_seen: Vec<u64>,
 }
@@ -101,6 +103,7 @@ impl<'a> Referee<'a> {
             next_progress_s: PROGRESS_EVERY_S,
             progress_tick: None,
             warnings: Limiter::new(cars, WARN_EVERY),
+            join_warnings: Limiter::new(cars, WARN_EVERY),
             overflow_seen: vec![0; cars],
         }
     }
@@ -182,8 +185,12 @@ impl<'a> Referee<'a> {
     pub async fn lockstep(&mut self) -> Result<Flow, ServerError> {
         let timeout = Duration::from_millis(self.scenario.rules.tick_timeout_ms);
         let grace = self.opts.lost_grace;
+        let started = Instant::now();
         while !self.session.is_over() {
             let k = self.session.observations().tick;
+            if self.pace(started).await {
+                return Ok(Flow::Shutdown);
+            }
             self.publish_tick().await;
             let mut tick_deadline = Instant::now() + timeout;
             let mut republish_at = Instant::now() + REPUBLISH_EVERY;
@@ -221,6 +228,28 @@ impl<'a> Referee<'a> {
             self.step(&commands).await?;
         }
         Ok(Flow::Over)
+    }
+
+    /// With [`ServerOptions::pace`], waits (serving inputs meanwhile) until the wall clock has
+    /// caught up with race time: tick k goes out no earlier than `t_k / pace` after the start.
+    /// Only when ahead: a race slower than the pace is never hurried, and no command waits
+    /// for it (tick k is not out yet), so the results do not change. True on shutdown.
+    async fn pace(&mut self, started: Instant) -> bool {
+        // A pace that is not a positive number (no finite wait) paces nothing.
+        let wait = self.opts.pace.and_then(|pace| {
+            Duration::try_from_secs_f64(self.session.observations().t_s / pace).ok()
+        });
+        let Some(wait) = wait else {
+            return false;
+        };
+        let due = started + wait;
+        while Instant::now() < due {
+            let next = self.next(Some(due)).await;
+            if self.wake(next).await {
+                return true;
+            }
+        }
+        false
     }
 
     /// Realtime: a tick every Ts of wall-clock time. What arrived since the last tick applies

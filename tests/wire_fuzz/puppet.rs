@@ -87,7 +87,7 @@ pub async fn puppet(session: Session, race: RaceId, evil: bool) -> Puppet {
                     .filter(|o| o.id != car && o.status == proto::CarStatus::Running)
                     .map(|o| o.state)
                     .collect();
-                let c = driver.step(t.tick, t.t, me.state, &info.obstacles, &others);
+                let c = driver.step(t.tick, t.t, me.state, &info.obstacles, (&others, &[]));
                 let bytes = proto::encode(&c);
                 publisher.put(bytes.clone()).await.unwrap();
                 done.good += 1;

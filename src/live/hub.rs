@@ -1,0 +1,306 @@
+//! Between the Zenoh side and the browsers: the latest state of the race, and the channels
+//! each browser reads.
+//!
+//! The Zenoh callbacks write here and never wait: a lock held for a few microseconds, a
+//! `broadcast` send (which never blocks: a receiver that falls behind loses the oldest
+//! messages) and a `watch` update (which keeps only the latest value). So however slow or
+//! hostile a browser is, it cannot hold up the Zenoh side or grow memory: ticks reach it as the
+//! latest frame, at most one per [`TICK_EVERY`], and the other messages through a queue of
+//! [`UPDATES`] that drops the oldest for it alone. A browser that connects late gets the
+//! picture so far first: the info, the latest standings, the last [`KEPT_EVENTS`] events and
+//! the end if it came.
+
+use std::collections::{HashMap, VecDeque};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Duration;
+
+use tokio::sync::{broadcast, watch, OwnedSemaphorePermit, Semaphore};
+
+use super::msg;
+use crate::proto::{CarId, Plan, Tick};
+
+/// At most one tick frame per this (about 30 Hz): a paced race publishes ticks every Ts =
+/// 33 ms, an unpaced lockstep race some thousand a second, which no page can draw.
+pub const TICK_EVERY: Duration = Duration::from_millis(33);
+/// Messages other than ticks a browser may fall behind by before it skips the oldest.
+pub const UPDATES: usize = 256;
+/// Events a browser that connects mid-race is sent first.
+pub const KEPT_EVENTS: usize = 200;
+/// Browsers streaming at once; more are refused (HTTP 503).
+pub const MAX_VIEWERS: usize = 32;
+
+pub type Msg = Arc<str>;
+
+#[derive(Default)]
+struct State {
+    info: Option<Msg>,
+    standings: Option<Msg>,
+    events: VecDeque<Msg>,
+    over: Option<Msg>,
+    /// The latest tick and whether it has been framed yet.
+    tick: Option<Tick>,
+    fresh: bool,
+    /// The latest plan of each car of the race (plans naming other cars are dropped, so a
+    /// peer inventing car ids cannot grow this).
+    plans: HashMap<CarId, Plan>,
+    cars: Vec<CarId>,
+}
+
+/// The shared state; `Arc` it.
+pub struct Hub {
+    state: Mutex<State>,
+    updates: broadcast::Sender<Msg>,
+    frames: watch::Sender<Option<Msg>>,
+    /// True once the race is over (the view then lingers, then stops).
+    over: watch::Sender<bool>,
+    /// True when the view stops: every stream ends.
+    stop: watch::Sender<bool>,
+    viewers: Arc<Semaphore>,
+}
+
+/// One browser's stream: what it is owed first, then the live channels.
+pub struct Viewer {
+    backlog: VecDeque<Msg>,
+    updates: broadcast::Receiver<Msg>,
+    frames: watch::Receiver<Option<Msg>>,
+    stop: watch::Receiver<bool>,
+    _permit: OwnedSemaphorePermit,
+}
+
+impl Default for Hub {
+    fn default() -> Self {
+        Self {
+            state: Mutex::default(),
+            updates: broadcast::channel(UPDATES).0,
+            frames: watch::channel(None).0,
+            over: watch::channel(false).0,
+            stop: watch::channel(false).0,
+            viewers: Arc::new(Semaphore::new(MAX_VIEWERS)),
+        }
+    }
+}
+
+impl Hub {
+    /// The lock, also after a panic elsewhere: the state is a cache of messages, never half
+    /// updated in a way that matters.
+    fn lock(&self) -> MutexGuard<'_, State> {
+        self.state.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Sends `m` to every viewer; under the lock, so that a viewer subscribing meanwhile gets
+    /// it either in its backlog or from the channel, never both or neither.
+    fn send(&self, _state: &MutexGuard<'_, State>, m: Msg) {
+        let _ = self.updates.send(m);
+    }
+
+    /// The race's `info` message, and its cars (in starting order).
+    pub fn set_info(&self, info: String, cars: Vec<CarId>) {
+        let mut s = self.lock();
+        let m: Msg = info.into();
+        s.info = Some(m.clone());
+        s.cars = cars;
+        self.send(&s, m);
+    }
+
+    pub fn standings(&self, m: String) {
+        let mut s = self.lock();
+        let m: Msg = m.into();
+        s.standings = Some(m.clone());
+        self.send(&s, m);
+    }
+
+    pub fn event(&self, m: String) {
+        let mut s = self.lock();
+        let m: Msg = m.into();
+        if s.events.len() == KEPT_EVENTS {
+            s.events.pop_front();
+        }
+        s.events.push_back(m.clone());
+        self.send(&s, m);
+    }
+
+    /// The race is over (the first call counts): the viewers are told why.
+    pub fn end(&self, t: Option<f64>, reason: &str) {
+        let mut s = self.lock();
+        if s.over.is_some() {
+            return;
+        }
+        let m: Msg = msg::over(t, reason).into();
+        s.over = Some(m.clone());
+        self.send(&s, m);
+        drop(s);
+        self.frame();
+        self.over.send_replace(true);
+    }
+
+    pub fn is_over(&self) -> bool {
+        *self.over.borrow()
+    }
+
+    /// Resolves once [`Self::end`] was called.
+    pub async fn ended(&self) {
+        let mut rx = self.over.subscribe();
+        let _ = rx.wait_for(|&over| over).await;
+    }
+
+    pub fn tick(&self, tick: Tick) {
+        let mut s = self.lock();
+        if s.tick.as_ref().is_some_and(|t| t.tick > tick.tick) {
+            return; // a late copy of an old tick (lockstep republishes)
+        }
+        s.tick = Some(tick);
+        s.fresh = true;
+    }
+
+    pub fn plan(&self, plan: Plan) {
+        let mut s = self.lock();
+        if s.cars.contains(&plan.car) {
+            s.plans.insert(plan.car.clone(), plan);
+        }
+    }
+
+    /// Frames the latest tick for the viewers, if a new one came since the last frame.
+    pub fn frame(&self) {
+        let mut s = self.lock();
+        if !std::mem::take(&mut s.fresh) {
+            return;
+        }
+        if let Some(t) = &s.tick {
+            let m: Msg = msg::tick(t, &s.plans).into();
+            self.frames.send_replace(Some(m));
+        }
+    }
+
+    /// Frames ticks every [`TICK_EVERY`] until the view stops.
+    pub async fn frame_loop(self: Arc<Self>) {
+        let mut every = tokio::time::interval(TICK_EVERY);
+        every.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        let mut stop = self.stop.subscribe();
+        loop {
+            tokio::select! {
+                _ = every.tick() => self.frame(),
+                _ = stop.wait_for(|&s| s) => return,
+            }
+        }
+    }
+
+    /// A new viewer, or `None` when [`MAX_VIEWERS`] are streaming already.
+    pub fn viewer(&self) -> Option<Viewer> {
+        let permit = self.viewers.clone().try_acquire_owned().ok()?;
+        let s = self.lock();
+        let mut backlog: VecDeque<Msg> = s.info.iter().cloned().collect();
+        backlog.extend(s.events.iter().cloned());
+        backlog.extend(s.standings.iter().cloned());
+        backlog.extend(s.over.iter().cloned());
+        let viewer = Viewer {
+            backlog,
+            updates: self.updates.subscribe(),
+            frames: self.frames.subscribe(),
+            stop: self.stop.subscribe(),
+            _permit: permit,
+        };
+        drop(s);
+        Some(viewer)
+    }
+
+    /// Ends every viewer's stream.
+    pub fn stop(&self) {
+        self.stop.send_replace(true);
+    }
+
+    /// Resolves once [`Self::stop`] was called.
+    pub async fn stopped(&self) {
+        let mut rx = self.stop.subscribe();
+        let _ = rx.wait_for(|&s| s).await;
+    }
+}
+
+impl Viewer {
+    /// The next message for this browser; `None` when the view stops. A viewer that fell
+    /// more than [`UPDATES`] messages behind skips the ones it lost.
+    pub async fn next(&mut self) -> Option<Msg> {
+        if let Some(m) = self.backlog.pop_front() {
+            return Some(m);
+        }
+        loop {
+            tokio::select! {
+                biased;
+                _ = self.stop.wait_for(|&s| s) => return None,
+                m = self.updates.recv() => match m {
+                    Ok(m) => return Some(m),
+                    Err(broadcast::error::RecvError::Lagged(n)) => {
+                        tracing::debug!(skipped = n, "a slow viewer skipped messages");
+                    }
+                    Err(broadcast::error::RecvError::Closed) => return None,
+                },
+                r = self.frames.changed() => match r {
+                    Ok(()) => {
+                        if let Some(m) = self.frames.borrow_and_update().clone() {
+                            return Some(m);
+                        }
+                    }
+                    Err(_) => return None,
+                },
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::proto::{CarStatus, CarTick, Version};
+
+    fn tick(k: u64) -> Tick {
+        let car = CarTick { id: "a".parse().unwrap(), state: [k as f64, 0.0, 0.0, 1.0, 0.0, 0.0], status: CarStatus::Running, laps: 0 };
+        Tick { v: Version, tick: k, t: k as f64 * 0.033, cars: vec![car] }
+    }
+
+    #[tokio::test]
+    async fn a_late_viewer_gets_the_picture_so_far_then_the_latest_tick_only() {
+        let hub = Hub::default();
+        hub.set_info(r#"{"type":"info"}"#.into(), vec!["a".parse().unwrap()]);
+        let plan = |car: &str| Plan { v: Version, car: car.parse().unwrap(), tick: 99, positions: vec![[0.0, 0.0]] };
+        hub.plan(plan("a"));
+        hub.plan(plan("intruder"));
+        hub.event(r#"{"type":"event"}"#.into());
+        let mut v = hub.viewer().unwrap();
+        for k in 0..100 {
+            hub.tick(tick(k));
+        }
+        hub.tick(tick(3)); // an old copy: ignored
+        hub.frame();
+        assert_eq!(&*v.next().await.unwrap(), r#"{"type":"info"}"#);
+        assert_eq!(&*v.next().await.unwrap(), r#"{"type":"event"}"#);
+        let frame = v.next().await.unwrap();
+        assert!(frame.contains(r#""tick":99"#), "{frame}");
+        assert!(frame.contains(r#""plans":{"a":"#) && !frame.contains("intruder"), "{frame}");
+        hub.stop();
+        assert!(v.next().await.is_none());
+    }
+
+    #[tokio::test]
+    async fn a_viewer_that_does_not_read_skips_instead_of_queueing() {
+        let hub = Hub::default();
+        let mut v = hub.viewer().unwrap();
+        for i in 0..(UPDATES + 50) {
+            hub.event(format!("{{\"n\":{i}}}"));
+        }
+        assert_eq!(&*v.next().await.unwrap(), "{\"n\":50}", "the oldest 50 are skipped");
+        assert_eq!(hub.lock().events.len(), KEPT_EVENTS);
+    }
+
+    #[tokio::test]
+    async fn viewers_are_bounded_and_the_end_is_told_once() {
+        let hub = Hub::default();
+        let held: Vec<Viewer> = (0..MAX_VIEWERS).map(|_| hub.viewer().unwrap()).collect();
+        assert!(hub.viewer().is_none());
+        drop(held);
+        hub.end(Some(1.0), "time_limit");
+        hub.end(Some(2.0), "server_gone");
+        hub.ended().await;
+        let mut v = hub.viewer().unwrap();
+        let m = v.next().await.unwrap();
+        assert!(m.contains("time_limit"), "{m}");
+    }
+}

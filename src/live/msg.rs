@@ -1,0 +1,232 @@
+//! What the page is sent: one JSON object per server-sent event, tagged by `"type"`.
+//!
+//! | type | when | what |
+//! | --- | --- | --- |
+//! | `info` | first, once per connection | race, laps, Ts, clock, cars, obstacles, the body size, and the track as the page draws it: centre line, both edges, start line, bounds |
+//! | `tick` | at most [`super::hub::TICK_EVERY`] apart | tick, race time, each car's pose, speed, status and laps, and the plans the agents publish (absent when they do not) |
+//! | `standings` | as the server publishes them (about once a second) | the server's live leaderboard, as it sent it |
+//! | `event` | as they happen | a race event (lap, incident, retirement, finish, overtake, race over), as the server sent it |
+//! | `over` | once, at the end | why the race ended (`no_car_running`, `time_limit`, `aborted`, `server_gone`, ...) |
+//!
+//! Pure: built from [`crate::proto`] messages, no I/O. Coordinates are rounded to the
+//! millimetre, which keeps a tick of four cars near 600 bytes and is finer than a pixel.
+
+use std::collections::HashMap;
+
+use serde::Serialize;
+use serde_json::{json, Value};
+
+use crate::drive::Body;
+use crate::proto::{CarId, CarStatus, ClockMode, Event, Plan, RaceInfo, Standings, Tick};
+use crate::sim::laps::StartLine;
+use crate::track::{Obstacle, Track, TrackError};
+
+/// A plan older than this many ticks is not drawn: its agent stopped publishing plans.
+pub const PLAN_STALE_TICKS: u64 = 30;
+
+fn mm(v: f64) -> f64 {
+    (v * 1000.0).round() / 1000.0
+}
+
+fn mm2(p: [f64; 2]) -> [f64; 2] {
+    [mm(p[0]), mm(p[1])]
+}
+
+#[derive(Serialize)]
+struct InfoMsg<'a> {
+    #[serde(rename = "type")]
+    kind: &'static str,
+    race: &'a str,
+    laps: u32,
+    ts: f64,
+    time_limit_s: f64,
+    clock: ClockMode,
+    cars: Vec<Value>,
+    obstacles: &'a [Obstacle],
+    /// The car body (m), drawn to scale.
+    body: [f64; 2],
+    track: TrackMsg<'a>,
+}
+
+#[derive(Serialize)]
+struct TrackMsg<'a> {
+    name: &'a str,
+    centre: Vec<[f64; 2]>,
+    left: Vec<[f64; 2]>,
+    right: Vec<[f64; 2]>,
+    /// The start/finish line's two ends.
+    start: [[f64; 2]; 2],
+    /// `[x_min, y_min, x_max, y_max]` of the edges and obstacles (m).
+    bounds: [f64; 4],
+}
+
+/// The `info` message: the track is built from the CSV the server sent, exactly as an agent
+/// builds it, so the page draws the edges the race world checks.
+pub fn info(info: &RaceInfo) -> Result<String, TrackError> {
+    let track = Track::from_csv_str(&info.track.name, &info.track.csv, Track::DEFAULT_SPACING)?;
+    let edges = track.boundaries();
+    let line = StartLine::of(&track);
+    let normal = [-line.dir[1], line.dir[0]];
+    let end = |w: f64| mm2([line.origin[0] + w * normal[0], line.origin[1] + w * normal[1]]);
+    let mut bounds = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
+    let mut grow = |x: f64, y: f64, r: f64| {
+        bounds = [bounds[0].min(x - r), bounds[1].min(y - r), bounds[2].max(x + r), bounds[3].max(y + r)];
+    };
+    for p in edges.left.iter().chain(&edges.right) {
+        grow(p[0], p[1], 0.0);
+    }
+    for o in &info.obstacles {
+        grow(o.x, o.y, o.radius);
+    }
+    let body = Body::default();
+    let msg = InfoMsg {
+        kind: "info",
+        race: info.race.as_str(),
+        laps: info.laps,
+        ts: info.ts,
+        time_limit_s: info.time_limit_s,
+        clock: info.clock,
+        cars: info.cars.iter().map(|c| json!({ "id": c.id, "profile": c.profile })).collect(),
+        obstacles: &info.obstacles,
+        body: [body.length, body.width],
+        track: TrackMsg {
+            name: &info.track.name,
+            centre: (0..track.len()).map(|i| mm2(track.point(i))).collect(),
+            left: edges.left.iter().copied().map(mm2).collect(),
+            right: edges.right.iter().copied().map(mm2).collect(),
+            start: [end(line.width_left), end(-line.width_right)],
+            bounds: bounds.map(mm),
+        },
+    };
+    Ok(to_string(&msg))
+}
+
+/// The `tick` message, with the plans that are about this tick's neighbourhood.
+pub fn tick(tick: &Tick, plans: &HashMap<CarId, Plan>) -> String {
+    let cars: Vec<Value> = tick
+        .cars
+        .iter()
+        .map(|c| {
+            let [x, y, phi, vx, vy, _] = c.state;
+            let status = match &c.status {
+                CarStatus::Running => json!("running"),
+                CarStatus::Finished => json!("finished"),
+                CarStatus::Retired { reason } => json!(format!("retired ({reason})")),
+            };
+            json!({
+                "id": c.id, "x": mm(x), "y": mm(y), "phi": mm(phi),
+                "v": mm(vx.hypot(vy)), "status": status, "laps": c.laps,
+            })
+        })
+        .collect();
+    let plans: serde_json::Map<String, Value> = plans
+        .iter()
+        .filter(|(_, p)| p.tick + PLAN_STALE_TICKS >= tick.tick && p.tick <= tick.tick + PLAN_STALE_TICKS)
+        .map(|(car, p)| {
+            let pts: Vec<[f64; 2]> = p.positions.iter().copied().map(mm2).collect();
+            (car.to_string(), json!(pts))
+        })
+        .collect();
+    to_string(&json!({ "type": "tick", "tick": tick.tick, "t": mm(tick.t), "cars": cars, "plans": plans }))
+}
+
+/// The `standings` message: the server's leaderboard, passed on.
+pub fn standings(s: &Standings) -> String {
+    to_string(&json!({ "type": "standings", "t": s.t, "data": s.data }))
+}
+
+/// Why the race is over, if published standings say it is: their `over` (`null` while the
+/// race runs).
+pub fn standings_over(s: &Standings) -> Option<String> {
+    match s.data.get("over")? {
+        Value::String(why) => Some(why.clone()),
+        Value::Null | Value::Bool(false) => None,
+        _ => Some("over".to_owned()),
+    }
+}
+
+/// The `event` message: the server's event, passed on.
+pub fn event(e: &Event) -> String {
+    to_string(&json!({ "type": "event", "kind": e.kind, "t": e.t, "data": e.data }))
+}
+
+/// The server's word that the race is over (its `race_over` event), and why.
+pub fn race_over_reason(e: &Event) -> Option<String> {
+    (e.kind == "race_over")
+        .then(|| e.data.get("reason").and_then(Value::as_str).unwrap_or("over").to_owned())
+}
+
+/// The `over` message.
+pub fn over(t: Option<f64>, reason: &str) -> String {
+    to_string(&json!({ "type": "over", "t": t, "reason": reason }))
+}
+
+/// Serializes one of the values above; these hold only strings, finite numbers (a non-finite
+/// one becomes `null`) and maps with string keys, which serde_json always writes.
+fn to_string<T: Serialize>(v: &T) -> String {
+    serde_json::to_string(v).unwrap_or_else(|_| "{}".to_owned())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::proto::{CarSlot, CarTick, TrackInfo, Version};
+
+    fn race_info() -> RaceInfo {
+        let csv = crate::embedded::read(std::path::Path::new("tracks/paper-track1.csv")).unwrap();
+        RaceInfo {
+            v: Version,
+            race: "r".parse().unwrap(),
+            track: TrackInfo { name: "paper-track1".into(), csv },
+            obstacles: vec![Obstacle { x: 1.0, y: 2.0, radius: 1.0 }],
+            laps: 2,
+            ts: 0.033,
+            time_limit_s: 120.0,
+            clock: ClockMode::Lockstep,
+            cars: vec![CarSlot { id: "a".parse().unwrap(), profile: "nmpc-paper".into(), taken: true }],
+        }
+    }
+
+    #[test]
+    fn the_info_carries_the_track_as_drawn() {
+        let v: Value = serde_json::from_str(&info(&race_info()).unwrap()).unwrap();
+        assert_eq!(v["type"], "info");
+        for side in ["centre", "left", "right"] {
+            assert!(v["track"][side].as_array().unwrap().len() > 100, "{side}");
+        }
+        let b: Vec<f64> = serde_json::from_value(v["track"]["bounds"].clone()).unwrap();
+        assert!(b[0] < b[2] && b[1] < b[3], "{b:?}");
+        assert_eq!(v["cars"][0]["id"], "a");
+        assert_eq!(v["obstacles"][0]["radius"], 1.0);
+    }
+
+    #[test]
+    fn ticks_carry_poses_and_only_fresh_plans() {
+        let state = [1.23456, -2.0, 0.5, 3.0, 4.0, 0.0];
+        let t = Tick {
+            v: Version,
+            tick: 100,
+            t: 3.3,
+            cars: vec![CarTick { id: "a".parse().unwrap(), state, status: CarStatus::Running, laps: 1 }],
+        };
+        let plan = |car: &str, tick| Plan { v: Version, car: car.parse().unwrap(), tick, positions: vec![[0.0, 0.0], [1.0, 1.0]] };
+        let plans: HashMap<CarId, Plan> =
+            [("a".parse().unwrap(), plan("a", 99)), ("b".parse().unwrap(), plan("b", 10))].into();
+        let v: Value = serde_json::from_str(&tick(&t, &plans)).unwrap();
+        assert_eq!(v["cars"][0]["x"], 1.235);
+        assert_eq!(v["cars"][0]["v"], 5.0);
+        assert_eq!(v["cars"][0]["status"], "running");
+        assert!(v["plans"]["a"].is_array());
+        assert!(v["plans"].get("b").is_none(), "a stale plan is not drawn: {v}");
+    }
+
+    #[test]
+    fn the_end_is_read_from_events_and_standings() {
+        let e = |kind: &str, data| Event { v: Version, kind: kind.into(), t: 1.0, data };
+        assert_eq!(race_over_reason(&e("race_over", json!({"reason": "time_limit"}))).as_deref(), Some("time_limit"));
+        assert_eq!(race_over_reason(&e("lap_completed", json!({}))), None);
+        let s = |over| Standings { v: Version, t: 1.0, data: json!({ "over": over, "leaderboard": [] }) };
+        assert_eq!(standings_over(&s(json!("time_limit"))).as_deref(), Some("time_limit"));
+        assert_eq!(standings_over(&s(Value::Null)), None);
+    }
+}
