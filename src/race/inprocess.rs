@@ -122,13 +122,14 @@ pub fn run_in_process(
 impl Progress {
     /// How the race of `session` stands now (the networked server reports the same).
     pub fn of(session: &Session, laps: u32) -> Progress {
-        let results = session.world().results();
+        let world = session.world();
+        let board = world.leaderboard();
         let cars = &session.observations().cars;
         let count = |s: CarStatus| cars.iter().filter(|c| c.status == s).count();
-        let leader = results.leaderboard.first();
+        let leader = board.first();
         Progress {
-            tick: results.ticks,
-            t_s: results.time_s,
+            tick: world.tick_index(),
+            t_s: world.time(),
             leader: leader.map_or_else(String::new, |s| s.car.clone()),
             leader_laps: leader.map_or(0, |s| s.laps),
             laps,

@@ -120,15 +120,14 @@ pub fn aborted(t: f64, why: &str) -> proto::Event {
 
 /// The live standings: the world's leaderboard as it stands.
 pub fn standings(world: &sim::World) -> Standings {
-    let results = world.results();
     let data = serde_json::json!({
-        "ticks": results.ticks,
-        "over": results.over,
-        "leaderboard": results.leaderboard,
+        "ticks": world.tick_index(),
+        "over": world.over_reason(),
+        "leaderboard": world.leaderboard(),
     });
     Standings {
         v: Version,
-        t: results.time_s,
+        t: world.time(),
         data,
     }
 }

@@ -7,6 +7,22 @@ use super::world::{Status, World};
 impl World {
     /// The results as they stand now (final once [`World::is_over`]).
     pub fn results(&self) -> Results {
+        Results {
+            track: self.track.name().to_string(),
+            ts: self.rules.ts,
+            laps: self.rules.laps,
+            time_s: self.time(),
+            ticks: self.tick,
+            over: self.over,
+            leaderboard: self.leaderboard(),
+            incidents: self.incidents.clone(),
+            digest: self.digest.hex(),
+        }
+    }
+
+    /// The leaderboard as it stands now, ranked: what the live standings publish, without
+    /// copying every incident of the race as [`World::results`] does.
+    pub fn leaderboard(&self) -> Vec<Standing> {
         let now = self.time();
         let mut board: Vec<Standing> = self
             .cars
@@ -42,16 +58,6 @@ impl World {
             })
             .collect();
         rank(&mut board);
-        Results {
-            track: self.track.name().to_string(),
-            ts: self.rules.ts,
-            laps: self.rules.laps,
-            time_s: now,
-            ticks: self.tick,
-            over: self.over,
-            leaderboard: board,
-            incidents: self.incidents.clone(),
-            digest: self.digest.hex(),
-        }
+        board
     }
 }
