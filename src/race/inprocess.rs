@@ -65,7 +65,9 @@ pub fn run_in_process(
     let mut others = Vec::with_capacity(controllers.len());
     // Each car's plan of its last step and that step's tick, as its agent would publish it:
     // at tick k every car sees the others' plans of tick k − 1, as networked agents do.
+    // Kept only when some car looks at them.
     let mut plans: Vec<Option<(u64, Vec<[f64; 2]>)>> = vec![None; controllers.len()];
+    let aware = controllers.iter().any(|c| matches!(c, Controller::Nmpc(n) if n.nmpc.tuning().max_opponents > 0));
     let mut tick = 0u64;
     while !session.is_over() {
         let snapshot = session.observations();
@@ -102,7 +104,7 @@ pub fn run_in_process(
         }
         // Published after every car's step: none of this tick's plans is seen at this tick.
         for (((car, controller), plan), command) in snapshot.cars.iter().zip(&controllers).zip(&mut plans).zip(&commands) {
-            if car.status == CarStatus::Running && command.input.is_some() {
+            if aware && car.status == CarStatus::Running && command.input.is_some() {
                 if let Some(p) = controller.plan() {
                     *plan = Some((tick, p));
                 }

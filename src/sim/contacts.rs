@@ -14,11 +14,11 @@
 
 use parry2d::shape::Shape;
 
-use crate::model::{State, PHI, PX, PY, VX, VY};
+use crate::model::{PX, PY};
 
 use super::collide::{check, clearance, Hit, Motion, Place};
 use super::events::{Event, EventKind};
-use super::fault::{judge, Fault, FaultKind, Party};
+use super::fault::{judge, velocity, Fault, FaultKind, Party};
 use super::results::{Incident, IncidentKind};
 use super::rules::{ContactPolicy, RetireReason};
 use super::world::World;
@@ -34,11 +34,6 @@ enum Slot {
     Limits(usize),
 }
 
-/// World-frame velocity of a state.
-fn velocity(x: &State) -> [f64; 2] {
-    let (s, c) = x[PHI].sin_cos();
-    [x[VX] * c - x[VY] * s, x[VX] * s + x[VY] * c]
-}
 
 fn dist(a: &Place, b: &Place) -> f64 {
     (a.x - b.x).hypot(a.y - b.y)
@@ -239,7 +234,8 @@ impl World {
         }
         let id = self.incidents.len();
         let s_m = self.track.project(point, None).s;
-        let fault = b.map(|b| self.judge(a, b, point));
+        let (fault, culprit) = b.map(|b| self.judge(a, b, point)).unzip();
+        let culprit = culprit.flatten();
         events.push(Event {
             t_s: t,
             kind: EventKind::IncidentStarted {
@@ -251,13 +247,10 @@ impl World {
                 fault: fault.clone(),
             },
         });
-        if let Some((f, c)) = fault.as_ref().zip(fault.as_ref().and_then(|f| f.at_fault.as_ref())) {
+        if let (Some(f), Some(c)) = (&fault, culprit) {
             if f.penalty_s > 0.0 {
-                let i = [Some(a), b].into_iter().flatten().find(|&i| &self.cars[i].spec.id == c);
-                if let Some(i) = i {
-                    self.cars[i].penalty_s += f.penalty_s;
-                }
-                let car = c.clone();
+                self.cars[c].penalty_s += f.penalty_s;
+                let car = self.cars[c].spec.id.clone();
                 events.push(Event {
                     t_s: t,
                     kind: EventKind::Penalty { car, incident: id, kind: f.kind, seconds: f.penalty_s },
@@ -281,8 +274,8 @@ impl World {
     }
 
     /// The judgement of a contact between cars `a` and `b` that begins at `point` (see
-    /// `fault`), with the penalty the rules set for it.
-    fn judge(&self, a: usize, b: usize, point: [f64; 2]) -> Fault {
+    /// `fault`), with the penalty the rules set for it, and the index of the car at fault.
+    fn judge(&self, a: usize, b: usize, point: [f64; 2]) -> (Fault, Option<usize>) {
         let party = |c: &super::world::Car, distance| Party {
             x: c.prev,
             distance,
@@ -297,12 +290,13 @@ impl World {
             FaultKind::Blocking => (Some(ahead), self.rules.blocking_penalty_s),
             FaultKind::RacingIncident => (None, 0.0),
         };
-        Fault {
+        let fault = Fault {
             kind,
             behind: self.cars[behind].spec.id.clone(),
             at_fault: culprit.map(|c| self.cars[c].spec.id.clone()),
-            penalty_s: if culprit.is_some() { penalty_s } else { 0.0 },
-        }
+            penalty_s,
+        };
+        (fault, culprit)
     }
 
     fn close(&mut self, id: usize, t: f64, events: &mut Vec<Event>) {

@@ -87,8 +87,8 @@ fn body_frame(x: &State, p: [f64; 2]) -> [f64; 2] {
     [c * dx + s * dy, -s * dx + c * dy]
 }
 
-/// World-frame velocity.
-fn velocity(x: &State) -> [f64; 2] {
+/// World-frame velocity of a state (the contacts' relative speeds use it too).
+pub(super) fn velocity(x: &State) -> [f64; 2] {
     let (s, c) = x[PHI].sin_cos();
     [x[VX] * c - x[VY] * s, x[VX] * s + x[VY] * c]
 }
