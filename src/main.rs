@@ -431,7 +431,7 @@ fn race_networked(
         say!("{board}");
         say!("run folder: {}", dir.display());
     }
-    Ok(outcome?)
+    outcome
 }
 
 fn serve(

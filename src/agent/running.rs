@@ -231,9 +231,14 @@ impl Running {
     }
 }
 
-/// Runs the controller steps of one tick on the blocking pool (an NMPC solve would stall the
-/// async runtime for milliseconds), one thread per car when the agent drives several, and
-/// hands the drivers back with the commands.
+/// Runs the controller steps of one tick and hands the drivers back with the commands.
+///
+/// One car (the usual agent): its step runs right here, on the agent's own task. The agent
+/// has nothing else to do until the command is out, and in a lockstep race of 16 agent
+/// processes on two cores the two thread hand-overs of the blocking pool per tick cost more
+/// than the solve they would keep off this thread (`cargo bench --bench race_throughput`).
+/// Several cars: the blocking pool, one thread per car, so that the solves run in parallel
+/// and the async runtime is not stalled for their sum.
 async fn step_all(
     mut drivers: Vec<Driver>,
     work: Vec<Work>,
@@ -241,11 +246,14 @@ async fn step_all(
     t: f64,
     obstacles: Arc<[Obstacle]>,
 ) -> Result<(Vec<Driver>, Vec<(usize, Command)>), AgentError> {
+    if let [(i, x, others, plans)] = work.as_slice() {
+        let step = std::panic::AssertUnwindSafe(|| drivers[*i].step(tick, t, *x, &obstacles, (others, plans)));
+        let command = std::panic::catch_unwind(step).map_err(|p| AgentError::Panicked(panic_text(&*p)))?;
+        return Ok((drivers, vec![(*i, command)]));
+    }
     let joined = tokio::task::spawn_blocking(move || {
         let mut out = Vec::with_capacity(work.len());
-        if let [(i, x, others, plans)] = work.as_slice() {
-            out.push((*i, drivers[*i].step(tick, t, *x, &obstacles, (others, plans))));
-        } else {
+        {
             std::thread::scope(|s| {
                 let handles: Vec<_> = drivers
                     .iter_mut()
@@ -268,4 +276,10 @@ async fn step_all(
     })
     .await;
     joined.map_err(|e| AgentError::Panicked(e.to_string()))
+}
+
+/// The message of a caught panic.
+fn panic_text(p: &(dyn std::any::Any + Send)) -> String {
+    let text = p.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| p.downcast_ref::<String>().cloned());
+    text.unwrap_or_else(|| "(no message)".into())
 }

@@ -189,16 +189,14 @@ pub fn readme(opts: &InitOptions, hosts: &[String], connect: &str) -> String {
             );
         }
     }
-    t += &format!(
-        "\nTO VIEWERS\n\
+    t += "\nTO VIEWERS\n\
          \x20 viewer.json5    Zenoh user viewer: subscribe and query only, publishes nothing\n\n\
          TO EVERYONE\n\
          \x20 ca.pem          the race's CA certificate (public; already inside the files above)\n\n\
          What each layer stops: TLS, eavesdropping and a fake server; user/password, sessions\n\
          from anyone without an account; the access control, an account publishing on another\n\
          car's keys; the pitwall credential and the session key of each join, an agent driving\n\
-         a car it was not given.\n"
-    );
+         a car it was not given.\n";
     t
 }
 

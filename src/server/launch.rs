@@ -129,7 +129,9 @@ pub async fn launch(
         what: "the race server".into(),
         error,
     })?;
-    // The server's lines go through unchanged (its progress); its ready line starts the agents.
+    // The server's lines go through unchanged (its progress), but for its closing "run folder:"
+    // line, which the launcher prints itself after the leaderboard; its ready line starts the
+    // agents.
     let (ready_tx, ready_rx) = tokio::sync::oneshot::channel();
     if let Some(err) = server.stderr.take() {
         let race_id = l.race_id.clone();
@@ -137,7 +139,9 @@ pub async fn launch(
             let mut ready_tx = Some(ready_tx);
             let mut lines = BufReader::new(err).lines();
             while let Ok(Some(line)) = lines.next_line().await {
-                eprintln!("{line}");
+                if !line.starts_with("run folder: ") {
+                    eprintln!("{line}");
+                }
                 if is_ready_line(&line, &race_id) {
                     if let Some(tx) = ready_tx.take() {
                         let _ = tx.send(());

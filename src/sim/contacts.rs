@@ -18,8 +18,9 @@ use crate::model::{PX, PY};
 
 use super::collide::{check, clearance, Hit, Motion, Place};
 use super::events::{Event, EventKind};
-use super::fault::{judge, velocity, Fault, FaultKind, Party};
-use super::results::{Incident, IncidentKind};
+use super::fault::{judge, velocity, FaultKind, Party};
+use super::record::{IncidentRecord, Judgement};
+use super::results::IncidentKind;
 use super::rules::{ContactPolicy, RetireReason};
 use super::world::World;
 
@@ -227,55 +228,51 @@ impl World {
         speed: f64,
         events: &mut Vec<Event>,
     ) -> usize {
-        let cars: Vec<String> =
-            [Some(a), b].into_iter().flatten().map(|i| self.cars[i].spec.id.clone()).collect();
         for i in [Some(a), b].into_iter().flatten() {
             self.cars[i].incidents += 1;
         }
         let id = self.incidents.len();
         let s_m = self.track.project(point, None).s;
-        let (fault, culprit) = b.map(|b| self.judge(a, b, point)).unzip();
-        let culprit = culprit.flatten();
+        let judgement = b.map(|b| self.judge(a, b, point));
+        let record = IncidentRecord {
+            kind,
+            cars: [a as u32, b.unwrap_or(a) as u32],
+            two_cars: b.is_some(),
+            obstacle: obstacle.map(|o| o as u32),
+            t_start_s: t,
+            t_end_s: None,
+            point,
+            s_m,
+            max_penetration_m: 0.0,
+            relative_speed_mps: speed,
+            judgement,
+        };
         events.push(Event {
             t_s: t,
             kind: EventKind::IncidentStarted {
                 incident: id,
                 kind,
-                cars: cars.clone(),
+                cars: record.car_ids(&self.cars),
                 x: point[0],
                 y: point[1],
-                fault: fault.clone(),
+                fault: judgement.map(|j| j.to_fault(&self.cars)),
             },
         });
-        if let (Some(f), Some(c)) = (&fault, culprit) {
-            if f.penalty_s > 0.0 {
-                self.cars[c].penalty_s += f.penalty_s;
+        if let Some(Judgement { kind, at_fault: Some(c), penalty_s, .. }) = judgement {
+            if penalty_s > 0.0 {
+                let c = c as usize;
+                self.cars[c].penalty_s += penalty_s;
                 let car = self.cars[c].spec.id.clone();
-                events.push(Event {
-                    t_s: t,
-                    kind: EventKind::Penalty { car, incident: id, kind: f.kind, seconds: f.penalty_s },
-                });
+                events.push(Event { t_s: t, kind: EventKind::Penalty { car, incident: id, kind, seconds: penalty_s } });
             }
         }
-        self.incidents.push(Incident {
-            kind,
-            cars,
-            obstacle,
-            t_start_s: t,
-            t_end_s: None,
-            x: point[0],
-            y: point[1],
-            s_m,
-            max_penetration_m: 0.0,
-            relative_speed_mps: speed,
-            fault,
-        });
+        self.incidents.push(record);
         id
     }
 
     /// The judgement of a contact between cars `a` and `b` that begins at `point` (see
-    /// `fault`), with the penalty the rules set for it, and the index of the car at fault.
-    fn judge(&self, a: usize, b: usize, point: [f64; 2]) -> (Fault, Option<usize>) {
+    /// `fault`), with the penalty the rules set for it.
+    fn judge(&self, a: usize, b: usize, point: [f64; 2]) -> Judgement {
         let party = |c: &super::world::Car, distance| Party {
             x: c.prev,
             distance,
@@ -285,30 +282,25 @@ impl World {
         let (pa, pb) = (party(ca, 0.0), party(cb, self.track.progress_delta(ca.s, cb.s)));
         let (kind, a_behind) = judge(&pa, &pb, point, 0.5 * self.body.length);
         let (behind, ahead) = if a_behind { (a, b) } else { (b, a) };
-        let (culprit, penalty_s) = match kind {
+        let (at_fault, penalty_s) = match kind {
             FaultKind::RearEnd => (Some(behind), self.rules.rear_end_penalty_s),
             FaultKind::Blocking => (Some(ahead), self.rules.blocking_penalty_s),
             FaultKind::RacingIncident => (None, 0.0),
         };
-        let fault = Fault {
-            kind,
-            behind: self.cars[behind].spec.id.clone(),
-            at_fault: culprit.map(|c| self.cars[c].spec.id.clone()),
-            penalty_s,
-        };
-        (fault, culprit)
+        Judgement { kind, behind: behind as u32, at_fault: at_fault.map(|c| c as u32), penalty_s }
     }
 
     fn close(&mut self, id: usize, t: f64, events: &mut Vec<Event>) {
         let inc = &mut self.incidents[id];
         let t = t.max(inc.t_start_s);
         inc.t_end_s = Some(t);
+        let inc = &self.incidents[id];
         events.push(Event {
             t_s: t,
             kind: EventKind::IncidentEnded {
                 incident: id,
                 kind: inc.kind,
-                cars: inc.cars.clone(),
+                cars: inc.car_ids(&self.cars),
                 duration_s: t - inc.t_start_s,
                 max_penetration_m: inc.max_penetration_m,
             },

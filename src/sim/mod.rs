@@ -31,6 +31,7 @@ mod contacts;
 pub mod fault;
 mod overtakes;
 pub mod events;
+mod record;
 pub mod laps;
 pub mod render;
 pub mod results;

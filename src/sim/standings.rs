@@ -15,7 +15,7 @@ impl World {
             ticks: self.tick,
             over: self.over,
             leaderboard: self.leaderboard(),
-            incidents: self.incidents.clone(),
+            incidents: self.incidents.iter().map(|i| i.to_incident(&self.cars)).collect(),
             digest: self.digest.hex(),
         }
     }

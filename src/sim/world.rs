@@ -27,7 +27,7 @@ use super::collide::{Motion, Place, Shapes};
 use super::events::{Event, EventKind, OverReason};
 use super::laps::{LapTracker, StartLine};
 use super::overtakes::{PassTracker, PassView};
-use super::results::Incident;
+use super::record::IncidentRecord;
 use super::rules::{grid, RaceRules, RetireReason};
 
 /// A car entered in the race.
@@ -107,7 +107,7 @@ pub struct World {
     pub(super) shapes: Shapes,
     pub(super) line: StartLine,
     pub(super) cars: Vec<Car>,
-    pub(super) incidents: Vec<Incident>,
+    pub(super) incidents: Vec<IncidentRecord>,
     /// Open incident per car pair (`i * n + j`, `i < j`), per car and obstacle (`i * m + k`),
     /// per car on the track limits.
     pub(super) open_pair: Vec<Option<usize>>,

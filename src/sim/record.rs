@@ -1,0 +1,78 @@
+//! How the world keeps its incidents while the race runs: by car index, without a string,
+//! so that a long race's record costs a fixed ~100 bytes per incident and no allocation (a
+//! 16-car soak of 20 minutes opens thousands). [`Incident`], with car ids, is built from it
+//! for the results.
+
+use super::fault::{Fault, FaultKind};
+use super::results::{Incident, IncidentKind};
+use super::world::Car;
+
+/// A car–car judgement by car index (see [`Fault`]).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Judgement {
+    pub kind: FaultKind,
+    pub behind: u32,
+    pub at_fault: Option<u32>,
+    pub penalty_s: f64,
+}
+
+/// One incident by car index (see [`Incident`] for the fields).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct IncidentRecord {
+    pub kind: IncidentKind,
+    /// The cars involved: `cars[0]`, and `cars[1]` for a car–car contact.
+    pub cars: [u32; 2],
+    pub two_cars: bool,
+    pub obstacle: Option<u32>,
+    pub t_start_s: f64,
+    pub t_end_s: Option<f64>,
+    pub point: [f64; 2],
+    pub s_m: f64,
+    pub max_penetration_m: f64,
+    pub relative_speed_mps: f64,
+    pub judgement: Option<Judgement>,
+}
+
+impl IncidentRecord {
+    /// The indices of the cars involved.
+    pub fn car_indices(&self) -> &[u32] {
+        &self.cars[..if self.two_cars { 2 } else { 1 }]
+    }
+
+    /// The ids of the cars involved.
+    pub fn car_ids(&self, cars: &[Car]) -> Vec<String> {
+        self.car_indices()
+            .iter()
+            .map(|&i| cars[i as usize].spec.id.clone())
+            .collect()
+    }
+
+    /// The incident with car ids.
+    pub fn to_incident(self, cars: &[Car]) -> Incident {
+        Incident {
+            kind: self.kind,
+            cars: self.car_ids(cars),
+            obstacle: self.obstacle.map(|o| o as usize),
+            t_start_s: self.t_start_s,
+            t_end_s: self.t_end_s,
+            x: self.point[0],
+            y: self.point[1],
+            s_m: self.s_m,
+            max_penetration_m: self.max_penetration_m,
+            relative_speed_mps: self.relative_speed_mps,
+            fault: self.judgement.map(|j| j.to_fault(cars)),
+        }
+    }
+}
+
+impl Judgement {
+    pub fn to_fault(self, cars: &[Car]) -> Fault {
+        let id = |i: u32| cars[i as usize].spec.id.clone();
+        Fault {
+            kind: self.kind,
+            behind: id(self.behind),
+            at_fault: self.at_fault.map(id),
+            penalty_s: self.penalty_s,
+        }
+    }
+}
