@@ -1,8 +1,8 @@
 //! Race throughput, and what the server's own step costs.
 //!
 //! 1. Lockstep races over Zenoh on loopback: the server in this process (`server::run`), one
-//!    `pitwall agent` process per car, every car on the `nmpc-paper` profile, 10 s of race
-//!    time on the paper's track 1. Reported: simulated seconds per wall second, from the race's
+//!    `pitwall agent` process per car, every car on the `nmpc-paper` profile, 30 s of race
+//!    time (`PITWALL_THROUGHPUT_RACE_S`) on the paper's track 1. Reported: simulated seconds per wall second, from the race's
 //!    start (every agent joined) to its end, for 1, 4 and 16 cars; best of two races.
 //! 2. The server's step alone — physics and collisions, no agents, no network:
 //!    `sim::World::step` for 1 to 64 cars (inputs from pure pursuit, computed outside the
@@ -27,7 +27,17 @@ use pitwall::server::{self, ServerOptions};
 use pitwall::sim::{CarSpec, ContactPolicy, RaceRules, World};
 use pitwall::track::Track;
 
-const RACE_S: f64 = 10.0;
+/// Race time of each networked race (s), `PITWALL_THROUGHPUT_RACE_S` to change it: 30 s is a
+/// standing start and more than a lap of track 1.
+const RACE_S: f64 = 30.0;
+
+fn race_s() -> f64 {
+    std::env::var("PITWALL_THROUGHPUT_RACE_S")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .filter(|v: &f64| *v > 0.0)
+        .unwrap_or(RACE_S)
+}
 const NETWORK_CARS: [usize; 3] = [1, 4, 16];
 const STEP_CARS: [usize; 7] = [1, 2, 4, 8, 16, 32, 64];
 const STEP_TICKS: usize = 900;
@@ -42,9 +52,10 @@ fn repo(rel: &str) -> String {
 fn write_scenario(dir: &Path, n: usize) -> PathBuf {
     std::fs::create_dir_all(dir).expect("a folder for the race");
     let mut text = format!(
-        "name = \"throughput-{n}\"\ntrack = {:?}\nlaps = 3\ntime_limit_s = {RACE_S}\n\n\
+        "name = \"throughput-{n}\"\ntrack = {:?}\nlaps = 3\ntime_limit_s = {}\n\n\
          [rules]\ncontact = \"ghost\"\n",
-        repo("tracks/paper-track1.csv")
+        repo("tracks/paper-track1.csv"),
+        race_s()
     );
     for i in 0..n {
         text += &format!(
@@ -195,7 +206,7 @@ fn world_step(n: usize) -> f64 {
 
 fn main() {
     let tmp = tempfile::tempdir().expect("a temporary folder");
-    println!("Lockstep race over Zenoh (loopback), nmpc-paper agents in their own processes, {RACE_S} s of race time");
+    println!("Lockstep race over Zenoh (loopback), nmpc-paper agents in their own processes, {} s of race time", race_s());
     println!(
         "{:>5} {:>7} {:>10} {:>10} {:>12} {:>12}",
         "cars", "ticks", "sim (s)", "wall (s)", "sim s / s", "ms / tick"

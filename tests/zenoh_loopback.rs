@@ -66,6 +66,7 @@ fn race_info() -> RaceInfo {
             CarSlot { id: car("blue"), profile: "nmpc-paper".into(), taken: false },
             CarSlot { id: car("red"), profile: "pure-pursuit".into(), taken: true },
         ],
+        plans: false,
     }
 }
 

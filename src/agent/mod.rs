@@ -27,7 +27,8 @@
 //! - `driver`: one car's controller, built from a profile ([`controller_from_profile`]).
 //! - `join`: race info and the claim of a car ([`race_info`], [`claim`]).
 //! - `plans`: the other cars' plans heard on `car/*/plan` (subscribed only by an agent with
-//!   an opponent-aware car), kept for the opponents' predictions.
+//!   an opponent-aware car), kept for the opponents' predictions. Agents publish their own
+//!   only when some car of the race reads them ([`crate::proto::RaceInfo::plans`]).
 //! - `running`: the loop once joined.
 
 mod driver;
@@ -305,7 +306,7 @@ async fn race(
         .map_err(zerr(format!("subscribing to {events_key}")))?;
 
     // Subscribed before any claim, so that it is routed before the race can start.
-    let aware = profiles.iter().any(|p| matches!(&p.controller, ControllerConfig::Nmpc(t) if t.max_opponents > 0));
+    let aware = profiles.iter().any(|p| p.controller.reads_plans());
     let book: Option<plans::SharedBook> =
         aware.then(|| Arc::new(Mutex::new(PlanBook::new(info.cars.iter().map(|c| c.id.clone())))));
     let _plan_subscriber = match &book {
@@ -355,6 +356,9 @@ async fn race(
         tokens.push(token);
     }
     tracing::info!(race = %race, cars = drivers.len(), "joined; waiting for ticks");
+    // Plans go out when some car of the race reads them: the scenario says (`info.plans`), or
+    // one of ours does (its profile may differ from the scenario's).
+    let plan_publishers = (info.plans || aware).then_some(plan_publishers);
     let run = Running::new(drivers, (publishers, plan_publishers), book.clone(), info.obstacles.clone().into());
     let report = run.drive(session, &ticks, &events, shutdown).await;
     if let Some(b) = &book {

@@ -31,7 +31,8 @@ pub struct Running {
     drivers: Vec<Driver>,
     publishers: Vec<Publisher<'static>>,
     /// Each car's `car/<car>/plan` publisher.
-    plan_publishers: Vec<Publisher<'static>>,
+    /// One per car, when some car of the race reads plans (see [`crate::proto::RaceInfo::plans`]).
+    plan_publishers: Option<Vec<Publisher<'static>>>,
     /// The other cars' plans, when one of our cars takes opponents into account.
     book: Option<SharedBook>,
     obstacles: Arc<[Obstacle]>,
@@ -45,7 +46,7 @@ pub struct Running {
 impl Running {
     pub fn new(
         drivers: Vec<Driver>,
-        (publishers, plan_publishers): (Vec<Publisher<'static>>, Vec<Publisher<'static>>),
+        (publishers, plan_publishers): (Vec<Publisher<'static>>, Option<Vec<Publisher<'static>>>),
         book: Option<SharedBook>,
         obstacles: Arc<[Obstacle]>,
     ) -> Self {
@@ -163,18 +164,18 @@ impl Running {
         Ok(())
     }
 
-    /// Publishes car `i`'s plan of its last step, if it has one. Always, even when nobody
-    /// seems to listen: the publisher's matching status lags a new subscriber's declaration,
-    /// and a plan skipped for it would change what an opponent predicts.
+    /// Publishes car `i`'s plan of its last step, if it has one and the race reads plans. Not
+    /// by the publisher's matching status: that lags a new subscriber's declaration, and a plan
+    /// skipped for it would change what an opponent predicts.
     async fn publish_plan(&mut self, i: usize) -> Result<(), AgentError> {
-        let Some(plan) = self.drivers[i].plan() else {
+        let (Some(publishers), Some(plan)) = (&self.plan_publishers, self.drivers[i].plan()) else {
             return Ok(());
         };
         if let Some(book) = &self.book {
             let car = plan.car.clone();
             book.lock().unwrap_or_else(|p| p.into_inner()).offer(&car, plan.clone());
         }
-        net::put_json(&self.plan_publishers[i], &plan).await?;
+        net::put_json(&publishers[i], &plan).await?;
         Ok(())
     }
 

@@ -184,6 +184,7 @@ mod tests {
             time_limit_s: 120.0,
             clock: ClockMode::Lockstep,
             cars: vec![CarSlot { id: "a".parse().unwrap(), profile: "nmpc-paper".into(), taken: true }],
+            plans: false,
         }
     }
 

@@ -59,6 +59,11 @@ pub struct RaceInfo {
     pub clock: ClockMode,
     /// In starting order.
     pub cars: Vec<CarSlot>,
+    /// Whether some car's profile in the scenario predicts its opponents from their plans:
+    /// only then do agents publish theirs (`car/<car>/plan`), one message per car per tick
+    /// that nobody would read otherwise.
+    #[serde(default)]
+    pub plans: bool,
 }
 
 impl Message for RaceInfo {

@@ -64,6 +64,7 @@ fn race_info() -> RaceInfo {
         time_limit_s: 120.0,
         clock: ClockMode::Lockstep,
         cars: vec![CarSlot { id: car("blue"), profile: "nmpc-paper".into(), taken: false }],
+        plans: true,
     }
 }
 

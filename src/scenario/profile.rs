@@ -43,6 +43,13 @@ impl ControllerConfig {
         }
     }
 
+    /// Whether this controller predicts the other cars from their plans: an NMPC that keeps
+    /// clear of opponents (`max_opponents > 0`). A race whose cars all answer no has nobody
+    /// to publish plans to.
+    pub fn reads_plans(&self) -> bool {
+        matches!(self, ControllerConfig::Nmpc(t) if t.max_opponents > 0)
+    }
+
     /// The NMPC preset the tuning started from, so that every result can say which one ran.
     pub fn preset(&self) -> Option<Preset> {
         match self {

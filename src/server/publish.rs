@@ -56,6 +56,7 @@ pub fn race_info(race: &RaceId, scenario: &Scenario, csv: &str, roster: &Roster)
                 taken: roster.is_taken(i),
             })
             .collect(),
+        plans: scenario.cars.iter().any(|c| c.profile.controller.reads_plans()),
     }
 }
 
@@ -136,6 +137,17 @@ pub fn standings(world: &sim::World) -> Standings {
 mod tests {
     use super::*;
     use crate::sim::{EventKind, RetireReason};
+
+    /// Plans are asked of the agents exactly when some car of the scenario reads them.
+    #[test]
+    fn the_info_asks_for_plans_only_when_a_car_reads_them() {
+        for (file, plans) in [("aware-track1", true), ("blind-track1", false), ("four-cars", false)] {
+            let s = crate::scenario::load_scenario(std::path::Path::new(&format!("scenarios/{file}.toml"))).unwrap();
+            let race: RaceId = "r".parse().unwrap();
+            let roster = Roster::new(race.clone(), s.cars.iter().map(|c| (c.id.parse().unwrap(), None)).collect());
+            assert_eq!(race_info(&race, &s, "", &roster).plans, plans, "{file}");
+        }
+    }
 
     #[test]
     fn world_events_keep_their_fields_under_their_kind() {
