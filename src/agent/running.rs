@@ -30,8 +30,7 @@ type Work = (usize, State, Vec<State>, Vec<Option<Kept>>);
 pub struct Running {
     drivers: Vec<Driver>,
     publishers: Vec<Publisher<'static>>,
-    /// Each car's `car/<car>/plan` publisher.
-    /// One per car, when some car of the race reads plans (see [`crate::proto::RaceInfo::plans`]).
+    /// Each car's `car/<car>/plan` publisher, when some car of the race reads plans (see [`crate::proto::RaceInfo::plans`]).
     plan_publishers: Option<Vec<Publisher<'static>>>,
     /// The other cars' plans, when one of our cars takes opponents into account.
     book: Option<SharedBook>,
@@ -234,10 +233,11 @@ impl Running {
 
 /// Runs the controller steps of one tick and hands the drivers back with the commands.
 ///
-/// One car (the usual agent): its step runs right here, on the agent's own task. The agent
-/// has nothing else to do until the command is out, and in a lockstep race of 16 agent
-/// processes on two cores the two thread hand-overs of the blocking pool per tick cost more
-/// than the solve they would keep off this thread (`cargo bench --bench race_throughput`).
+/// One car (the usual agent): its step runs right here, on the agent's own task (blocking
+/// its thread for one step). The agent has nothing else to do until the command is out, and
+/// in a lockstep race of 16 agent processes on two cores the two thread hand-overs of the
+/// blocking pool per tick cost more than keeping the solve off this thread saves (`cargo
+/// bench --bench race_throughput`).
 /// Several cars: the blocking pool, one thread per car, so that the solves run in parallel
 /// and the async runtime is not stalled for their sum.
 async fn step_all(
@@ -254,25 +254,23 @@ async fn step_all(
     }
     let joined = tokio::task::spawn_blocking(move || {
         let mut out = Vec::with_capacity(work.len());
-        {
-            std::thread::scope(|s| {
-                let handles: Vec<_> = drivers
-                    .iter_mut()
-                    .enumerate()
-                    .filter_map(|(i, d)| {
-                        work.iter().find(|w| w.0 == i).map(|(_, x, others, plans)| (i, d, *x, others, plans))
-                    })
-                    .map(|(i, d, x, others, plans)| {
-                        let obstacles = &obstacles;
-                        s.spawn(move || (i, d.step(tick, t, x, obstacles, (others, plans))))
-                    })
-                    .collect();
-                for h in handles {
-                    // A panicking controller is a bug; resume the panic rather than hide it.
-                    out.push(h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)));
-                }
-            });
-        }
+        std::thread::scope(|s| {
+            let handles: Vec<_> = drivers
+                .iter_mut()
+                .enumerate()
+                .filter_map(|(i, d)| {
+                    work.iter().find(|w| w.0 == i).map(|(_, x, others, plans)| (i, d, *x, others, plans))
+                })
+                .map(|(i, d, x, others, plans)| {
+                    let obstacles = &obstacles;
+                    s.spawn(move || (i, d.step(tick, t, x, obstacles, (others, plans))))
+                })
+                .collect();
+            for h in handles {
+                // A panicking controller is a bug; resume the panic rather than hide it.
+                out.push(h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)));
+            }
+        });
         (drivers, out)
     })
     .await;
