@@ -320,6 +320,34 @@ fn lockstep_races_repeat_to_the_same_digest_which_is_the_in_process_digest() {
     );
 }
 
+/// One agent process may drive several cars (its steps then run in parallel on the blocking
+/// pool, one thread per car; a single car steps on the agent's own task): either way, the
+/// race is the in-process race.
+#[test]
+fn one_agent_process_drives_two_cars_to_the_in_process_digest() {
+    let tmp = tempfile::tempdir().unwrap();
+    let path = scenario(tmp.path(), "shared", "laps = 1\ntime_limit_s = 60", &THREE);
+    let (race, out) = ("shared", tmp.path().join("run"));
+    let endpoint = loopback_endpoint(free_loopback_port().unwrap());
+    let mut srv = server(&path, race, &out, std::slice::from_ref(&endpoint), &[]);
+    let (second, third) = (THREE[1], THREE[2]);
+    let extra = ["--car", second.0, "--profile", &repo(&format!("agents/{}", second.1))];
+    let mut two = agent(race, THREE[0].0, THREE[0].1, &endpoint, &extra);
+    let mut one = agent(race, third.0, third.1, &endpoint, &[]);
+    srv.succeeds();
+    two.succeeds();
+    one.succeeds();
+    let results = json(&out.join("results.json"));
+    everyone_accounted_for(&results);
+    assert_eq!(results["over"], "no_car_running", "{results}");
+    for s in board(&results) {
+        assert_eq!(s["missed_ticks"].as_u64(), Some(0), "{s}");
+    }
+    let s = load_scenario(&path).unwrap();
+    let r = run_in_process(&s, "shared-in-process", &tmp.path().join("in-process"), |_| {}).unwrap();
+    assert_eq!(results["digest"], r.results.digest.as_str(), "two cars in one agent equal in-process");
+}
+
 #[test]
 fn agents_on_the_server_s_second_endpoint_join_the_same_race() {
     let tmp = tempfile::tempdir().unwrap();
