@@ -86,7 +86,7 @@ impl NmpcController {
     /// The plan of the last step, to publish: the predicted centres p_1..p_N, one per period
     /// after the step's tick (see [`PlanView`]).
     pub fn plan(&self) -> Vec<[f64; 2]> {
-        self.nmpc.predicted_states().iter().skip(1).map(|x| [x[0], x[1]]).collect()
+        self.nmpc.predicted_positions()
     }
 
     /// Opponent predictions made so far: (from their plans, by CTRV).

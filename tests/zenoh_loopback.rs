@@ -312,13 +312,19 @@ async fn opening_gives_up_at_the_deadline_and_says_where_it_tried() {
 /// A router configured by `NetArgs` reassembles at most the protocol's largest message: a
 /// client's 8 MiB publication is dropped by Zenoh before it reaches anyone (instead of the
 /// router buffering up to Zenoh's default of 1 GiB per link), and the link goes on carrying
-/// the next one.
+/// the next one. The publisher blocks rather than drops when its queue is full: with Zenoh's
+/// default (drop), a loaded machine's queue may still hold the 8 MiB's fragments when the
+/// small message comes, and drop that instead.
 #[tokio::test(flavor = "multi_thread")]
 async fn a_router_drops_what_is_larger_than_any_message_and_keeps_the_link() {
     let (router, client) = router_and_client().await;
     let key = "pitwall/loopback/car/blue/cmd";
     let sub = within!("subscribing", router.declare_subscriber(key)).expect("subscriber");
-    let publisher = within!("declaring", client.declare_publisher(key)).expect("publisher");
+    let publisher = within!(
+        "declaring",
+        client.declare_publisher(key).congestion_control(zenoh::qos::CongestionControl::Block)
+    )
+    .expect("publisher");
     within!("matching", wait_for_subscribers(&publisher, LIMIT)).expect("matching");
     within!("publishing 8 MiB", publisher.put(vec![b'x'; 8 << 20])).expect("put");
     within!("publishing a small one", publisher.put(b"small".to_vec())).expect("put");

@@ -167,7 +167,10 @@ impl Running {
     /// by the publisher's matching status: that lags a new subscriber's declaration, and a plan
     /// skipped for it would change what an opponent predicts.
     async fn publish_plan(&mut self, i: usize) -> Result<(), AgentError> {
-        let (Some(publishers), Some(plan)) = (&self.plan_publishers, self.drivers[i].plan()) else {
+        let Some(publishers) = &self.plan_publishers else {
+            return Ok(());
+        };
+        let Some(plan) = self.drivers[i].plan() else {
             return Ok(());
         };
         if let Some(book) = &self.book {

@@ -245,6 +245,11 @@ impl Nmpc {
         self.ocp.borrow().states().to_vec()
     }
 
+    /// The predicted positions p_1..p_N of the last solve (the plan an agent publishes).
+    pub fn predicted_positions(&self) -> Vec<[f64; 2]> {
+        self.ocp.borrow().states().iter().skip(1).map(|x| [x[PX], x[PY]]).collect()
+    }
+
     /// Loads the data of problem (7) for this step: x(t_i), u(t_{i−1}), the reference, and the
     /// obstacles nearest the warm-start path (up to `max_obstacles`).
     fn load(
