@@ -27,45 +27,23 @@ use pitwall::server::{self, ServerOptions};
 use pitwall::sim::{CarSpec, ContactPolicy, RaceRules, World};
 use pitwall::track::Track;
 
+#[path = "support/mod.rs"]
+mod support;
+
 /// Race time of each networked race (s), `PITWALL_THROUGHPUT_RACE_S` to change it: 30 s is a
 /// standing start and more than a lap of track 1.
 const RACE_S: f64 = 30.0;
 
 fn race_s() -> f64 {
-    std::env::var("PITWALL_THROUGHPUT_RACE_S")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .filter(|v: &f64| *v > 0.0)
-        .unwrap_or(RACE_S)
+    support::env_f64("PITWALL_THROUGHPUT_RACE_S", RACE_S)
 }
 const NETWORK_CARS: [usize; 3] = [1, 4, 16];
 const STEP_CARS: [usize; 7] = [1, 2, 4, 8, 16, 32, 64];
 const STEP_TICKS: usize = 900;
 
-fn repo(rel: &str) -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join(rel)
-        .display()
-        .to_string()
-}
-
 fn write_scenario(dir: &Path, n: usize) -> PathBuf {
-    std::fs::create_dir_all(dir).expect("a folder for the race");
-    let mut text = format!(
-        "name = \"throughput-{n}\"\ntrack = {:?}\nlaps = 3\ntime_limit_s = {}\n\n\
-         [rules]\ncontact = \"ghost\"\n",
-        repo("tracks/paper-track1.csv"),
-        race_s()
-    );
-    for i in 0..n {
-        text += &format!(
-            "\n[[cars]]\nid = \"car{i}\"\nprofile = {:?}\n",
-            repo("agents/nmpc-paper.toml")
-        );
-    }
-    let path = dir.join(format!("throughput-{n}.toml"));
-    std::fs::write(&path, text).expect("writing the scenario");
-    path
+    let keys = format!("laps = 3\ntime_limit_s = {}", race_s());
+    support::ghost_field(dir, &format!("throughput-{n}"), n, &keys, "")
 }
 
 /// One networked race of `n` cars: (ticks, simulated s, wall s of the race proper).

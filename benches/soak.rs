@@ -23,6 +23,10 @@ use std::time::{Duration, Instant};
 
 use pitwall::net::{free_loopback_port, loopback_endpoint};
 
+#[path = "support/mod.rs"]
+mod support;
+use support::{env_f64, repo};
+
 const RACE_S: f64 = 1200.0;
 const WINDOW_S: f64 = 60.0;
 const CARS: usize = 16;
@@ -32,34 +36,10 @@ const TS: f64 = 0.033;
 const RSS_GROWTH_OK: f64 = 1.10;
 const RATE_DROP_OK: f64 = 0.90;
 
-fn repo(rel: &str) -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join(rel).display().to_string()
-}
-
-fn env_f64(name: &str, default: f64) -> f64 {
-    std::env::var(name)
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .filter(|v: &f64| *v > 0.0)
-        .unwrap_or(default)
-}
-
 /// A race that runs to its time limit: more laps than anyone drives in it.
 fn write_scenario(dir: &Path, race_s: f64) -> PathBuf {
-    let mut text = format!(
-        "name = \"soak\"\ntrack = {:?}\nts = {TS}\nlaps = 1000\ntime_limit_s = {race_s}\n\n\
-         [rules]\ncontact = \"ghost\"\nstuck_after_s = 1000000\n",
-        repo("tracks/paper-track1.csv")
-    );
-    for i in 0..CARS {
-        text += &format!(
-            "\n[[cars]]\nid = \"car{i}\"\nprofile = {:?}\n",
-            repo("agents/nmpc-paper.toml")
-        );
-    }
-    let path = dir.join("soak.toml");
-    std::fs::write(&path, text).expect("writing the scenario");
-    path
+    let keys = format!("ts = {TS}\nlaps = 1000\ntime_limit_s = {race_s}");
+    support::ghost_field(dir, "soak", CARS, &keys, "stuck_after_s = 1000000\n")
 }
 
 /// The 1-minute load average: the rate depends on what else the machine runs.
@@ -262,7 +242,8 @@ fn main() {
     // Speed: the median of the first three windows against that of the last three (one
     // window swings by ±10 % on a shared 2-core machine), as wall-clock rate and as CPU time
     // per tick (what a leak or a growing per-tick cost would show; others' load barely moves it).
-    let k = 3.min(windows.len());
+    // Disjoint when there are two windows or more: a short run compares halves.
+    let k = (windows.len() / 2).clamp(1, 3);
     let early = |f: fn(&Window) -> f64| median(windows[..k].iter().map(f).collect());
     let late = |f: fn(&Window) -> f64| median(windows[windows.len() - k..].iter().map(f).collect());
     let rates = (early(|w| w.rate), late(|w| w.rate));

@@ -57,25 +57,19 @@ fn scenario(dir: &Path) -> PathBuf {
     path
 }
 
+/// `pitwall secure init SCENARIO --out KEYS` with `extra` flags.
+fn spawn_init(name: &str, scenario: &Path, keys: &Path, extra: &[&str]) -> Proc {
+    let (scenario, keys) = (scenario.display().to_string(), keys.display().to_string());
+    let mut args = strings(&["secure", "init", &scenario, "--out", &keys]);
+    args.extend(strings(extra));
+    Proc::spawn(name, &args)
+}
+
 /// `pitwall secure init` into `dir/keys` for a TLS listener on `port`.
 fn init(dir: &Path, scenario: &Path, port: u16) -> PathBuf {
     let keys = dir.join("keys");
     let listen = format!("tls/127.0.0.1:{port}");
-    let mut p = Proc::spawn(
-        "secure init",
-        &strings(&[
-            "secure",
-            "init",
-            &scenario.display().to_string(),
-            "--out",
-            &keys.display().to_string(),
-            "--race",
-            RACE,
-            "--listen",
-            &listen,
-        ]),
-    );
-    p.succeeds();
+    spawn_init("secure init", scenario, &keys, &["--race", RACE, "--listen", &listen]).succeeds();
     keys
 }
 
@@ -423,16 +417,7 @@ fn init_writes_secrets_private_and_never_overwrites() {
         "{readme}"
     );
     // A second init into the same folder is refused, and names the folder.
-    let mut p = Proc::spawn(
-        "second init",
-        &strings(&[
-            "secure",
-            "init",
-            &scenario.display().to_string(),
-            "--out",
-            &keys.display().to_string(),
-        ]),
-    );
+    let mut p = spawn_init("second init", &scenario, &keys, &[]);
     assert!(!p.exit().success());
     assert!(p.log().contains("not empty") && p.log().contains("keys"), "{}", p.log());
 }
