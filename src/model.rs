@@ -10,7 +10,11 @@
 //! State `x = [px, py, phi, vx, vy, omega]`, input `u = [d, delta]` (PWM duty in [0, 1],
 //! steering angle in rad).
 
+use std::sync::Arc;
+
 use serde::{Deserialize, Serialize};
+
+pub mod curve;
 
 /// Number of states.
 pub const NX: usize = 6;
@@ -149,18 +153,9 @@ pub struct Forces {
 /// `vx` is floored at `vx_floor` inside the slip angles only, where eq. (2) divides by it.
 #[inline]
 pub fn forces(p: &VehicleParams, x: &State, u: &Input, vx_floor: f64) -> Forces {
-    forces_with_heading(p, x, u, vx_floor, x[PHI].sin_cos())
-}
-
-/// [`forces`] with `(sin phi, cos phi)` given: a rollout that knows the heading's sine and
-/// cosine from the previous step (see [`Prediction::rollout_heading`]) skips a `sin_cos`.
-#[inline]
-pub fn forces_with_heading(p: &VehicleParams, x: &State, u: &Input, vx_floor: f64, heading: (f64, f64)) -> Forces {
     let (vx, vy, om) = (x[VX], x[VY], x[OMEGA]);
     let (d, delta) = (u[0], u[1]);
-    let (vxf, dvxf) = if vx > vx_floor { (vx, 1.0) } else { (vx_floor, 0.0) };
-
-    let _ = dvxf;
+    let vxf = if vx > vx_floor { vx } else { vx_floor };
     let alpha_f = delta - ((om * p.lf + vy) / vxf).atan();
     let alpha_r = ((om * p.lr - vy) / vxf).atan();
 
@@ -170,7 +165,7 @@ pub fn forces_with_heading(p: &VehicleParams, x: &State, u: &Input, vx_floor: f6
     // Drag as Cm4·vx·|vx|: eq. (3) for vx >= 0, and it still opposes the motion if a
     // prediction strays below zero (where Cm4·vx² would run away).
     let fx = (p.cm1 - p.cm2 * vx) * d - p.cm3 - p.cm4 * vx * vx.abs();
-    let (sphi, cphi) = heading;
+    let (sphi, cphi) = x[PHI].sin_cos();
     let (sd, cd) = small_sin_cos(delta);
     Forces {
         sphi,
@@ -200,7 +195,7 @@ pub struct SlipPartials {
 }
 
 /// [`SlipPartials`] at `(x, u)`, `vx` floored as in [`forces`].
-#[inline]
+#[inline(always)]
 pub fn slip_partials(p: &VehicleParams, x: &State, u: &Input, vx_floor: f64) -> SlipPartials {
     let (vx, vy, om) = (x[VX], x[VY], x[OMEGA]);
     let (vxf, dvxf) = if vx > vx_floor { (vx, 1.0) } else { (vx_floor, 0.0) };
@@ -225,78 +220,100 @@ fn pacejka(b: f64, c: f64, d: f64, alpha: f64) -> (f64, f64) {
     (d * s, d * co * c * b / (1.0 + ba * ba))
 }
 
-/// Reciprocals of `(2k)(2k+1)` and `(2k−1)(2k)`: the Horner factors of the Taylor series of
-/// sin (to x²¹) and cos (to x²²).
-const SIN_F: [f64; 10] = {
-    let mut f = [0.0; 10];
+/// Taylor coefficients of sin, `(−1)^k / (2k+1)!` (to x²¹), and of cos, `(−1)^k / (2k)!`
+/// (to x²²), as polynomials in x².
+const SIN_C: [f64; 11] = taylor(1);
+const COS_C: [f64; 12] = taylor(0);
+
+const fn taylor<const K: usize>(first: usize) -> [f64; K] {
+    let mut c = [0.0; K];
+    let mut term = 1.0;
+    let mut n = 1;
+    while n <= first {
+        term /= n as f64;
+        n += 1;
+    }
     let mut k = 0;
-    while k < 10 {
-        let n = 2.0 * (k as f64 + 1.0);
-        f[k] = 1.0 / (n * (n + 1.0));
+    while k < K {
+        c[k] = if k % 2 == 0 { term } else { -term };
+        term /= (n * (n + 1)) as f64;
+        n += 2;
         k += 1;
     }
-    f
-};
-const COS_F: [f64; 11] = {
-    let mut f = [0.0; 11];
-    let mut k = 0;
-    while k < 11 {
-        let n = 2.0 * (k as f64 + 1.0);
-        f[k] = 1.0 / ((n - 1.0) * n);
-        k += 1;
-    }
-    f
-};
+    c
+}
 
 /// `sin_cos` without range reduction for `|x| <= π/2`, by Taylor series to x²¹ and x²² (the
-/// first term left out is below 2e-18 there), libm's beyond. The prediction's angles (the
-/// Pacejka argument `C atan(B α)`, the steering angle, a heading increment `Ts ω`) all lie
-/// in that range, and libm's range reduction was a fifth of the NMPC's time.
-#[inline]
+/// first term left out is below 2e-18 there; below 0.3, to x¹³ and x¹⁴ leave out less than
+/// 1e-20), libm's beyond. The prediction's angles (the steering angle, a heading increment
+/// `Ts ω`) lie in that range, and libm's range reduction was a fifth of the NMPC's time.
+#[inline(always)]
 pub fn small_sin_cos(x: f64) -> (f64, f64) {
+    small_sin_cos_with::<false>(x)
+}
+
+/// [`small_sin_cos`], its multiply-adds fused or not (see [`madd`]).
+#[inline(always)]
+fn small_sin_cos_with<const FUSED: bool>(x: f64) -> (f64, f64) {
     let ax = x.abs();
     if ax > std::f64::consts::FRAC_PI_2 {
         return x.sin_cos();
     }
-    // Below 0.3 the series to x¹³ and x¹⁴ already leaves out less than 1e-20.
+    let m = madd::<FUSED>;
     let x2 = x * x;
-    let (mut s, mut c) = (1.0, 1.0);
+    let (mut s, mut c) = (SIN_C[6], COS_C[7]);
     if ax >= 0.3 {
-        for k in (6..10).rev() {
-            s = 1.0 - x2 * SIN_F[k] * s;
+        s = SIN_C[10];
+        for &k in SIN_C[6..10].iter().rev() {
+            s = m(s, x2, k);
         }
-        for k in (7..11).rev() {
-            c = 1.0 - x2 * COS_F[k] * c;
+        c = COS_C[11];
+        for &k in COS_C[7..11].iter().rev() {
+            c = m(c, x2, k);
         }
     }
-    s = 1.0 - x2 * SIN_F[5] * s;
-    s = 1.0 - x2 * SIN_F[4] * s;
-    s = 1.0 - x2 * SIN_F[3] * s;
-    s = 1.0 - x2 * SIN_F[2] * s;
-    s = 1.0 - x2 * SIN_F[1] * s;
-    s = 1.0 - x2 * SIN_F[0] * s;
-    c = 1.0 - x2 * COS_F[6] * c;
-    c = 1.0 - x2 * COS_F[5] * c;
-    c = 1.0 - x2 * COS_F[4] * c;
-    c = 1.0 - x2 * COS_F[3] * c;
-    c = 1.0 - x2 * COS_F[2] * c;
-    c = 1.0 - x2 * COS_F[1] * c;
-    c = 1.0 - x2 * COS_F[0] * c;
+    for &k in SIN_C[..6].iter().rev() {
+        s = m(s, x2, k);
+    }
+    for &k in COS_C[..7].iter().rev() {
+        c = m(c, x2, k);
+    }
     (x * s, c)
 }
 
-/// Right-hand side of eq. (4) given the forces.
-#[inline]
+/// Right-hand side of eq. (4) given the forces. The reciprocals of `m` and `Iz` do not
+/// depend on the state, so a chain of steps multiplies instead of waiting on a division.
+#[inline(always)]
 fn rhs(p: &VehicleParams, x: &State, f: &Forces) -> State {
+    rhs_with::<false>(p, x, f)
+}
+
+/// `a b + c`: fused (one rounding, one instruction where the caller is compiled for FMA) in
+/// the prediction model's chain of stages, plain elsewhere.
+#[inline(always)]
+fn madd<const FUSED: bool>(a: f64, b: f64, c: f64) -> f64 {
+    if FUSED {
+        a.mul_add(b, c)
+    } else {
+        a * b + c
+    }
+}
+
+/// [`rhs`], its multiply-adds fused or not.
+#[inline(always)]
+fn rhs_with<const FUSED: bool>(p: &VehicleParams, x: &State, f: &Forces) -> State {
     let (sphi, cphi, sd, cd) = (f.sphi, f.cphi, f.sd, f.cd);
     let (vx, vy, om) = (x[VX], x[VY], x[OMEGA]);
+    let (inv_m, inv_iz) = (1.0 / p.m, 1.0 / p.iz);
+    let fx = f.fx;
+    let m = madd::<FUSED>;
     [
-        vx * cphi - vy * sphi,
-        vx * sphi + vy * cphi,
+        m(vx, cphi, -vy * sphi),
+        m(vx, sphi, vy * cphi),
         om,
-        (f.fx - f.ffy * sd + f.fx * cd) / p.m + vy * om,
-        (f.fry + f.ffy * cd + f.fx * sd) / p.m - vx * om,
-        (p.lf * f.ffy * cd + p.lf * f.fx * sd - p.lr * f.fry) / p.iz,
+        m(m(-f.ffy, sd, m(fx, cd, fx)), inv_m, vy * om),
+        m(m(f.ffy, cd, m(fx, sd, f.fry)), inv_m, -vx * om),
+        m(p.lf, m(f.ffy, cd, fx * sd), -p.lr * f.fry) * inv_iz,
     ]
 }
 
@@ -327,8 +344,15 @@ pub fn linearise(p: &VehicleParams, x: &State, u: &Input, vx_floor: f64) -> (Sta
 
 /// The Jacobians of eq. (4) at the point whose [`Forces`] are given: arithmetic only, so the
 /// NMPC can build them after a cost-only rollout without another transcendental call.
-#[inline]
+#[inline(always)]
 pub fn jacobians(p: &VehicleParams, x: &State, f: &Forces, d: &SlipPartials) -> (JacX, JacU) {
+    jacobians_scaled(p, x, f, d, 1.0)
+}
+
+/// `k A` and `k B` of [`jacobians`]: with `k = Ts` the Euler step's, without a pass over the
+/// 48 entries afterwards.
+#[inline(always)]
+fn jacobians_scaled(p: &VehicleParams, x: &State, f: &Forces, d: &SlipPartials, k: f64) -> (JacX, JacU) {
     let (sphi, cphi, sd, cd) = (f.sphi, f.cphi, f.sd, f.cd);
     let (vx, vy, om) = (x[VX], x[VY], x[OMEGA]);
 
@@ -346,43 +370,53 @@ pub fn jacobians(p: &VehicleParams, x: &State, f: &Forces, d: &SlipPartials) -> 
     ];
     let fx_v = [d.dfx_dvx, 0.0, 0.0];
 
+    let (inv_m, inv_iz) = (k / p.m, k / p.iz);
+    let (ks, kc) = (k * sphi, k * cphi);
     let mut a = [[0.0; NX]; NX];
-    a[PX][PHI] = -vx * sphi - vy * cphi;
-    a[PX][VX] = cphi;
-    a[PX][VY] = -sphi;
-    a[PY][PHI] = vx * cphi - vy * sphi;
-    a[PY][VX] = sphi;
-    a[PY][VY] = cphi;
-    a[PHI][OMEGA] = 1.0;
+    a[PX][PHI] = -vx * ks - vy * kc;
+    a[PX][VX] = kc;
+    a[PX][VY] = -ks;
+    a[PY][PHI] = vx * kc - vy * ks;
+    a[PY][VX] = ks;
+    a[PY][VY] = kc;
+    a[PHI][OMEGA] = k;
     for j in 0..3 {
         let col = VX + j;
-        a[VX][col] = (fx_v[j] * (1.0 + cd) - ffy_v[j] * sd) / p.m;
-        a[VY][col] = (fry_v[j] + ffy_v[j] * cd + fx_v[j] * sd) / p.m;
-        a[OMEGA][col] = (p.lf * ffy_v[j] * cd + p.lf * fx_v[j] * sd - p.lr * fry_v[j]) / p.iz;
+        a[VX][col] = (fx_v[j] * (1.0 + cd) - ffy_v[j] * sd) * inv_m;
+        a[VY][col] = (fry_v[j] + ffy_v[j] * cd + fx_v[j] * sd) * inv_m;
+        a[OMEGA][col] = (p.lf * ffy_v[j] * cd + p.lf * fx_v[j] * sd - p.lr * fry_v[j]) * inv_iz;
     }
-    a[VX][VY] += om;
-    a[VX][OMEGA] += vy;
-    a[VY][VX] -= om;
-    a[VY][OMEGA] -= vx;
+    a[VX][VY] += k * om;
+    a[VX][OMEGA] += k * vy;
+    a[VY][VX] -= k * om;
+    a[VY][OMEGA] -= k * vx;
 
     let mut b = [[0.0; NU]; NX];
     let dfx_dd = d.dfx_dd;
-    b[VX][0] = dfx_dd * (1.0 + cd) / p.m;
-    b[VX][1] = (-ffy_delta * sd - f.ffy * cd - f.fx * sd) / p.m;
-    b[VY][0] = dfx_dd * sd / p.m;
-    b[VY][1] = (ffy_delta * cd - f.ffy * sd + f.fx * cd) / p.m;
-    b[OMEGA][0] = p.lf * dfx_dd * sd / p.iz;
-    b[OMEGA][1] = p.lf * (ffy_delta * cd - f.ffy * sd + f.fx * cd) / p.iz;
+    b[VX][0] = dfx_dd * (1.0 + cd) * inv_m;
+    b[VX][1] = (-ffy_delta * sd - f.ffy * cd - f.fx * sd) * inv_m;
+    b[VY][0] = dfx_dd * sd * inv_m;
+    b[VY][1] = (ffy_delta * cd - f.ffy * sd + f.fx * cd) * inv_m;
+    b[OMEGA][0] = p.lf * dfx_dd * sd * inv_iz;
+    b[OMEGA][1] = p.lf * (ffy_delta * cd - f.ffy * sd + f.fx * cd) * inv_iz;
     (a, b)
 }
 
 /// The NMPC's prediction model: eq. (4) discretised by forward Euler at `ts`, as the paper did.
-#[derive(Debug, Clone, Copy)]
+///
+/// It evaluates the slip angles' `atan` and the tyre curves of eq. (1) from
+/// [`curve::Curves`], tables of the same formulas to a few units in the last place, built
+/// from `params` here: a rollout's stages wait on those curves one after another.
+#[derive(Debug, Clone)]
 pub struct Prediction {
-    pub params: VehicleParams,
+    params: VehicleParams,
     pub ts: f64,
     /// Floor on `vx` in the slip angles (m/s): the prediction must stay finite from standstill.
     pub vx_floor: f64,
+    curves: Arc<curve::Curves>,
+    /// Whether the CPU fuses multiply-adds: the curves' polynomials then run in half the
+    /// latency. Fused or not, `mul_add` rounds once, so both paths give the same bits.
+    fma: bool,
 }
 
 impl Prediction {
@@ -397,14 +431,101 @@ impl Prediction {
     pub const DEFAULT_VX_FLOOR: f64 = 2.0;
 
     pub fn new(params: VehicleParams, ts: f64) -> Self {
-        Self { params, ts, vx_floor: Self::DEFAULT_VX_FLOOR }
+        let curves = Arc::new(curve::Curves::new(&params));
+        Self { params, ts, vx_floor: Self::DEFAULT_VX_FLOOR, curves, fma: has_fma() }
     }
 
-    /// `x_{k+1} = x_k + Ts f_c(x_k, u_k)`.
+    /// Rolls `x0` out through the inputs `u` (`[d, δ]` per stage, each clamped to
+    /// `[lo, hi]`): `xs[k + 1]` and `forces[k]` for stage k, `xs[0] = x0`. The heading's sine
+    /// and cosine are carried from stage to stage (see [`Prediction::rollout_heading`]).
+    pub fn rollout(&self, x0: &State, u: &[f64], lo: &Input, hi: &Input, xs: &mut [State], forces: &mut [Forces]) {
+        fused(self.fma, || self.rollout_stages(x0, u, lo, hi, xs, forces));
+    }
+
+    /// The discrete Jacobians of every stage of a rollout by [`Prediction::rollout`] through
+    /// the same `u`, `lo`, `hi`: `a[k]`, `b[k]`, `partials[k]` at `(xs[k], u_k)`.
+    pub fn jacobians_along(
+        &self,
+        xs: &[State],
+        u: &[f64],
+        lo: &Input,
+        hi: &Input,
+        forces: &[Forces],
+        out: (&mut [JacX], &mut [JacU], &mut [SlipPartials]),
+    ) {
+        fused(self.fma, || self.jacobians_stages(xs, u, lo, hi, forces, out));
+    }
+
+    #[inline(always)]
+    fn jacobians_stages(
+        &self,
+        xs: &[State],
+        u: &[f64],
+        lo: &Input,
+        hi: &Input,
+        forces: &[Forces],
+        (a, b, partials): (&mut [JacX], &mut [JacU], &mut [SlipPartials]),
+    ) {
+        let stages = u.chunks_exact(NU).zip(xs).zip(forces).zip(a.iter_mut().zip(b.iter_mut()).zip(partials));
+        for (((uk, x), f), ((a, b), d)) in stages {
+            let uk = [uk[0].clamp(lo[0], hi[0]), uk[1].clamp(lo[1], hi[1])];
+            (*a, *b, *d) = self.jacobians_at(x, &uk, f);
+        }
+    }
+
+    #[inline(always)]
+    fn rollout_stages(&self, x0: &State, u: &[f64], lo: &Input, hi: &Input, xs: &mut [State], forces: &mut [Forces]) {
+        let mut x = *x0;
+        let mut heading = x[PHI].sin_cos();
+        xs[0] = x;
+        let stages = u.chunks_exact(NU).zip(xs[1..].iter_mut()).zip(forces.iter_mut());
+        for ((uk, x_next), f_k) in stages {
+            let uk = [uk[0].clamp(lo[0], hi[0]), uk[1].clamp(lo[1], hi[1])];
+            let (xn, f, next) = self.rollout_heading(&x, &uk, heading);
+            *x_next = xn;
+            *f_k = f;
+            x = xn;
+            heading = next;
+        }
+    }
+
+    /// The vehicle parameters the model believes.
+    pub fn params(&self) -> &VehicleParams {
+        &self.params
+    }
+
+    /// The forces of eqs. (1)–(3) at `(x, u)` with the heading's `(sin, cos)` given, the tyre
+    /// slopes left at zero (see [`Prediction::jacobians_at`]).
+    #[inline(always)]
+    fn forces(&self, x: &State, u: &Input, heading: (f64, f64)) -> Forces {
+        let p = &self.params;
+        let c = &*self.curves;
+        let (vx, vy, om) = (x[VX], x[VY], x[OMEGA]);
+        let (d, delta) = (u[0], u[1]);
+        let vxf = if vx > self.vx_floor { vx } else { self.vx_floor };
+        let alpha_f = delta - c.atan(om.mul_add(p.lf, vy) / vxf);
+        let alpha_r = c.atan(om.mul_add(p.lr, -vy) / vxf);
+        let fx = (p.cm1 - p.cm2 * vx) * d - p.cm3 - p.cm4 * vx * vx.abs();
+        let (sd, cd) = small_sin_cos_with::<true>(delta);
+        Forces {
+            sphi: heading.0,
+            cphi: heading.1,
+            sd,
+            cd,
+            alpha_f,
+            alpha_r,
+            ffy: c.front(alpha_f),
+            fry: c.rear(alpha_r),
+            fx,
+            dffy_dalpha: 0.0,
+            dfry_dalpha: 0.0,
+        }
+    }
+
+    /// `x_{k+1} = x_k + Ts f_c(x_k, u_k)` (one step; [`Prediction::rollout`] for a horizon).
     #[inline]
     pub fn step(&self, x: &State, u: &Input) -> State {
-        let f = dynamics(&self.params, x, u, self.vx_floor);
-        std::array::from_fn(|i| x[i] + self.ts * f[i])
+        self.step_forces(x, u).0
     }
 
     /// One Euler step with the discrete Jacobians `A_d = I + Ts A`, `B_d = Ts B`.
@@ -426,33 +547,63 @@ impl Prediction {
     /// builds the step's Jacobians later if they are needed.
     #[inline]
     pub fn step_forces(&self, x: &State, u: &Input) -> (State, Forces) {
-        let f = forces(&self.params, x, u, self.vx_floor);
-        let xdot = rhs(&self.params, x, &f);
-        (std::array::from_fn(|i| x[i] + self.ts * xdot[i]), f)
+        let f = self.forces(x, u, x[PHI].sin_cos());
+        let xdot = rhs_with::<true>(&self.params, x, &f);
+        (std::array::from_fn(|i| self.ts.mul_add(xdot[i], x[i])), f)
     }
 
     /// [`Prediction::step_forces`] given the heading's `(sin, cos)`; also returns those of the
     /// next heading `phi + Ts omega`, by rotating through the small angle `Ts omega`.
-    #[inline]
+    #[inline(always)]
     pub fn rollout_heading(&self, x: &State, u: &Input, heading: (f64, f64)) -> (State, Forces, (f64, f64)) {
-        let f = forces_with_heading(&self.params, x, u, self.vx_floor, heading);
-        let xdot = rhs(&self.params, x, &f);
-        let (sw, cw) = small_sin_cos(self.ts * x[OMEGA]);
+        let f = self.forces(x, u, heading);
+        let xdot = rhs_with::<true>(&self.params, x, &f);
+        let (sw, cw) = small_sin_cos_with::<true>(self.ts * x[OMEGA]);
         let next = (heading.0 * cw + heading.1 * sw, heading.1 * cw - heading.0 * sw);
-        (std::array::from_fn(|i| x[i] + self.ts * xdot[i]), f, next)
+        (std::array::from_fn(|i| self.ts.mul_add(xdot[i], x[i])), f, next)
     }
 
-    /// `A_d = I + Ts A`, `B_d = Ts B` at the point `x` with forces `f`.
-    #[inline]
+    /// `A_d = I + Ts A`, `B_d = Ts B` at the point `x` with forces `f` (the tyre slopes come
+    /// from the model's curves here, whatever `f` holds).
+    #[inline(always)]
     pub fn jacobians_at(&self, x: &State, u: &Input, f: &Forces) -> (JacX, JacU, SlipPartials) {
         let d = slip_partials(&self.params, x, u, self.vx_floor);
-        let (mut a, mut b) = jacobians(&self.params, x, f, &d);
-        for (i, (row_a, row_b)) in a.iter_mut().zip(b.iter_mut()).enumerate() {
-            row_a.iter_mut().for_each(|v| *v *= self.ts);
-            row_a[i] += 1.0;
-            row_b.iter_mut().for_each(|v| *v *= self.ts);
+        let mut f = *f;
+        (f.dffy_dalpha, f.dfry_dalpha) = self.curves.slopes(f.alpha_f, f.alpha_r);
+        let (mut a, b) = jacobians_scaled(&self.params, x, &f, &d, self.ts);
+        for (i, row) in a.iter_mut().enumerate() {
+            row[i] += 1.0;
         }
         (a, b, d)
+    }
+}
+
+/// Runs `f` compiled for the FMA instructions when `fma` says the CPU has them (what
+/// [`has_fma`] found), so that its `mul_add`s are single instructions instead of libm calls.
+#[inline(always)]
+fn fused<R>(fma: bool, f: impl FnOnce() -> R) -> R {
+    #[cfg(target_arch = "x86_64")]
+    if fma {
+        #[target_feature(enable = "fma")]
+        fn with_fma<R>(f: impl FnOnce() -> R) -> R {
+            f()
+        }
+        // SAFETY: the caller passes `fma` from `has_fma`.
+        return unsafe { with_fma(f) };
+    }
+    let _ = fma;
+    f()
+}
+
+/// Whether this CPU has fused multiply-add instructions (baseline on aarch64).
+fn has_fma() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        true
     }
 }
 
@@ -645,19 +796,48 @@ mod tests {
     }
 
     #[test]
+    fn the_fused_rollout_gives_the_bits_of_the_portable_one() {
+        // `Prediction::rollout` runs with FMA instructions where the CPU has them; the same
+        // code without them calls libm's fma. Both round once, so the bits must agree.
+        let pred = Prediction::new(VehicleParams::default(), 0.033);
+        let n = 60;
+        let u: Vec<f64> = (0..n).flat_map(|k| [0.6 + 0.3 * (k as f64 * 0.3).cos(), 0.4 * (k as f64 * 0.2).sin()]).collect();
+        let (lo, hi) = ([-1.0, -1.0], [2.0, 1.0]);
+        let x0 = [1.0, -2.0, 0.3, 2.5, 0.1, 0.4];
+        let run = |fused: bool| {
+            let (mut xs, mut f) = (vec![[0.0; NX]; n + 1], vec![Forces::default(); n]);
+            let (mut a, mut b, mut d) = (vec![[[0.0; NX]; NX]; n], vec![[[0.0; NU]; NX]; n], vec![SlipPartials::default(); n]);
+            if fused {
+                pred.rollout(&x0, &u, &lo, &hi, &mut xs, &mut f);
+                pred.jacobians_along(&xs, &u, &lo, &hi, &f, (&mut a, &mut b, &mut d));
+            } else {
+                pred.rollout_stages(&x0, &u, &lo, &hi, &mut xs, &mut f);
+                pred.jacobians_stages(&xs, &u, &lo, &hi, &f, (&mut a, &mut b, &mut d));
+            }
+            (xs, a, b)
+        };
+        let (fused, portable) = (run(true), run(false));
+        assert!(fused.0.iter().all(|x| x.iter().all(|v| v.is_finite())));
+        assert_eq!(fused, portable);
+    }
+
+    #[test]
     fn discrete_jacobians_are_euler_of_continuous() {
         let pred = Prediction::new(VehicleParams::default(), 0.033);
         let (x, u) = sample_points()[0];
         let (xn, ad, bd) = pred.step_jacobians(&x, &u);
         assert_eq!(xn, pred.step(&x, &u));
-        let (_, a, b) = dynamics_jacobians(&pred.params, &x, &u, pred.vx_floor);
+        // The exact model's Jacobians: the prediction's tabulated curves agree with their
+        // formulas to a few ulps, their slopes to about 1e-13.
+        let (_, a, b) = dynamics_jacobians(pred.params(), &x, &u, pred.vx_floor);
         for i in 0..NX {
             for j in 0..NX {
                 let expect = f64::from(u8::from(i == j)) + 0.033 * a[i][j];
-                assert!((ad[i][j] - expect).abs() < 1e-15);
+                assert!((ad[i][j] - expect).abs() < 1e-12 * (1.0 + expect.abs()), "A[{i}][{j}]");
             }
             for j in 0..NU {
-                assert!((bd[i][j] - 0.033 * b[i][j]).abs() < 1e-15);
+                let expect = 0.033 * b[i][j];
+                assert!((bd[i][j] - expect).abs() < 1e-12 * (1.0 + expect.abs()), "B[{i}][{j}]");
             }
         }
     }

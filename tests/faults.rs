@@ -6,7 +6,9 @@
 //! grace — in wall time and in race time — and the other cars finished.
 //!
 //! The kill comes after the server's first progress line (5 s of race time) plus a seeded
-//! delay of up to 300 ms of wall time: mid-race, whatever the machine's speed. The retirement
+//! delay of up to 50 ms of wall time, which spreads it over many ticks: mid-race, whatever the
+//! machine's speed (the 20 s of race left take 0.25 s or more at the speed of this project's
+//! 2-core machine, where a delay of up to 300 ms once landed after the finish). The retirement
 //! is timed by the server's `car X retired (reason)` line. The grace is 1 s and the lease
 //! 500 ms here, so that 20 races take about a minute; the restart test uses the defaults.
 
@@ -91,7 +93,7 @@ fn faulty_race(dir: &Path, path: &Path, n: u64, fault: Fault) -> Measured {
     srv.wait_line("the first progress line", |l| l.contains("] leader "));
     let k = (hash_uniform(SEED, n, 0) * CARS.len() as f64) as usize;
     let victim = CARS[k].0;
-    std::thread::sleep(Duration::from_secs_f64(0.3 * hash_uniform(SEED, n, 1)));
+    std::thread::sleep(Duration::from_secs_f64(0.05 * hash_uniform(SEED, n, 1)));
     let kill_at = Instant::now();
     agents[k].signal(match fault {
         Fault::Kill => "KILL",

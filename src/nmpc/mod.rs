@@ -26,7 +26,7 @@ use optimization_engine::panoc::PANOCCache;
 use optimization_engine::{FunctionCallResult, SolverError};
 use serde::Serialize;
 
-use crate::model::{Input, Prediction, State, VehicleParams, NU, PX, PY, VX};
+use crate::model::{Forces, Input, Prediction, State, VehicleParams, NU, PX, PY, VX};
 use crate::planner::Reference;
 use crate::track::{Obstacle, Track};
 use ocp::{CorridorSet, Ocp, Violations, Weights};
@@ -106,6 +106,9 @@ pub struct Nmpc {
     y_zero: Vec<f64>,
     solved_once: bool,
     positions: Vec<[f64; 2]>,
+    /// Scratch for the warm start's rollout: states x_0..x_N and forces.
+    warm_xs: Vec<State>,
+    warm_forces: Vec<Forces>,
     /// The line the progress cost follows (none with the paper's cost).
     line: Option<RacingLine>,
     /// v_θ,0 of the last solve: the progress cost's previous virtual speed.
@@ -153,6 +156,8 @@ impl Nmpc {
             y_zero: vec![0.0; n1],
             solved_once: false,
             positions: vec![[0.0; 2]; n],
+            warm_xs: vec![[0.0; crate::model::NX]; n + 1],
+            warm_forces: vec![Forces::default(); n],
             line: None,
             v_prev: 0.0,
             tuning,
@@ -216,11 +221,11 @@ impl Nmpc {
     /// Positions p_1..p_N of the warm start rolled out from `x0`: the previous plan whose
     /// projections give the corridor centres p'_k of eq. (6).
     pub fn warm_positions(&mut self, x0: &State) -> &[[f64; 2]] {
-        let model = self.ocp.borrow().model;
-        let mut x = *x0;
-        for k in 0..self.tuning.n {
-            x = model.step(&x, &[self.u[NU * k], self.u[NU * k + 1]]);
-            self.positions[k] = [x[PX], x[PY]];
+        let ocp = self.ocp.get_mut();
+        let u = &self.u[..NU * self.tuning.n];
+        ocp.model.rollout(x0, u, &ocp.u_min, &ocp.u_max, &mut self.warm_xs, &mut self.warm_forces);
+        for (p, x) in self.positions.iter_mut().zip(&self.warm_xs[1..]) {
+            *p = [x[PX], x[PY]];
         }
         &self.positions
     }

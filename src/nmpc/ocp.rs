@@ -49,7 +49,7 @@ impl CorridorSet {
     }
 
     /// Projects one stage's block in place.
-    #[inline]
+    #[inline(always)]
     pub fn project_stage(&self, j: usize, t: &mut [f64]) {
         let r = self.radius[j];
         let n2 = t[0] * t[0] + t[1] * t[1];
@@ -228,19 +228,7 @@ impl Ocp {
         }
         self.rollouts += 1;
         self.jac_valid = false;
-        let (lo, hi) = (self.u_min, self.u_max);
-        let mut x = self.x0;
-        let mut heading = x[crate::model::PHI].sin_cos();
-        self.xs[0] = x;
-        let stages = u.chunks_exact(NU).zip(self.xs[1..].iter_mut()).zip(self.forces.iter_mut());
-        for ((uk, x_next), f_k) in stages {
-            let uk = [uk[0].clamp(lo[0], hi[0]), uk[1].clamp(lo[1], hi[1])];
-            let (xn, f, next) = self.model.rollout_heading(&x, &uk, heading);
-            *x_next = xn;
-            *f_k = f;
-            x = xn;
-            heading = next;
-        }
+        self.model.rollout(&self.x0, u, &self.u_min, &self.u_max, &mut self.xs, &mut self.forces);
         if !self.xs[self.n].iter().all(|v| v.is_finite()) {
             self.cache_valid = false;
             return Err(SolverError::NotFiniteComputation("NMPC rollout produced a non-finite state"));
@@ -263,21 +251,9 @@ impl Ocp {
         if self.jac_valid {
             return;
         }
-        for k in 0..self.n {
-            let uk = self.input_clamped(k);
-            let (a, b, d) = self.model.jacobians_at(&self.xs[k], &uk, &self.forces[k]);
-            self.a[k] = a;
-            self.b[k] = b;
-            self.partials[k] = d;
-        }
+        let out = (&mut self.a[..], &mut self.b[..], &mut self.partials[..]);
+        self.model.jacobians_along(&self.xs, &self.cached_u, &self.u_min, &self.u_max, &self.forces, out);
         self.jac_valid = true;
-    }
-
-    /// u_k of the cached rollout as the model saw it (clamped).
-    #[inline]
-    fn input_clamped(&self, k: usize) -> Input {
-        let u = &self.cached_u;
-        std::array::from_fn(|i| u[NU * k + i].clamp(self.u_min[i], self.u_max[i]))
     }
 
     #[inline]
