@@ -191,8 +191,10 @@ impl NmpcTuning {
                 max_inner_iterations: 50,
                 initial_penalty: 100.0,
                 penalty_update_factor: 10.0,
+                // The inner tolerance is 1e-4 from the first outer iteration: OpEn's ALM
+                // takes two outer iterations at least, and a schedule from 1e-2 made it three
+                // (3.1 on average against 2.25, 20 % slower, no fewer violations).
                 tolerance: 1e-4,
-                initial_tolerance: 1e-2,
                 constraint_tolerance: 1e-3,
                 warm_start_multipliers: true,
                 // Problem (7) has no rate limits; they were in the authors' code only, and
