@@ -135,6 +135,7 @@ impl NmpcController {
                     status: SolveStatus::Failed,
                     inner_iterations: 0,
                     outer_iterations: 0,
+                    rollouts: 0,
                     cost: f64::NAN,
                     penalty: f64::NAN,
                     violations: Default::default(),

@@ -640,6 +640,8 @@ struct BenchRow {
     /// Of the per-step minimum over the repeats, in ms.
     solve_ms: Summary,
     mean_inner_iterations: f64,
+    /// Forward rollouts of the model per step (deterministic: the work, without the noise).
+    mean_rollouts: f64,
     p99_over_ts: f64,
 }
 
@@ -660,7 +662,7 @@ fn bench(paths: &[PathBuf], repeat: usize, json: bool) -> Result<()> {
         for car in s.cars.iter().filter(|c| c.profile.controller.preset().is_some()) {
             let only = [car.id.clone()];
             let mut best: Vec<f64> = Vec::new();
-            let mut inner = 0.0;
+            let (mut inner, mut rollouts) = (0.0, 0.0);
             let mut digest = None;
             for _ in 0..repeat {
                 let mut rows = Vec::new();
@@ -672,7 +674,9 @@ fn bench(paths: &[PathBuf], repeat: usize, json: bool) -> Result<()> {
                 let steps = &rows[0].1;
                 if best.is_empty() {
                     best = vec![f64::INFINITY; steps.len()];
-                    inner = steps.iter().map(|r| r.inner_iterations as f64).sum::<f64>() / steps.len() as f64;
+                    let mean = |f: &dyn Fn(&pitwall::drive::TelemetryRow) -> f64| steps.iter().map(f).sum::<f64>() / steps.len() as f64;
+                    inner = mean(&|r| r.inner_iterations as f64);
+                    rollouts = mean(&|r| r.rollouts as f64);
                 }
                 for (b, r) in best.iter_mut().zip(steps) {
                     *b = b.min(r.solve_ms);
@@ -692,6 +696,7 @@ fn bench(paths: &[PathBuf], repeat: usize, json: bool) -> Result<()> {
                 repeats: repeat,
                 solve_ms: summary,
                 mean_inner_iterations: inner,
+                mean_rollouts: rollouts,
                 p99_over_ts: summary.p99 / (s.ts * 1e3),
             });
         }
@@ -702,21 +707,25 @@ fn bench(paths: &[PathBuf], repeat: usize, json: bool) -> Result<()> {
     }
     say!("NMPC step time, per-step minimum over {repeat} runs of each deterministic closed loop (ms)");
     say!(
-        "{:<26} {:<8} {:<7} {:>6} {:>8} {:>8} {:>8} {:>8} {:>7} {:>9}",
-        "scenario", "car", "preset", "steps", "mean", "p50", "p99", "max", "inner", "p99/Ts"
+        "{:<26} {:<8} {:<7} {:>6} {:>8} {:>8} {:>8} {:>8} {:>7} {:>9} {:>9}",
+        "scenario", "car", "preset", "steps", "mean", "p50", "p99", "max", "inner", "rollouts", "p99/Ts"
     );
     for r in &out {
         say!(
-            "{:<26} {:<8} {:<7} {:>6} {:>8.4} {:>8.4} {:>8.4} {:>8.4} {:>7.1} {:>9.4}",
+            "{:<26} {:<8} {:<7} {:>6} {:>8.4} {:>8.4} {:>8.4} {:>8.4} {:>7.1} {:>9.1} {:>9.4}",
             r.scenario, r.car, r.preset, r.steps, r.solve_ms.mean, r.solve_ms.p50, r.solve_ms.p99,
-            r.solve_ms.max, r.mean_inner_iterations, r.p99_over_ts
+            r.solve_ms.max, r.mean_inner_iterations, r.mean_rollouts, r.p99_over_ts
         );
     }
     for preset in ["paper", "strict", "progress"] {
         let rows: Vec<&BenchRow> = out.iter().filter(|r| r.preset == preset).collect();
         if !rows.is_empty() {
             let mean = rows.iter().map(|r| r.solve_ms.mean).sum::<f64>() / rows.len() as f64;
-            say!("{preset}: mean over scenarios {mean:.4} ms ({:.2}% of Ts)", 100.0 * mean / (scenarios[0].ts * 1e3));
+            let rollouts = rows.iter().map(|r| r.mean_rollouts).sum::<f64>() / rows.len() as f64;
+            say!(
+                "{preset}: mean over scenarios {mean:.4} ms ({:.2}% of Ts), {rollouts:.1} rollouts a step",
+                100.0 * mean / (scenarios[0].ts * 1e3)
+            );
         }
     }
     Ok(())

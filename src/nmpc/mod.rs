@@ -49,6 +49,18 @@ const LINE_EVERY: usize = 5;
 /// Bound on each ALM multiplier (OpEn projects them on a compact set Y).
 const MAX_MULTIPLIER: f64 = 1e6;
 
+/// OpEn sees each steering input as `z = δ + PROBE_OFFSET` (the drive inputs and the virtual
+/// speeds as they are). A translation changes nothing in PANOC (its steps, fixed-point
+/// residual, L-BFGS pairs and tolerances are all differences) except where OpEn probes for its
+/// first Lipschitz estimate at every (outer) start: `u + h` with `h_i = max(1e-12, 1e-6 u_i)`.
+/// On the raw inputs that probe runs along the drive inputs (δ is often negative: 1e-12), while
+/// the cost curves most along the steering (the terminal cost's sensitivity to δ); the
+/// estimate came out about 2^6 too small and PANOC's backtracking doubled it six times, a
+/// rollout each. Offset, the probe runs mostly along the steering. `cargo run --release --
+/// bench` (rollouts a step, deterministic): offset 0: `paper` 33.2, `strict` 60.8; 1: 28.6,
+/// 42.6; 3: 27.2, 41.1; 10: 27.3, 42.4; 30: 27.7, 47.2; 100: 28.7, 53.3.
+const PROBE_OFFSET: f64 = 3.0;
+
 /// How a solve ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -80,6 +92,9 @@ pub struct SolveReport {
     pub status: SolveStatus,
     pub inner_iterations: usize,
     pub outer_iterations: usize,
+    /// Forward rollouts of the prediction model in this solve (PANOC's costs and gradients at
+    /// new points): the unit of a solve's work, which the iterations alone do not count.
+    pub rollouts: u64,
     /// f(u*) of (7a) plus the slip term (no penalty terms).
     pub cost: f64,
     /// The final ALM/penalty parameter c.
@@ -95,8 +110,13 @@ pub struct Nmpc {
     tuning: NmpcTuning,
     ocp: RefCell<Ocp>,
     alm_cache: AlmCache,
-    u_lo: Vec<f64>,
-    u_hi: Vec<f64>,
+    /// The box of z (see [`PROBE_OFFSET`]): (7f) for the inputs, [0, v_θ,max] for v_θ.
+    z_lo: Vec<f64>,
+    z_hi: Vec<f64>,
+    /// z − u per entry: [`PROBE_OFFSET`] on the steering entries, 0 elsewhere.
+    z_offset: Vec<f64>,
+    /// u = z − offset, for OpEn's calls into the problem.
+    u_of_z: RefCell<Vec<f64>>,
     /// The current solution (after a solve) or warm start (after [`Nmpc::shift`]).
     u: Vec<f64>,
     /// The warm start of the running solve, restored if it fails.
@@ -143,13 +163,18 @@ impl Nmpc {
         let alm_cache = AlmCache::new(panoc, n1, n2);
         // The inputs' box (7f), then v_θ in [0, v_θ,max].
         let v_max = tuning.progress.map_or(0.0, |w| w.v_theta_max);
-        let u_lo = (0..nz).map(|i| if i < NU * n { tuning.u_min[i % NU] } else { 0.0 }).collect();
-        let u_hi = (0..nz).map(|i| if i < NU * n { tuning.u_max[i % NU] } else { v_max }).collect();
+        let z_offset: Vec<f64> = (0..nz).map(|i| if i < NU * n && i % NU == 1 { PROBE_OFFSET } else { 0.0 }).collect();
+        let u_lo = (0..nz).map(|i| if i < NU * n { tuning.u_min[i % NU] } else { 0.0 });
+        let u_hi = (0..nz).map(|i| if i < NU * n { tuning.u_max[i % NU] } else { v_max });
+        let z_lo = u_lo.zip(&z_offset).map(|(u, o)| u + o).collect();
+        let z_hi = u_hi.zip(&z_offset).map(|(u, o)| u + o).collect();
         Self {
             ocp: RefCell::new(ocp),
             alm_cache,
-            u_lo,
-            u_hi,
+            z_lo,
+            z_hi,
+            z_offset,
+            u_of_z: RefCell::new(vec![0.0; nz]),
             u: vec![0.0; nz],
             u_warm: vec![0.0; nz],
             y: vec![0.0; n1],
@@ -344,6 +369,7 @@ impl Nmpc {
         opponents: &[Opponent],
     ) -> Result<SolveReport, SolverError> {
         let start = Instant::now();
+        let rollouts_before = self.ocp.get_mut().rollouts;
         if !self.solved_once {
             self.reset(*u_prev);
             // The virtual speeds start at the car's speed.
@@ -367,6 +393,7 @@ impl Nmpc {
                     status,
                     inner_iterations: inner,
                     outer_iterations: outer,
+                    rollouts: ocp.rollouts - rollouts_before,
                     cost,
                     penalty,
                     violations,
@@ -387,20 +414,28 @@ impl Nmpc {
             let o = ocp.borrow();
             (o.n1(), o.n2())
         };
+        let u_of = |z: &[f64]| {
+            let mut u = self.u_of_z.borrow_mut();
+            for ((u, z), o) in u.iter_mut().zip(z).zip(&self.z_offset) {
+                *u = z - o;
+            }
+            u
+        };
         let set_c = SetOf(ocp);
-        let bounds = Rectangle::new(Some(&self.u_lo), Some(&self.u_hi));
+        let bounds = Rectangle::new(Some(&self.z_lo), Some(&self.z_hi));
         let set_y = BallInf::new(None, MAX_MULTIPLIER);
         let problem = AlmProblem::new(
             bounds,
             Some(set_c),
             Some(set_y),
-            |u: &[f64], xi: &[f64], cost: &mut f64| {
-                *cost = ocp.borrow_mut().psi(u, xi)?;
+            // A translation: the gradient in z is the gradient in u.
+            |z: &[f64], xi: &[f64], cost: &mut f64| {
+                *cost = ocp.borrow_mut().psi(&u_of(z), xi)?;
                 Ok(())
             },
-            |u: &[f64], xi: &[f64], g: &mut [f64]| ocp.borrow_mut().grad(u, xi, g),
-            Some(|u: &[f64], out: &mut [f64]| ocp.borrow_mut().f1(u, out)),
-            Some(|u: &[f64], out: &mut [f64]| ocp.borrow_mut().f2(u, out)),
+            |z: &[f64], xi: &[f64], g: &mut [f64]| ocp.borrow_mut().grad(&u_of(z), xi, g),
+            Some(|z: &[f64], out: &mut [f64]| ocp.borrow_mut().f1(&u_of(z), out)),
+            Some(|z: &[f64], out: &mut [f64]| ocp.borrow_mut().f2(&u_of(z), out)),
             n1,
             n2,
         );
@@ -417,7 +452,10 @@ impl Nmpc {
         if let Some(b) = t.time_budget_s {
             optimizer = optimizer.with_max_duration(Duration::from_secs_f64(b));
         }
-        let status = optimizer.solve(&mut self.u)?;
+        self.u.iter_mut().zip(&self.z_offset).for_each(|(u, o)| *u += o);
+        let status = optimizer.solve(&mut self.u);
+        self.u.iter_mut().zip(&self.z_offset).for_each(|(z, o)| *z -= o);
+        let status = status?;
         // Multipliers of a converged solve estimate the KKT multipliers and carry over; those
         // of an unconverged one may have been pushed by a huge penalty and would poison the
         // next solve.
