@@ -1,7 +1,8 @@
 //! Race throughput, and what the server's own step costs.
 //!
 //! 1. Lockstep races over Zenoh on loopback: the server in this process (`server::run`), one
-//!    `pitwall agent` process per car, every car on the `nmpc-paper` profile, 30 s of race
+//!    `pitwall agent` process per car (`PITWALL_THROUGHPUT_AGENTS=K`: the cars split over K
+//!    processes instead), every car on the `nmpc-paper` profile, 30 s of race
 //!    time (`PITWALL_THROUGHPUT_RACE_S`) on the paper's track 1. Reported: simulated seconds per wall second, from the race's
 //!    start (every agent joined) to its end, for 1, 4 and 16 cars; best of two races.
 //! 2. The server's step alone — physics and collisions, no agents, no network:
@@ -37,6 +38,10 @@ const RACE_S: f64 = 30.0;
 fn race_s() -> f64 {
     support::env_f64("PITWALL_THROUGHPUT_RACE_S", RACE_S)
 }
+/// Agent processes for a race of `cars` (`PITWALL_THROUGHPUT_AGENTS`, default one per car).
+fn agent_processes(cars: usize) -> usize {
+    (support::env_f64("PITWALL_THROUGHPUT_AGENTS", cars as f64) as usize).clamp(1, cars)
+}
 const NETWORK_CARS: [usize; 3] = [1, 4, 16];
 const STEP_CARS: [usize; 7] = [1, 2, 4, 8, 16, 32, 64];
 const STEP_TICKS: usize = 900;
@@ -64,19 +69,14 @@ fn network_race(n: usize, dir: &Path) -> (u64, f64, f64) {
     let agents: Arc<Mutex<Vec<Child>>> = Arc::default();
     let (a, cars) = (agents.clone(), scenario.cars.clone());
     opts.on_ready = Some(Box::new(move || {
-        for car in &cars {
-            let child = Command::new(env!("CARGO_BIN_EXE_pitwall"))
-                .args([
-                    "agent",
-                    "--race",
-                    &race,
-                    "--car",
-                    &car.id,
-                    "--connect",
-                    &endpoint,
-                ])
-                .arg("--profile")
-                .arg(&car.profile_path)
+        let per = cars.len().div_ceil(agent_processes(cars.len()));
+        for group in cars.chunks(per) {
+            let mut cmd = Command::new(env!("CARGO_BIN_EXE_pitwall"));
+            cmd.args(["agent", "--race", &race, "--connect", &endpoint]);
+            for car in group {
+                cmd.args(["--car", &car.id]).arg("--profile").arg(&car.profile_path);
+            }
+            let child = cmd
                 .args(["--no-multicast-scouting", "--lease-ms", "1000"])
                 .stdin(Stdio::null())
                 .stdout(Stdio::null())
