@@ -38,6 +38,17 @@ const LEASE_MS: &str = "500";
 const WALL_MARGIN_S: f64 = 0.9;
 const SEED: u64 = 0x7a17;
 
+/// One race of this file at a time. Each is a server and three agents racing flat out; run
+/// side by side on two cores, the test threads' races starved each other's Zenoh threads
+/// past the 500 ms lease (a fresh-clone CI run saw a healthy agent lose its router and stop
+/// with "the server is gone").
+pub static ONE_RACE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Holds [`ONE_RACE_AT_A_TIME`] (a test that panicked while holding it does not matter).
+pub fn alone() -> std::sync::MutexGuard<'static, ()> {
+    ONE_RACE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner())
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Fault {
     Kill,
@@ -180,11 +191,13 @@ fn races(fault: Fault, first: u64) {
 
 #[test]
 fn ten_races_with_a_sigkilled_agent_finish_and_retire_it_within_the_grace() {
+    let _alone = alone();
     races(Fault::Kill, 0);
 }
 
 #[test]
 fn ten_races_with_a_sigstopped_agent_finish_and_retire_it_within_the_grace() {
+    let _alone = alone();
     races(Fault::Stop, 100);
 }
 
@@ -193,6 +206,7 @@ fn ten_races_with_a_sigstopped_agent_finish_and_retire_it_within_the_grace() {
 /// clock waits for the held car, then gives the new agent a whole timeout).
 #[test]
 fn an_agent_restarted_within_the_grace_reclaims_its_car_and_finishes() {
+    let _alone = alone();
     let tmp = tempfile::tempdir().unwrap();
     let path = scenario(tmp.path(), "restart", "laps = 1\ntime_limit_s = 90", &CARS);
     let (race, out) = ("restart", tmp.path().join("run"));
@@ -330,6 +344,7 @@ async fn a_reclaimed_car_gets_a_new_session_key_and_the_old_one_stops_working() 
 /// held (no missed ticks counted) and retired within the grace.
 #[test]
 fn in_a_realtime_race_a_sigkilled_agent_s_car_is_retired_within_the_grace() {
+    let _alone = alone();
     let tmp = tempfile::tempdir().unwrap();
     let cars = [
         ("quick", "pure-pursuit.toml"),
