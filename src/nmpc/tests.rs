@@ -102,26 +102,21 @@ fn the_first_lipschitz_estimate_needs_few_doublings() {
     // more when a line search backtracks. On the raw inputs this loop takes 11.8 rollouts per
     // start beyond two per iteration, 2.3 with the offset. (`strict`'s later outer starts,
     // with their larger penalty, take more doublings either way: 11.4 against 10.2 here.)
-    for preset in [Preset::Paper] {
-        let tuning = NmpcTuning::preset(preset);
-        let mut nmpc = Nmpc::new(tuning.clone(), VehicleParams::default(), 0.033);
-        let plant = Plant::new(VehicleParams::default());
-        let (mut x, mut u): (State, Input) = ([0.0; NX], [0.0, 0.0]);
-        let (mut extra, mut starts) = (0i64, 0i64);
-        for _ in 0..90 {
-            nmpc.shift();
-            nmpc.warm_positions(&x);
-            let reference = straight_reference(&x, tuning.n);
-            let before = nmpc.ocp.borrow().rollouts;
-            let r = nmpc.solve(&x, &u, &reference, &[]).unwrap();
-            let rollouts = (nmpc.ocp.borrow().rollouts - before) as i64;
-            extra += rollouts - 2 * r.inner_iterations as i64;
-            starts += r.outer_iterations as i64;
-            u = nmpc.first_input();
-            x = plant.advance(&x, &u, 0.033);
-        }
-        let per_start = extra as f64 / starts as f64;
-        eprintln!("{preset:?}: {per_start:.2} rollouts per start beyond two per iteration");
-        assert!(per_start <= 4.0, "{preset:?}: {per_start:.2} rollouts per start beyond two per iteration");
+    let tuning = NmpcTuning::preset(Preset::Paper);
+    let mut nmpc = Nmpc::new(tuning.clone(), VehicleParams::default(), 0.033);
+    let plant = Plant::new(VehicleParams::default());
+    let (mut x, mut u): (State, Input) = ([0.0; NX], [0.0, 0.0]);
+    let (mut extra, mut starts) = (0i64, 0i64);
+    for _ in 0..90 {
+        nmpc.shift();
+        nmpc.warm_positions(&x);
+        let reference = straight_reference(&x, tuning.n);
+        let r = nmpc.solve(&x, &u, &reference, &[]).unwrap();
+        extra += r.rollouts as i64 - 2 * r.inner_iterations as i64;
+        starts += r.outer_iterations as i64;
+        u = nmpc.first_input();
+        x = plant.advance(&x, &u, 0.033);
     }
+    let per_start = extra as f64 / starts as f64;
+    assert!(per_start <= 4.0, "paper: {per_start:.2} rollouts per start beyond two per iteration");
 }
