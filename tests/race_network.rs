@@ -348,6 +348,31 @@ fn one_agent_process_drives_two_cars_to_the_in_process_digest() {
     assert_eq!(results["digest"], r.results.digest.as_str(), "two cars in one agent equal in-process");
 }
 
+/// More cars than a 2-core machine's threads: the agent's threads take the cars in turn, and
+/// the race is still the in-process one.
+#[test]
+fn one_agent_process_drives_three_cars_to_the_in_process_digest() {
+    let tmp = tempfile::tempdir().unwrap();
+    let path = scenario(tmp.path(), "all-in-one", "laps = 1\ntime_limit_s = 60", &THREE);
+    let (race, out) = ("all-in-one", tmp.path().join("run"));
+    let endpoint = loopback_endpoint(free_loopback_port().unwrap());
+    let mut srv = server(&path, race, &out, std::slice::from_ref(&endpoint), &[]);
+    let profiles: Vec<String> = THREE.iter().map(|c| repo(&format!("agents/{}", c.1))).collect();
+    let mut extra = Vec::new();
+    for (c, p) in THREE.iter().zip(&profiles).skip(1) {
+        extra.extend(["--car", c.0, "--profile", p.as_str()]);
+    }
+    let mut all = agent(race, THREE[0].0, THREE[0].1, &endpoint, &extra);
+    srv.succeeds();
+    all.succeeds();
+    let results = json(&out.join("results.json"));
+    everyone_accounted_for(&results);
+    assert_eq!(results["over"], "no_car_running", "{results}");
+    let s = load_scenario(&path).unwrap();
+    let r = run_in_process(&s, "all-in-one-in-process", &tmp.path().join("in-process"), |_| {}).unwrap();
+    assert_eq!(results["digest"], r.results.digest.as_str(), "three cars in one agent equal in-process");
+}
+
 #[test]
 fn agents_on_the_server_s_second_endpoint_join_the_same_race() {
     let tmp = tempfile::tempdir().unwrap();

@@ -2,7 +2,8 @@
 //! its cars are out, the server is gone or it is asked to stop.
 
 use std::future::Future;
-use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use zenoh::handlers::{FifoChannelHandler, RingChannelHandler};
@@ -241,8 +242,12 @@ impl Running {
 /// in a lockstep race of 16 agent processes on two cores the two thread hand-overs of the
 /// blocking pool per tick cost more than keeping the solve off this thread saves (`cargo
 /// bench --bench race_throughput`).
-/// Several cars: the blocking pool, one thread per car, so that the solves run in parallel
-/// and the async runtime is not stalled for their sum.
+/// Several cars: on the blocking pool, as many threads as the machine has cores (at most one
+/// per car), each taking the next car not yet stepped, so that the solves run in parallel and
+/// the async runtime is not stalled for their sum. One thread per car instead (16 threads
+/// spawned a tick for 16 cars on two cores) was about 10 % slower: medians of four
+/// interleaved runs of `cargo bench --bench race_throughput`, 16 cars, 10.6× against 11.6×
+/// real time in one agent process and 11.0× against 12.6× in two.
 async fn step_all(
     mut drivers: Vec<Driver>,
     work: Vec<Work>,
@@ -255,25 +260,35 @@ async fn step_all(
         let command = std::panic::catch_unwind(step).map_err(|p| AgentError::Panicked(panic_text(&*p)))?;
         return Ok((drivers, vec![(*i, command)]));
     }
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(work.len());
     let joined = tokio::task::spawn_blocking(move || {
-        let mut out = Vec::with_capacity(work.len());
-        std::thread::scope(|s| {
-            let handles: Vec<_> = drivers
+        let out = {
+            let jobs: Vec<Mutex<(usize, &mut Driver, &Work)>> = drivers
                 .iter_mut()
                 .enumerate()
-                .filter_map(|(i, d)| {
-                    work.iter().find(|w| w.0 == i).map(|(_, x, others, plans)| (i, d, *x, others, plans))
-                })
-                .map(|(i, d, x, others, plans)| {
-                    let obstacles = &obstacles;
-                    s.spawn(move || (i, d.step(tick, t, x, obstacles, (others, plans))))
-                })
+                .filter_map(|(i, d)| work.iter().find(|w| w.0 == i).map(|w| Mutex::new((i, d, w))))
                 .collect();
-            for h in handles {
-                // A panicking controller is a bug; resume the panic rather than hide it.
-                out.push(h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)));
-            }
-        });
+            let next = AtomicUsize::new(0);
+            let done = Mutex::new(Vec::with_capacity(jobs.len()));
+            let worker = || {
+                while let Some(job) = jobs.get(next.fetch_add(1, Ordering::Relaxed)) {
+                    let mut job = job.lock().unwrap_or_else(|p| p.into_inner());
+                    let (i, d, (_, x, others, plans)) = &mut *job;
+                    let command = d.step(tick, t, *x, &obstacles, (others, plans));
+                    done.lock().unwrap_or_else(|p| p.into_inner()).push((*i, command));
+                }
+            };
+            // A panicking controller is a bug: the scope resumes the panic rather than hide it.
+            std::thread::scope(|s| {
+                for _ in 1..threads {
+                    s.spawn(worker);
+                }
+                worker();
+            });
+            let mut out = done.into_inner().unwrap_or_else(|p| p.into_inner());
+            out.sort_by_key(|(i, _)| *i);
+            out
+        };
         (drivers, out)
     })
     .await;
