@@ -1,10 +1,13 @@
 //! Race throughput, and what the server's own step costs.
 //!
-//! 1. Lockstep races over Zenoh on loopback: the server in this process (`server::run`), one
-//!    `pitwall agent` process per car (`PITWALL_THROUGHPUT_AGENTS=K`: the cars split over K
-//!    processes instead), every car on the `nmpc-paper` profile, 30 s of race
-//!    time (`PITWALL_THROUGHPUT_RACE_S`) on the paper's track 1. Reported: simulated seconds per wall second, from the race's
-//!    start (every agent joined) to its end, for 1, 4 and 16 cars; best of two races.
+//! 1. Lockstep races over Zenoh on loopback: the server in this process (`server::run`),
+//!    `pitwall agent` processes driving every car on the `nmpc-paper` profile, 30 s of race
+//!    time (`PITWALL_THROUGHPUT_RACE_S`) on the paper's track 1. Reported: simulated seconds
+//!    per wall second, from the race's start (every agent joined) to its end, for 1, 4 and 16
+//!    cars (`PITWALL_THROUGHPUT_CARS=4,16` for others), best of two races; each field in two
+//!    layouts: one agent process per car, and the cars split over as many agent processes as
+//!    the machine has cores (an agent steps its cars on that many threads).
+//!    `PITWALL_THROUGHPUT_AGENTS=K` runs K processes per field instead of both layouts.
 //! 2. The server's step alone — physics and collisions, no agents, no network:
 //!    `sim::World::step` for 1 to 64 cars (inputs from pure pursuit, computed outside the
 //!    timing), per car per tick, best of three runs, and how it grows with the field.
@@ -38,9 +41,18 @@ const RACE_S: f64 = 30.0;
 fn race_s() -> f64 {
     support::env_f64("PITWALL_THROUGHPUT_RACE_S", RACE_S)
 }
-/// Agent processes for a race of `cars` (`PITWALL_THROUGHPUT_AGENTS`, default one per car).
-fn agent_processes(cars: usize) -> usize {
-    (support::env_f64("PITWALL_THROUGHPUT_AGENTS", cars as f64) as usize).clamp(1, cars)
+/// The numbers of agent processes to race a field of `cars` with: `PITWALL_THROUGHPUT_AGENTS`,
+/// else one per car and, for a field larger than that, one per core.
+fn layouts(cars: usize) -> Vec<usize> {
+    if let Some(k) = std::env::var("PITWALL_THROUGHPUT_AGENTS").ok().and_then(|v| v.parse::<usize>().ok()) {
+        return vec![k.clamp(1, cars)];
+    }
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    if cars > cores {
+        vec![cars, cores]
+    } else {
+        vec![cars]
+    }
 }
 const NETWORK_CARS: [usize; 3] = [1, 4, 16];
 const STEP_CARS: [usize; 7] = [1, 2, 4, 8, 16, 32, 64];
@@ -51,8 +63,9 @@ fn write_scenario(dir: &Path, n: usize) -> PathBuf {
     support::ghost_field(dir, &format!("throughput-{n}"), n, &keys, "")
 }
 
-/// One networked race of `n` cars: (ticks, simulated s, wall s of the race proper).
-fn network_race(n: usize, dir: &Path) -> (u64, f64, f64) {
+/// One networked race of `n` cars driven by `processes` agent processes: (ticks, simulated s,
+/// wall s of the race proper).
+fn network_race(n: usize, processes: usize, dir: &Path) -> (u64, f64, f64) {
     let scenario = load_scenario(&write_scenario(dir, n)).expect("the bench scenario loads");
     let port = free_loopback_port().expect("a free port");
     let endpoint = loopback_endpoint(port);
@@ -69,7 +82,7 @@ fn network_race(n: usize, dir: &Path) -> (u64, f64, f64) {
     let agents: Arc<Mutex<Vec<Child>>> = Arc::default();
     let (a, cars) = (agents.clone(), scenario.cars.clone());
     opts.on_ready = Some(Box::new(move || {
-        let per = cars.len().div_ceil(agent_processes(cars.len()));
+        let per = cars.len().div_ceil(processes);
         for group in cars.chunks(per) {
             let mut cmd = Command::new(env!("CARGO_BIN_EXE_pitwall"));
             cmd.args(["agent", "--race", &race, "--connect", &endpoint]);
@@ -184,22 +197,28 @@ fn world_step(n: usize) -> f64 {
 
 fn main() {
     let tmp = tempfile::tempdir().expect("a temporary folder");
-    println!("Lockstep race over Zenoh (loopback), nmpc-paper agents in their own processes, {} s of race time", race_s());
+    println!("Lockstep race over Zenoh (loopback), nmpc-paper agents, {} s of race time", race_s());
     println!(
-        "{:>5} {:>7} {:>10} {:>10} {:>12} {:>12}",
-        "cars", "ticks", "sim (s)", "wall (s)", "sim s / s", "ms / tick"
+        "{:>5} {:>7} {:>7} {:>10} {:>10} {:>12} {:>12}",
+        "cars", "agents", "ticks", "sim (s)", "wall (s)", "sim s / s", "ms / tick"
     );
-    for n in NETWORK_CARS {
-        // Best of two: the first race of a size also pays for cold caches and process start.
-        let (ticks, sim, wall) = (0..2)
-            .map(|k| network_race(n, &tmp.path().join(format!("{n}-{k}"))))
-            .min_by(|a, b| a.2.total_cmp(&b.2))
-            .expect("two races");
-        println!(
-            "{n:>5} {ticks:>7} {sim:>10.2} {wall:>10.2} {:>12.2} {:>12.3}",
-            sim / wall,
-            wall * 1e3 / ticks as f64
-        );
+    let sizes: Vec<usize> = match std::env::var("PITWALL_THROUGHPUT_CARS") {
+        Ok(v) => v.split(',').filter_map(|n| n.trim().parse().ok()).filter(|n| *n > 0).collect(),
+        Err(_) => NETWORK_CARS.to_vec(),
+    };
+    for n in sizes {
+        for processes in layouts(n) {
+            // Best of two: the first race of a size also pays for cold caches and process start.
+            let (ticks, sim, wall) = (0..2)
+                .map(|k| network_race(n, processes, &tmp.path().join(format!("{n}-{processes}-{k}"))))
+                .min_by(|a, b| a.2.total_cmp(&b.2))
+                .expect("two races");
+            println!(
+                "{n:>5} {processes:>7} {ticks:>7} {sim:>10.2} {wall:>10.2} {:>12.2} {:>12.3}",
+                sim / wall,
+                wall * 1e3 / ticks as f64
+            );
+        }
     }
     println!();
     println!("Server step alone (sim::World::step: physics + collisions), best of 3 x {STEP_TICKS} ticks");
