@@ -263,19 +263,19 @@ async fn step_all(
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(work.len());
     let joined = tokio::task::spawn_blocking(move || {
         let out = {
-            let jobs: Vec<Mutex<(usize, &mut Driver, &Work)>> = drivers
+            // Per car stepped this tick: its index, driver, work and, once stepped, its command.
+            type Job<'a> = (usize, &'a mut Driver, &'a Work, Option<Command>);
+            let jobs: Vec<Mutex<Job>> = drivers
                 .iter_mut()
                 .enumerate()
-                .filter_map(|(i, d)| work.iter().find(|w| w.0 == i).map(|w| Mutex::new((i, d, w))))
+                .filter_map(|(i, d)| work.iter().find(|w| w.0 == i).map(|w| Mutex::new((i, d, w, None))))
                 .collect();
             let next = AtomicUsize::new(0);
-            let done = Mutex::new(Vec::with_capacity(jobs.len()));
             let worker = || {
                 while let Some(job) = jobs.get(next.fetch_add(1, Ordering::Relaxed)) {
                     let mut job = job.lock().unwrap_or_else(|p| p.into_inner());
-                    let (i, d, (_, x, others, plans)) = &mut *job;
-                    let command = d.step(tick, t, *x, &obstacles, (others, plans));
-                    done.lock().unwrap_or_else(|p| p.into_inner()).push((*i, command));
+                    let (_, d, (_, x, others, plans), command) = &mut *job;
+                    *command = Some(d.step(tick, t, *x, &obstacles, (others, plans)));
                 }
             };
             // A panicking controller is a bug: the scope resumes the panic rather than hide it.
@@ -285,9 +285,13 @@ async fn step_all(
                 }
                 worker();
             });
-            let mut out = done.into_inner().unwrap_or_else(|p| p.into_inner());
-            out.sort_by_key(|(i, _)| *i);
-            out
+            // Every job was taken and stepped before the scope ended, in the drivers' order.
+            jobs.into_iter()
+                .filter_map(|j| {
+                    let (i, _, _, command) = j.into_inner().unwrap_or_else(|p| p.into_inner());
+                    command.map(|c| (i, c))
+                })
+                .collect::<Vec<_>>()
         };
         (drivers, out)
     })
