@@ -1,6 +1,7 @@
 //! The `pitwall` command line: parses arguments, sets up logging, calls the library, prints.
 
 use std::io::Write;
+use std::num::NonZeroUsize;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -85,6 +86,11 @@ enum Command {
         /// Run every car's controller in this process, lockstep, without a network.
         #[arg(long)]
         in_process: bool,
+        /// Split the cars over K agent processes (default: one per car). A process steps its
+        /// cars on one thread per core: for a field bigger than the machine's cores, K = the
+        /// number of cores races fastest.
+        #[arg(long, value_name = "K")]
+        agent_processes: Option<NonZeroUsize>,
         /// The race id, `[A-Za-z0-9_-]+` (default: <scenario name>-<seed>).
         #[arg(long)]
         race_id: Option<String>,
@@ -227,10 +233,15 @@ fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Drive { scenario, cars, json, telemetry } => drive(scenario, &cars, json, telemetry),
         Command::Bench { scenarios, repeat, json } => bench(&scenarios, repeat, json),
-        Command::Race { scenario, out, in_process, race_id, db, watch } => {
+        Command::Race { scenario, out, in_process, agent_processes, race_id, db, watch } => {
             watch.check(in_process)?;
+            let layout = match (in_process, agent_processes) {
+                (true, Some(_)) => bail!("--agent-processes splits the networked race's cars: leave out --in-process"),
+                (true, None) => Layout::InProcess,
+                (false, k) => Layout::Networked(k),
+            };
             let path = scenario.as_deref();
-            race_with(&load(path)?, path, out.as_deref(), in_process, race_id.as_deref(), &db, &watch).map(|_| ())
+            race_with(&load(path)?, path, out.as_deref(), layout, race_id.as_deref(), &db, &watch).map(|_| ())
         }
         Command::View(args) => view_cli::view(args),
         Command::Report { run_dir, db } => report_cli::report(&run_dir, &db),
@@ -295,7 +306,18 @@ fn race_of(
     in_process: bool,
     race_id: Option<&str>,
 ) -> Result<PathBuf> {
-    race_with(scenario, path, out, in_process, race_id, &report_cli::DbArgs::default(), &Default::default())
+    let layout = if in_process { Layout::InProcess } else { Layout::Networked(None) };
+    race_with(scenario, path, out, layout, race_id, &report_cli::DbArgs::default(), &Default::default())
+}
+
+/// Where a race's controllers run.
+#[derive(Debug, Clone, Copy)]
+enum Layout {
+    /// In this process, lockstep, without a network (`--in-process`).
+    InProcess,
+    /// In agent processes over Zenoh: one per car, or the cars split over K
+    /// (`--agent-processes K`).
+    Networked(Option<NonZeroUsize>),
 }
 
 /// [`race_of`] with the results database given. The report and the record follow every race
@@ -305,17 +327,16 @@ fn race_with(
     scenario: &Scenario,
     path: Option<&Path>,
     out: Option<&Path>,
-    in_process: bool,
+    layout: Layout,
     race_id: Option<&str>,
     db: &report_cli::DbArgs,
     watch: &view_cli::RaceViewArgs,
 ) -> Result<PathBuf> {
     let (race_id, dir) = race::run_folder(scenario, race_id, out)?;
     let taken = dir.join("race.json").exists();
-    let outcome = if in_process {
-        race_in_process(scenario, &race_id, &dir)
-    } else {
-        race_networked(scenario, path, &race_id, &dir, watch)
+    let outcome = match layout {
+        Layout::InProcess => race_in_process(scenario, &race_id, &dir),
+        Layout::Networked(k) => race_networked(scenario, path, &race_id, &dir, k, watch),
     };
     if !taken && dir.join("race.json").exists() {
         report_cli::after_race(&dir, db);
@@ -380,12 +401,14 @@ async fn stop_signal() {
     }
 }
 
-/// `pitwall race` without `--in-process`: a server and one agent per car as child processes.
+/// `pitwall race` without `--in-process`: a server and the agents (one per car, or
+/// `agent_processes`) as child processes.
 fn race_networked(
     scenario: &Scenario,
     path: Option<&Path>,
     race_id: &str,
     dir: &Path,
+    agent_processes: Option<NonZeroUsize>,
     watch: &view_cli::RaceViewArgs,
 ) -> Result<()> {
     let exe = std::env::current_exe().context("finding the pitwall binary to start the server and agents")?;
@@ -414,6 +437,7 @@ fn race_networked(
         race_id: race_id.to_owned(),
         out_dir: dir.to_owned(),
         server_args: Vec::new(),
+        agent_processes,
     };
     let outcome: Result<()> = if watch.view {
         runtime()?.block_on(view_cli::launch_watched(scenario, l, watch))

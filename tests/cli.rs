@@ -107,3 +107,19 @@ fn telemetry_has_one_row_per_step() {
     assert!(lines.next().unwrap().starts_with("car,t,px,py,phi,vx,vy,omega,d,delta,solve_ms,status"));
     assert_eq!(lines.count() as u64, steps);
 }
+
+/// `--agent-processes` splits the networked race's cars: with `--in-process`, or as 0, it is
+/// refused before anything starts, with the flag named.
+#[test]
+fn agent_processes_refused_in_process_and_at_zero() {
+    for (args, needle) in [
+        (&["race", "--in-process", "--agent-processes", "2"][..], "leave out --in-process"),
+        (&["race", "--agent-processes", "0"][..], "--agent-processes"),
+    ] {
+        let out = pitwall(args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?}: exit status {:?}", out.status);
+        assert!(stderr.contains(needle), "{args:?}: {stderr}");
+        assert!(out.stdout.is_empty(), "{args:?}: printed {:?}", String::from_utf8_lossy(&out.stdout));
+    }
+}

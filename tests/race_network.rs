@@ -320,23 +320,33 @@ fn lockstep_races_repeat_to_the_same_digest_which_is_the_in_process_digest() {
     );
 }
 
-/// One agent process may drive several cars (its steps then run in parallel on the blocking
-/// pool, one thread per car; a single car steps on the agent's own task): either way, the
-/// race is the in-process race.
+/// `pitwall race --agent-processes 2` with three cars: one agent process drives the first
+/// car, another the other two (its steps run on one thread per core; a single car steps on
+/// the agent's own task). Either way, the race is the in-process race.
 #[test]
-fn one_agent_process_drives_two_cars_to_the_in_process_digest() {
+fn pitwall_race_with_two_agent_processes_for_three_cars_is_the_in_process_race() {
     let tmp = tempfile::tempdir().unwrap();
     let path = scenario(tmp.path(), "shared", "laps = 1\ntime_limit_s = 60", &THREE);
-    let (race, out) = ("shared", tmp.path().join("run"));
-    let endpoint = loopback_endpoint(free_loopback_port().unwrap());
-    let mut srv = server(&path, race, &out, std::slice::from_ref(&endpoint), &[]);
-    let (second, third) = (THREE[1], THREE[2]);
-    let extra = ["--car", second.0, "--profile", &repo(&format!("agents/{}", second.1))];
-    let mut two = agent(race, THREE[0].0, THREE[0].1, &endpoint, &extra);
-    let mut one = agent(race, third.0, third.1, &endpoint, &[]);
-    srv.succeeds();
-    two.succeeds();
-    one.succeeds();
+    let out = tmp.path().join("run");
+    let args = strings(&[
+        "race",
+        &path.display().to_string(),
+        "--out",
+        &out.display().to_string(),
+        "--agent-processes",
+        "2",
+    ]);
+    let mut race = Proc::spawn("pitwall race --agent-processes 2", &args);
+    race.succeeds();
+    let log = race.log();
+    assert!(
+        log.contains("2 agent process(es) started for 3 car(s)"),
+        "the launcher's line names the layout:\n{log}"
+    );
+    let (first, rest) = (THREE[0].0, format!("{},{}", THREE[1].0, THREE[2].0));
+    for prefix in [format!("[{first}] "), format!("[{rest}] ")] {
+        assert!(log.contains(&prefix), "no lines from the agent of {prefix}:\n{log}");
+    }
     let results = json(&out.join("results.json"));
     everyone_accounted_for(&results);
     assert_eq!(results["over"], "no_car_running", "{results}");
@@ -345,7 +355,7 @@ fn one_agent_process_drives_two_cars_to_the_in_process_digest() {
     }
     let s = load_scenario(&path).unwrap();
     let r = run_in_process(&s, "shared-in-process", &tmp.path().join("in-process"), |_| {}).unwrap();
-    assert_eq!(results["digest"], r.results.digest.as_str(), "two cars in one agent equal in-process");
+    assert_eq!(results["digest"], r.results.digest.as_str(), "two agent processes equal in-process");
 }
 
 /// More cars than a 2-core machine's threads: the agent's threads take the cars in turn, and

@@ -1,5 +1,6 @@
-//! The one-command race (`pitwall race`): a server and one agent per car, each a child process
-//! of this same binary, on a loopback endpoint with a free port.
+//! The one-command race (`pitwall race`): a server and one agent per car (or the cars split
+//! over K agent processes, `--agent-processes K`), each a child process of this same binary,
+//! on a loopback endpoint with a free port.
 //!
 //! Real processes rather than tasks, so that the race a user starts with one command is the
 //! race several machines would run: the same wire, the same clock, the same failure modes.
@@ -8,6 +9,8 @@
 //! folder, and the launcher only cleans up what is left.
 
 use std::future::Future;
+use std::num::NonZeroUsize;
+use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::process::{ExitStatus, Stdio};
 use std::time::Duration;
@@ -52,6 +55,18 @@ pub struct Launch {
     pub out_dir: PathBuf,
     /// More flags for `pitwall server` (e.g. `--join-timeout-s 30`).
     pub server_args: Vec<String>,
+    /// How many agent processes drive the cars (see [`agent_groups`]); `None`: one per car.
+    pub agent_processes: Option<NonZeroUsize>,
+}
+
+/// The scenario's cars (by index) split over `processes` agent processes, in the scenario's
+/// order, the groups' sizes differing by one at most; never more processes than cars, and
+/// `None` gives one process per car. An agent with several cars steps them on one thread per
+/// core, so on a small machine a big field races faster in one process per core than in one
+/// per car (see the README's throughput section).
+pub fn agent_groups(cars: usize, processes: Option<NonZeroUsize>) -> Vec<Range<usize>> {
+    let k = processes.map_or(cars, |p| p.get().min(cars));
+    (0..k).map(|i| i * cars / k..(i + 1) * cars / k).collect()
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -78,20 +93,21 @@ pub enum LaunchError {
 /// The children of one race; killed when dropped, whatever state they are in.
 struct Children {
     server: Child,
+    /// Each agent process with the ids of its cars (`a` or `a,b,c`).
     agents: Vec<(String, Child)>,
 }
 
 impl Children {
     /// Waits a little for every agent to exit, then kills the rest.
     async fn reap_agents(&mut self) {
-        for (car, child) in &mut self.agents {
+        for (cars, child) in &mut self.agents {
             match tokio::time::timeout(EXIT_WITHIN, child.wait()).await {
                 Ok(Ok(status)) if !status.success() => {
-                    eprintln!("agent {car} exited with {status}");
+                    eprintln!("agent {cars} exited with {status}");
                 }
                 Ok(_) => {}
                 Err(_) => {
-                    eprintln!("agent {car} did not exit; killing it");
+                    eprintln!("agent {cars} did not exit; killing it");
                     let _ = child.kill().await;
                 }
             }
@@ -166,48 +182,51 @@ pub async fn launch(
         _ = &mut shutdown => return Err(LaunchError::Interrupted),
     }
 
-    for car in &scenario.cars {
+    for group in agent_groups(scenario.cars.len(), l.agent_processes) {
+        let cars = &scenario.cars[group];
         let mut agent = Command::new(&l.exe);
         agent
             .arg("agent")
-            .args([
-                "--race",
-                &l.race_id,
-                "--car",
-                &car.id,
-                "--connect",
-                &endpoint,
-            ])
-            .arg("--profile")
-            .arg(&car.profile_path)
+            .args(["--race", &l.race_id, "--connect", &endpoint]);
+        for car in cars {
+            agent.args(["--car", &car.id]).arg("--profile").arg(&car.profile_path);
+        }
+        agent
             .args(common)
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
             .kill_on_drop(true);
-        match &car.credential {
-            Some(c) => agent.env(CREDENTIALS_ENV, format!("{}={}", car.id, c.as_str())),
-            None => agent.env_remove(CREDENTIALS_ENV),
-        };
+        let credentials: Vec<String> = cars
+            .iter()
+            .filter_map(|car| Some(format!("{}={}", car.id, car.credential.as_ref()?.as_str())))
+            .collect();
+        if credentials.is_empty() {
+            agent.env_remove(CREDENTIALS_ENV);
+        } else {
+            agent.env(CREDENTIALS_ENV, credentials.join("\n"));
+        }
+        let ids = cars.iter().map(|c| c.id.as_str()).collect::<Vec<_>>().join(",");
         let mut child = agent.spawn().map_err(|error| LaunchError::Spawn {
-            what: format!("the agent of car {}", car.id),
+            what: format!("the agent of {} {ids}", if cars.len() == 1 { "car" } else { "cars" }),
             error,
         })?;
         if let Some(err) = child.stderr.take() {
-            let car = car.id.clone();
+            let ids = ids.clone();
             tokio::spawn(async move {
                 let mut lines = BufReader::new(err).lines();
                 while let Ok(Some(line)) = lines.next_line().await {
-                    eprintln!("[{car}] {line}");
+                    eprintln!("[{ids}] {line}");
                 }
             });
         }
-        children.agents.push((car.id.clone(), child));
+        children.agents.push((ids, child));
     }
     eprintln!(
-        "race {}: {} agent process(es) started, connecting to {endpoint}",
+        "race {}: {} agent process(es) started for {} car(s), connecting to {endpoint}",
         l.race_id,
-        children.agents.len()
+        children.agents.len(),
+        scenario.cars.len()
     );
 
     let status = tokio::select! {
@@ -267,4 +286,33 @@ pub fn materialize_builtin(scenario: &Scenario, dir: &Path) -> Result<PathBuf, L
         write(&car.profile_path, &embedded(&car.profile_path)?)?;
     }
     Ok(path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn k(n: usize) -> Option<NonZeroUsize> {
+        NonZeroUsize::new(n)
+    }
+
+    #[test]
+    fn agent_groups_cover_every_car_once_in_order_and_evenly() {
+        assert_eq!(agent_groups(3, None), [0..1, 1..2, 2..3]);
+        assert_eq!(agent_groups(16, k(2)), [0..8, 8..16]);
+        assert_eq!(agent_groups(4, k(3)), [0..1, 1..2, 2..4]);
+        // Never more processes than cars.
+        assert_eq!(agent_groups(2, k(5)), [0..1, 1..2]);
+        assert_eq!(agent_groups(0, None), Vec::<Range<usize>>::new());
+        for cars in 1..40 {
+            for p in 1..10 {
+                let groups = agent_groups(cars, k(p));
+                assert_eq!(groups.len(), p.min(cars));
+                let flat: Vec<usize> = groups.iter().cloned().flatten().collect();
+                assert_eq!(flat, (0..cars).collect::<Vec<_>>());
+                let sizes = groups.iter().map(|g| g.len());
+                assert!(sizes.clone().max().unwrap() - sizes.min().unwrap() <= 1);
+            }
+        }
+    }
 }
