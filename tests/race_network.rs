@@ -322,11 +322,18 @@ fn lockstep_races_repeat_to_the_same_digest_which_is_the_in_process_digest() {
 
 /// `pitwall race --agent-processes 2` with three cars: one agent process drives the first
 /// car, another the other two (its steps run on one thread per core; a single car steps on
-/// the agent's own task). Either way, the race is the in-process race.
+/// the agent's own task). Either way, the race is the in-process race. The two cars of the
+/// second process have pitwall credentials, which the launcher hands that process together.
 #[test]
 fn pitwall_race_with_two_agent_processes_for_three_cars_is_the_in_process_race() {
     let tmp = tempfile::tempdir().unwrap();
     let path = scenario(tmp.path(), "shared", "laps = 1\ntime_limit_s = 60", &THREE);
+    let mut text = std::fs::read_to_string(&path).unwrap();
+    for (car, _) in &THREE[1..] {
+        let id = format!("id = \"{car}\"\n");
+        text = text.replacen(&id, &format!("{id}credential = \"cred-{car}\"\n"), 1);
+    }
+    std::fs::write(&path, text).unwrap();
     let out = tmp.path().join("run");
     let args = strings(&[
         "race",
@@ -352,8 +359,10 @@ fn pitwall_race_with_two_agent_processes_for_three_cars_is_the_in_process_race()
     assert_eq!(results["over"], "no_car_running", "{results}");
     for s in board(&results) {
         assert_eq!(s["missed_ticks"].as_u64(), Some(0), "{s}");
+        assert_eq!(s["status"], "finished", "every car joined and finished: {s}");
     }
     let s = load_scenario(&path).unwrap();
+    assert!(s.cars[1].credential.is_some() && s.cars[2].credential.is_some());
     let r = run_in_process(&s, "shared-in-process", &tmp.path().join("in-process"), |_| {}).unwrap();
     assert_eq!(results["digest"], r.results.digest.as_str(), "two agent processes equal in-process");
 }
