@@ -2,7 +2,7 @@
 //!
 //! 1. Lockstep races over Zenoh on loopback: the server in this process (`server::run`),
 //!    `pitwall agent` processes driving every car on the `nmpc-paper` profile, 30 s of race
-//!    time (`PITWALL_THROUGHPUT_RACE_S`) on the paper's track 1. Reported: simulated seconds
+//!    time (`PITWALL_THROUGHPUT_RACE_S`) on the paper's track 2 (see [`TRACK`]). Reported: simulated seconds
 //!    per wall second, from the race's start (every agent joined) to its end, for 1, 4 and 16
 //!    cars (`PITWALL_THROUGHPUT_CARS=4,16` for others), best of two races; each field in two
 //!    layouts: one agent process per car, and the cars split over as many agent processes as
@@ -15,6 +15,7 @@
 //! Run: `cargo bench --bench race_throughput`. A plain `main` (`harness = false`): the figures
 //! are printed as tables.
 
+use std::num::NonZeroUsize;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
@@ -27,16 +28,22 @@ use pitwall::net::{free_loopback_port, loopback_endpoint, NetArgs};
 use pitwall::proto::RaceId;
 use pitwall::pure_pursuit::PurePursuitTuning;
 use pitwall::scenario::{load_scenario, parse_scenario};
+use pitwall::server::launch::agent_groups;
 use pitwall::server::{self, ServerOptions};
-use pitwall::sim::{CarSpec, ContactPolicy, RaceRules, World};
+use pitwall::sim::{CarSpec, CarStatus, ContactPolicy, RaceRules, World};
 use pitwall::track::Track;
 
 #[path = "support/mod.rs"]
 mod support;
 
 /// Race time of each networked race (s), `PITWALL_THROUGHPUT_RACE_S` to change it: 30 s is a
-/// standing start and more than a lap of track 1.
+/// standing start and more than a lap.
 const RACE_S: f64 = 30.0;
+/// The track of the networked races. Track 2's grid of 16 lies on its start straight, and
+/// every car gets going. On track 1 the grid reaches into the last hairpin, where two
+/// `nmpc-paper` cars of 16 never start and are retired `stuck` at 10 s; that race would time
+/// 14 cars for most of its length.
+const TRACK: &str = "tracks/paper-track2.csv";
 
 fn race_s() -> f64 {
     support::env_f64("PITWALL_THROUGHPUT_RACE_S", RACE_S)
@@ -60,7 +67,7 @@ const STEP_TICKS: usize = 900;
 
 fn write_scenario(dir: &Path, n: usize) -> PathBuf {
     let keys = format!("laps = 3\ntime_limit_s = {}", race_s());
-    support::ghost_field(dir, &format!("throughput-{n}"), n, &keys, "")
+    support::ghost_field(dir, &format!("throughput-{n}"), TRACK, n, &keys, "")
 }
 
 /// One networked race of `n` cars driven by `processes` agent processes: (ticks, simulated s,
@@ -82,8 +89,8 @@ fn network_race(n: usize, processes: usize, dir: &Path) -> (u64, f64, f64) {
     let agents: Arc<Mutex<Vec<Child>>> = Arc::default();
     let (a, cars) = (agents.clone(), scenario.cars.clone());
     opts.on_ready = Some(Box::new(move || {
-        let per = cars.len().div_ceil(processes);
-        for group in cars.chunks(per) {
+        for group in agent_groups(cars.len(), NonZeroUsize::new(processes)) {
+            let group = &cars[group];
             let mut cmd = Command::new(env!("CARGO_BIN_EXE_pitwall"));
             cmd.args(["agent", "--race", &race, "--connect", &endpoint]);
             for car in group {
@@ -124,6 +131,10 @@ fn network_race(n: usize, processes: usize, dir: &Path) -> (u64, f64, f64) {
         let _ = child.wait();
     }
     let results = results.expect("the race runs");
+    // The figure times the whole field: a car retired on the way would flatter it.
+    for car in &results.results.leaderboard {
+        assert!(car.status != CarStatus::Retired, "car {} retired in the bench race: {car:?}", car.car);
+    }
     let (start, end) = *marks.lock().unwrap();
     let wall = end.expect("the end was reported") - start.expect("the race started");
     (

@@ -39,7 +39,7 @@ const RATE_DROP_OK: f64 = 0.90;
 /// A race that runs to its time limit: more laps than anyone drives in it.
 fn write_scenario(dir: &Path, race_s: f64) -> PathBuf {
     let keys = format!("ts = {TS}\nlaps = 1000\ntime_limit_s = {race_s}");
-    support::ghost_field(dir, "soak", CARS, &keys, "stuck_after_s = 1000000\n")
+    support::ghost_field(dir, "soak", "tracks/paper-track1.csv", CARS, &keys, "stuck_after_s = 1000000\n")
 }
 
 /// The 1-minute load average: the rate depends on what else the machine runs.
