@@ -28,7 +28,7 @@ use pitwall::net::{free_loopback_port, loopback_endpoint, NetArgs};
 use pitwall::proto::RaceId;
 use pitwall::pure_pursuit::PurePursuitTuning;
 use pitwall::scenario::{load_scenario, parse_scenario};
-use pitwall::server::launch::agent_groups;
+use pitwall::server::launch::{agent_args, agent_groups};
 use pitwall::server::{self, ServerOptions};
 use pitwall::sim::{CarSpec, CarStatus, ContactPolicy, RaceRules, World};
 use pitwall::track::Track;
@@ -90,13 +90,8 @@ fn network_race(n: usize, processes: usize, dir: &Path) -> (u64, f64, f64) {
     let (a, cars) = (agents.clone(), scenario.cars.clone());
     opts.on_ready = Some(Box::new(move || {
         for group in agent_groups(cars.len(), NonZeroUsize::new(processes)) {
-            let group = &cars[group];
-            let mut cmd = Command::new(env!("CARGO_BIN_EXE_pitwall"));
-            cmd.args(["agent", "--race", &race, "--connect", &endpoint]);
-            for car in group {
-                cmd.args(["--car", &car.id]).arg("--profile").arg(&car.profile_path);
-            }
-            let child = cmd
+            let child = Command::new(env!("CARGO_BIN_EXE_pitwall"))
+                .args(agent_args(&race, &endpoint, &cars[group]))
                 .args(["--no-multicast-scouting", "--lease-ms", "1000"])
                 .stdin(Stdio::null())
                 .stdout(Stdio::null())

@@ -235,11 +235,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Bench { scenarios, repeat, json } => bench(&scenarios, repeat, json),
         Command::Race { scenario, out, in_process, agent_processes, race_id, db, watch } => {
             watch.check(in_process)?;
-            let layout = match (in_process, agent_processes) {
-                (true, Some(_)) => bail!("--agent-processes splits the networked race's cars: leave out --in-process"),
-                (true, None) => Layout::InProcess,
-                (false, k) => Layout::Networked(k),
-            };
+            let layout = Layout::of(in_process, agent_processes)?;
             let path = scenario.as_deref();
             race_with(&load(path)?, path, out.as_deref(), layout, race_id.as_deref(), &db, &watch).map(|_| ())
         }
@@ -306,8 +302,7 @@ fn race_of(
     in_process: bool,
     race_id: Option<&str>,
 ) -> Result<PathBuf> {
-    let layout = if in_process { Layout::InProcess } else { Layout::Networked(None) };
-    race_with(scenario, path, out, layout, race_id, &report_cli::DbArgs::default(), &Default::default())
+    race_with(scenario, path, out, Layout::of(in_process, None)?, race_id, &report_cli::DbArgs::default(), &Default::default())
 }
 
 /// Where a race's controllers run.
@@ -318,6 +313,17 @@ enum Layout {
     /// In agent processes over Zenoh: one per car, or the cars split over K
     /// (`--agent-processes K`).
     Networked(Option<NonZeroUsize>),
+}
+
+impl Layout {
+    /// From `--in-process` and `--agent-processes`, which exclude each other.
+    fn of(in_process: bool, agent_processes: Option<NonZeroUsize>) -> Result<Layout> {
+        match (in_process, agent_processes) {
+            (true, Some(_)) => bail!("--agent-processes splits the networked race's cars: leave out --in-process"),
+            (true, None) => Ok(Layout::InProcess),
+            (false, k) => Ok(Layout::Networked(k)),
+        }
+    }
 }
 
 /// [`race_of`] with the results database given. The report and the record follow every race

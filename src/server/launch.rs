@@ -8,6 +8,7 @@
 //! terminal signals the whole process group, so the server aborts the race and writes its run
 //! folder, and the launcher only cleans up what is left.
 
+use std::ffi::OsString;
 use std::future::Future;
 use std::num::NonZeroUsize;
 use std::ops::Range;
@@ -19,7 +20,7 @@ use tokio::io::{AsyncBufReadExt, BufReader};
 use tokio::process::{Child, Command};
 
 use crate::net::{self, loopback_endpoint, NetError, FAST_LEASE_MS};
-use crate::scenario::Scenario;
+use crate::scenario::{CarEntry, Scenario};
 
 /// The environment variable an agent reads `CAR=SECRET` lines from: the launcher passes
 /// credentials there rather than on the command line, which any user can read in `ps`.
@@ -67,6 +68,16 @@ pub struct Launch {
 pub fn agent_groups(cars: usize, processes: Option<NonZeroUsize>) -> Vec<Range<usize>> {
     let k = processes.map_or(cars, |p| p.get().min(cars));
     (0..k).map(|i| i * cars / k..(i + 1) * cars / k).collect()
+}
+
+/// The arguments of one `pitwall agent` process of race `race` that drives `cars`, connecting
+/// to `endpoint` (Zenoh's other flags go after them).
+pub fn agent_args(race: &str, endpoint: &str, cars: &[CarEntry]) -> Vec<OsString> {
+    let mut args: Vec<OsString> = ["agent", "--race", race, "--connect", endpoint].map(OsString::from).into();
+    for car in cars {
+        args.extend(["--car".into(), car.id.clone().into(), "--profile".into(), car.profile_path.clone().into()]);
+    }
+    args
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -186,12 +197,7 @@ pub async fn launch(
         let cars = &scenario.cars[group];
         let mut agent = Command::new(&l.exe);
         agent
-            .arg("agent")
-            .args(["--race", &l.race_id, "--connect", &endpoint]);
-        for car in cars {
-            agent.args(["--car", &car.id]).arg("--profile").arg(&car.profile_path);
-        }
-        agent
+            .args(agent_args(&l.race_id, &endpoint, cars))
             .args(common)
             .stdin(Stdio::null())
             .stdout(Stdio::null())
