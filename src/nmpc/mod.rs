@@ -270,6 +270,12 @@ impl Nmpc {
         &self.u[NU * self.tuning.n..]
     }
 
+    /// A copy of problem (7) as the last solve loaded it (its data, its rollout cache and
+    /// its evaluation counters since this solver was built), for benchmarks and inspection.
+    pub fn problem(&self) -> Ocp {
+        self.ocp.borrow().clone()
+    }
+
     /// The predicted states x_0..x_N of the last solve.
     pub fn predicted_states(&self) -> Vec<State> {
         self.ocp.borrow().states().to_vec()

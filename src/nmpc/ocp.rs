@@ -135,6 +135,8 @@ pub struct Ocp {
     res_cost: f64,
     /// Number of forward rollouts since construction (a cost/gradient evaluation counter).
     pub rollouts: u64,
+    /// Number of gradient evaluations since construction.
+    pub gradients: u64,
     /// The progress cost (MPCC) and its N extra decision variables; none: the paper's cost.
     pub progress: Option<Progress>,
 }
@@ -171,6 +173,7 @@ impl Ocp {
             res_xi: Vec::with_capacity(5 * n + 1),
             res_cost: 0.0,
             rollouts: 0,
+            gradients: 0,
             progress: None,
         }
     }
@@ -398,6 +401,7 @@ impl Ocp {
     pub fn grad(&mut self, z: &[f64], xi: &[f64], g: &mut [f64]) -> FunctionCallResult {
         let (u, v) = z.split_at(NU * self.n);
         self.rollout(u)?;
+        self.gradients += 1;
         self.jacobians();
         let n = self.n;
         let w = self.weights;
