@@ -4,46 +4,18 @@
 //! server's ready line, a queryable's matching status, a process's stderr closing), never
 //! from sleeping. Races are short: one lap of the paper's track 1, or a few seconds.
 
-use std::io::{BufRead, BufReader, Read};
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
-use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+#[path = "support/procs.rs"]
+mod procs;
+
+use std::time::Instant;
 
 use pitwall::agent::{self, AgentError};
 use pitwall::net::{self, free_loopback_port, loopback_endpoint, Mode, NetArgs};
 use pitwall::proto::{self, keys, CarId, RaceId};
 use pitwall::race::run_in_process;
 use pitwall::scenario::load_scenario;
+use procs::{agent, json, repo, scenario, server, server_on, standing as car, strings, Proc, LIMIT};
 use serde_json::Value;
-
-/// Generous: the races take a few seconds, but the test binary shares 2 cores with others.
-const LIMIT: Duration = Duration::from_secs(180);
-
-fn repo(rel: &str) -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join(rel)
-        .display()
-        .to_string()
-}
-
-/// A scenario on the paper's track 1 written into `dir`; `cars` are `(id, profile file)`.
-fn scenario(dir: &Path, name: &str, keys: &str, cars: &[(&str, &str)]) -> PathBuf {
-    let mut text = format!(
-        "name = \"{name}\"\ntrack = {:?}\nseed = 7\n{keys}\n",
-        repo("tracks/paper-track1.csv")
-    );
-    for (id, profile) in cars {
-        text += &format!(
-            "\n[[cars]]\nid = \"{id}\"\nprofile = {:?}\n",
-            repo(&format!("agents/{profile}"))
-        );
-    }
-    let path = dir.join(format!("{name}.toml"));
-    std::fs::write(&path, text).expect("writing the scenario");
-    path
-}
 
 const THREE: [(&str, &str); 3] = [
     ("paper", "nmpc-paper.toml"),
@@ -51,174 +23,8 @@ const THREE: [(&str, &str); 3] = [
     ("pp", "pure-pursuit.toml"),
 ];
 
-/// A child process whose stderr is read line by line (and kept, for failure messages); killed
-/// when dropped, so that a failing test leaves no process behind.
-struct Proc {
-    name: String,
-    child: Child,
-    lines: Receiver<String>,
-    log: Arc<Mutex<String>>,
-    stdout: Option<std::thread::JoinHandle<String>>,
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-impl Proc {
-    fn spawn(name: &str, args: &[String]) -> Proc {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_pitwall"))
-            .args(args)
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap_or_else(|e| panic!("starting {name}: {e}"));
-        let (tx, lines) = mpsc::channel();
-        let log = Arc::new(Mutex::new(String::new()));
-        let (err, l) = (child.stderr.take().expect("piped stderr"), log.clone());
-        std::thread::spawn(move || {
-            for line in BufReader::new(err).lines().map_while(Result::ok) {
-                l.lock().unwrap().push_str(&(line.clone() + "\n"));
-                let _ = tx.send(line);
-            }
-        });
-        let mut out = child.stdout.take().expect("piped stdout");
-        let stdout = Some(std::thread::spawn(move || {
-            let mut s = String::new();
-            let _ = out.read_to_string(&mut s);
-            s
-        }));
-        Proc {
-            name: name.to_owned(),
-            child,
-            lines,
-            log,
-            stdout,
-        }
-    }
-
-    /// Everything the process printed on stdout; call after it exited.
-    fn stdout(&mut self) -> String {
-        self.stdout
-            .take()
-            .and_then(|t| t.join().ok())
-            .unwrap_or_default()
-    }
-
-    fn log(&self) -> String {
-        self.log.lock().unwrap().clone()
-    }
-
-    /// Waits for a stderr line that satisfies `pred`.
-    fn wait_line(&self, what: &str, pred: impl Fn(&str) -> bool) {
-        let deadline = Instant::now() + LIMIT;
-        loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            match self.lines.recv_timeout(left) {
-                Ok(line) if pred(&line) => return,
-                Ok(_) => continue,
-                Err(RecvTimeoutError::Timeout) => {
-                    panic!(
-                        "{}: no {what} within {LIMIT:?}; stderr:\n{}",
-                        self.name,
-                        self.log()
-                    )
-                }
-                Err(RecvTimeoutError::Disconnected) => {
-                    panic!(
-                        "{}: exited before {what}; stderr:\n{}",
-                        self.name,
-                        self.log()
-                    )
-                }
-            }
-        }
-    }
-
-    /// Waits for the process to exit: its stderr closing is the signal.
-    fn exit(&mut self) -> ExitStatus {
-        let deadline = Instant::now() + LIMIT;
-        loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            match self.lines.recv_timeout(left) {
-                Ok(_) => continue,
-                Err(RecvTimeoutError::Disconnected) => break,
-                Err(RecvTimeoutError::Timeout) => {
-                    panic!(
-                        "{}: did not exit within {LIMIT:?}; stderr:\n{}",
-                        self.name,
-                        self.log()
-                    )
-                }
-            }
-        }
-        self.child.wait().expect("reaping the process")
-    }
-
-    fn succeeds(&mut self) {
-        let status = self.exit();
-        assert!(
-            status.success(),
-            "{} exited with {status}; stderr:\n{}",
-            self.name,
-            self.log()
-        );
-    }
-}
-
-fn strings(args: &[&str]) -> Vec<String> {
-    args.iter().map(|s| s.to_string()).collect()
-}
-
-/// `pitwall server` on `listen`, once it says it is ready.
-fn server(scenario: &Path, race: &str, out: &Path, listen: &[String], extra: &[&str]) -> Proc {
-    let mut args = strings(&["server", &scenario.display().to_string(), "--race-id", race]);
-    args.extend(strings(&[
-        "--out",
-        &out.display().to_string(),
-        "--no-multicast-scouting",
-    ]));
-    for l in listen {
-        args.extend(strings(&["--listen", l]));
-    }
-    args.extend(strings(extra));
-    let p = Proc::spawn("server", &args);
-    p.wait_line("ready line", |l| {
-        pitwall::server::launch::is_ready_line(l, race)
-    });
-    p
-}
-
-fn agent(race: &str, car: &str, profile: &str, connect: &str, extra: &[&str]) -> Proc {
-    let mut args = strings(&["agent", "--race", race, "--car", car, "--profile"]);
-    args.extend(strings(&[
-        &repo(&format!("agents/{profile}")),
-        "--connect",
-        connect,
-    ]));
-    args.extend(strings(&["--no-multicast-scouting"]));
-    args.extend(strings(extra));
-    Proc::spawn(&format!("agent {car}"), &args)
-}
-
-fn json(path: &Path) -> Value {
-    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
-}
-
 fn board(results: &Value) -> &Vec<Value> {
     results["leaderboard"].as_array().expect("a leaderboard")
-}
-
-fn car<'a>(results: &'a Value, id: &str) -> &'a Value {
-    board(results)
-        .iter()
-        .find(|s| s["car"] == id)
-        .unwrap_or_else(|| panic!("no {id}: {results}"))
 }
 
 /// Every car finished, or retired with a reason.
@@ -242,7 +48,7 @@ fn a_server_and_three_agent_processes_race_one_lap_to_the_finish_in_lockstep() {
     );
     let (race, out) = ("lockstep-three", tmp.path().join("run"));
     let endpoint = loopback_endpoint(free_loopback_port().unwrap());
-    let mut srv = server(&path, race, &out, std::slice::from_ref(&endpoint), &[]);
+    let mut srv = server(&path, race, &out, &endpoint, &[]);
     let mut agents: Vec<Proc> = THREE
         .iter()
         .map(|(car, profile)| agent(race, car, profile, &endpoint, &[]))
@@ -375,7 +181,7 @@ fn one_agent_process_drives_three_cars_to_the_in_process_digest() {
     let path = scenario(tmp.path(), "all-in-one", "laps = 1\ntime_limit_s = 60", &THREE);
     let (race, out) = ("all-in-one", tmp.path().join("run"));
     let endpoint = loopback_endpoint(free_loopback_port().unwrap());
-    let mut srv = server(&path, race, &out, std::slice::from_ref(&endpoint), &[]);
+    let mut srv = server(&path, race, &out, &endpoint, &[]);
     let profiles: Vec<String> = THREE.iter().map(|c| repo(&format!("agents/{}", c.1))).collect();
     let mut extra = Vec::new();
     for (c, p) in THREE.iter().zip(&profiles).skip(1) {
@@ -404,7 +210,7 @@ fn agents_on_the_server_s_second_endpoint_join_the_same_race() {
     let (race, out) = ("two-doors", tmp.path().join("run"));
     let first = loopback_endpoint(free_loopback_port().unwrap());
     let second = loopback_endpoint(free_loopback_port().unwrap());
-    let mut srv = server(&path, race, &out, &[first.clone(), second.clone()], &[]);
+    let mut srv = server_on(&path, race, &out, &[&first, &second], &[]);
     // Two cars through the second endpoint, one through the first: all meet in one race.
     let mut agents = vec![
         agent(race, "one", "pure-pursuit.toml", &second, &[]),
@@ -442,13 +248,7 @@ async fn joins_for_an_unknown_car_or_a_taken_car_are_refused_with_their_reasons(
     let (race, out) = ("doorman", tmp.path().join("run"));
     let port = free_loopback_port().unwrap();
     // Nobody holds a token: after the join timeout both cars are retired and the race ends.
-    let mut srv = server(
-        &path,
-        race,
-        &out,
-        &[loopback_endpoint(port)],
-        &["--join-timeout-s", "6"],
-    );
+    let mut srv = server(&path, race, &out, &loopback_endpoint(port), &["--join-timeout-s", "6"]);
 
     let config = NetArgs::loopback_client(port).config(Mode::Client).unwrap();
     let session = net::open_with_retry(config, Instant::now() + LIMIT)
@@ -559,7 +359,7 @@ fn a_slow_agent_in_a_realtime_race_is_counted_late_and_the_race_goes_on() {
     );
     let (race, out) = ("realtime", tmp.path().join("run"));
     let endpoint = loopback_endpoint(free_loopback_port().unwrap());
-    let mut srv = server(&path, race, &out, std::slice::from_ref(&endpoint), &[]);
+    let mut srv = server(&path, race, &out, &endpoint, &[]);
     let mut quick = agent(race, "quick", "pure-pursuit.toml", &endpoint, &[]);
     let mut slow = agent(
         race,

@@ -1,4 +1,4 @@
-//! Child `pitwall` processes for the fault and wire tests: stderr read line by line with the
+//! Child `pitwall` processes for the race, fault and wire tests: stderr read line by line with the
 //! instant each line arrived (the tests measure wall time from those), kept for failure
 //! messages; killed when dropped, so that a failing test leaves no process behind. Every wait
 //! is bounded; readiness comes from the processes' own lines, never from sleeping.
@@ -211,13 +211,20 @@ impl Proc {
 
 /// `pitwall server` on `endpoint`, once it says it is ready.
 pub fn server(scenario: &Path, race: &str, out: &Path, endpoint: &str, extra: &[&str]) -> Proc {
+    server_on(scenario, race, out, &[endpoint], extra)
+}
+
+/// `pitwall server` listening on every one of `endpoints`, once it says it is ready.
+pub fn server_on(scenario: &Path, race: &str, out: &Path, endpoints: &[&str], extra: &[&str]) -> Proc {
     let mut args = strings(&["server", &scenario.display().to_string(), "--race-id", race]);
     args.extend(strings(&[
         "--out",
         &out.display().to_string(),
         "--no-multicast-scouting",
     ]));
-    args.extend(strings(&["--listen", endpoint]));
+    for endpoint in endpoints {
+        args.extend(strings(&["--listen", endpoint]));
+    }
     args.extend(strings(extra));
     let p = Proc::spawn("server", &args);
     p.wait_line("ready line", |l| {
