@@ -29,14 +29,6 @@ use pitwall::nmpc::Nmpc;
 use pitwall::runner::{controller_for, run_scenario};
 use pitwall::scenario::{parse_scenario, CarEntry, Scenario};
 
-const SCENARIOS: [&str; 6] = [
-    "scenarios/paper-track1.toml",
-    "scenarios/paper-track2.toml",
-    "scenarios/paper-track3.toml",
-    "scenarios/paper-track1-obstacles.toml",
-    "scenarios/paper-track2-obstacles.toml",
-    "scenarios/paper-track3-obstacles.toml",
-];
 const REPLAYS: usize = 5;
 const SNAPSHOT_EVERY: usize = 20;
 const BATCHES: usize = 15;
@@ -182,7 +174,7 @@ fn measure(scenario: &Scenario, car: &CarEntry) -> Parts {
 
 fn main() {
     let mut presets: Vec<(&'static str, Parts)> = Vec::new();
-    for path in SCENARIOS {
+    for path in embedded::PAPER_SCENARIOS {
         let path = Path::new(path);
         let text = embedded::read(path).expect("a built-in scenario");
         let scenario = parse_scenario(path, &text, embedded::read).expect("a valid scenario");

@@ -66,6 +66,12 @@ fn paper_preset_runs_one_outer_iteration_and_reports_it() {
     assert!(r.inner_iterations >= 1);
     assert_eq!(r.penalty, 1.0);
     assert!(r.cost.is_finite() && r.solve_time_s > 0.0);
+    // The evaluation counters: PANOC takes two gradients to start (the point and its Lipschitz
+    // probe) and one an iteration at least, each at a point it rolled out for its cost.
+    let p = nmpc.problem();
+    assert_eq!(p.rollouts, r.rollouts);
+    assert!(p.gradients >= r.inner_iterations as u64 + 2, "{} gradients, {r:?}", p.gradients);
+    assert!(p.gradients <= p.rollouts, "{} gradients, {r:?}", p.gradients);
 }
 
 #[test]
