@@ -50,6 +50,21 @@ struct Parts {
     loops: usize,
 }
 
+impl Parts {
+    /// Adds another loop's figures (a preset's totals over its scenarios).
+    fn add(&mut self, p: &Parts) {
+        self.steps += p.steps;
+        self.step_s += p.step_s;
+        self.rollouts += p.rollouts;
+        self.gradients += p.gradients;
+        self.rollout_s += p.rollout_s;
+        self.cost_s += p.cost_s;
+        self.gradient_s += p.gradient_s;
+        self.jacobians_s += p.jacobians_s;
+        self.loops += p.loops;
+    }
+}
+
 fn nmpc(c: &Controller) -> Option<&Nmpc> {
     match c {
         Controller::Nmpc(c) => Some(&c.nmpc),
@@ -139,10 +154,13 @@ fn measure(scenario: &Scenario, car: &CarEntry) -> Parts {
                 snaps.push((nmpc.problem(), u, near));
             }
         }
-        let nmpc = nmpc(&controller).expect("an NMPC car");
-        let p = nmpc.problem();
-        counts = (p.rollouts, p.gradients);
-        penalty = nmpc.tuning().initial_penalty;
+        // The loop is deterministic: the first replay's counts are every replay's.
+        if replay == 0 {
+            let nmpc = nmpc(&controller).expect("an NMPC car");
+            let p = nmpc.problem();
+            counts = (p.rollouts, p.gradients);
+            penalty = nmpc.tuning().initial_penalty;
+        }
     }
     let n1 = snaps[0].0.n1();
     let mut xi = vec![0.0; 1 + n1];
@@ -185,16 +203,7 @@ fn main() {
                 presets.push((preset, Parts::default()));
                 presets.len() - 1
             });
-            let t = &mut presets[i].1;
-            t.steps += p.steps;
-            t.step_s += p.step_s;
-            t.rollouts += p.rollouts;
-            t.gradients += p.gradients;
-            t.rollout_s += p.rollout_s;
-            t.cost_s += p.cost_s;
-            t.gradient_s += p.gradient_s;
-            t.jacobians_s += p.jacobians_s;
-            t.loops += 1;
+            presets[i].1.add(&p);
         }
     }
     println!("Where an NMPC step goes, the paper's six scenarios (per-step minimum of {REPLAYS} replays; per-call fastest of {BATCHES} batches)");
