@@ -14,7 +14,7 @@ use criterion::{criterion_group, criterion_main, Criterion};
 use pitwall::control::{Controller, Observation};
 use pitwall::model::State;
 use pitwall::race::{read_run, run_in_process};
-use pitwall::runner::controller_for;
+use pitwall::race::drive::controller_for;
 use pitwall::scenario::load_scenario;
 
 /// Per car, per tick while it ran: state and applied input, from the run folder.

@@ -22,11 +22,11 @@ use std::path::Path;
 use std::time::Instant;
 
 use pitwall::control::{Controller, Observation};
-use pitwall::embedded;
+use pitwall::scenario::embedded;
 use pitwall::model::{Forces, SlipPartials, NU, NX};
-use pitwall::nmpc::ocp::Ocp;
-use pitwall::nmpc::Nmpc;
-use pitwall::runner::{controller_for, run_scenario};
+use pitwall::control::nmpc::ocp::Ocp;
+use pitwall::control::nmpc::Nmpc;
+use pitwall::race::drive::{controller_for, run_scenario};
 use pitwall::scenario::{parse_scenario, CarEntry, Scenario};
 
 const REPLAYS: usize = 5;

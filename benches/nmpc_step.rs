@@ -8,8 +8,8 @@ use std::path::Path;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use pitwall::control::{Controller, Observation};
-use pitwall::embedded;
-use pitwall::runner::{controller_for, run_scenario};
+use pitwall::scenario::embedded;
+use pitwall::race::drive::{controller_for, run_scenario};
 use pitwall::scenario::parse_scenario;
 
 fn bench(c: &mut Criterion) {

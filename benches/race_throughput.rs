@@ -21,16 +21,17 @@ use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use pitwall::control::{Controller, Observation};
-use pitwall::embedded;
+use pitwall::control::view::step_car;
+use pitwall::control::Controller;
+use pitwall::scenario::embedded;
 use pitwall::model::{Plant, VehicleParams};
 use pitwall::net::{free_loopback_port, loopback_endpoint, NetArgs};
 use pitwall::proto::RaceId;
-use pitwall::pure_pursuit::PurePursuitTuning;
+use pitwall::control::pure_pursuit::PurePursuitTuning;
 use pitwall::scenario::{load_scenario, parse_scenario};
 use pitwall::server::launch::{agent_args, agent_groups};
 use pitwall::server::{self, ServerOptions};
-use pitwall::sim::{CarSpec, CarStatus, ContactPolicy, RaceRules, World};
+use pitwall::sim::{CarSpec, RaceStatus, ContactPolicy, RaceRules, World};
 use pitwall::track::Track;
 
 #[path = "support/mod.rs"]
@@ -128,7 +129,7 @@ fn network_race(n: usize, processes: usize, dir: &Path) -> (u64, f64, f64) {
     let results = results.expect("the race runs");
     // The figure times the whole field: a car retired on the way would flatter it.
     for car in &results.results.leaderboard {
-        assert!(car.status != CarStatus::Retired, "car {} retired in the bench race: {car:?}", car.car);
+        assert!(car.status != RaceStatus::Retired, "car {} retired in the bench race: {car:?}", car.car);
     }
     let (start, end) = *marks.lock().unwrap();
     let wall = end.expect("the end was reported") - start.expect("the race started");
@@ -182,15 +183,9 @@ fn world_step(n: usize) -> f64 {
         for _ in 0..STEP_TICKS {
             for (i, d) in drivers.iter_mut().enumerate() {
                 let state = world.observation(i).unwrap();
-                let obs = Observation {
-                    t: world.time(),
-                    state,
-                    u_prev: inputs[i],
-                    obstacles: &[],
-                    opponents: &[],
-                    plans: &[],
-                };
-                inputs[i] = d.step(&obs).u;
+                // Alone: an empty field, so each car's step is its own.
+                let me = ("", state, inputs[i]);
+                inputs[i] = step_car(d, me, (0, world.time()), &[], &[]).u;
             }
             let t0 = Instant::now();
             std::hint::black_box(world.step(&inputs));

@@ -9,13 +9,13 @@ use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 
 use pitwall::agent::{self, AgentCar, AgentOptions, Ending};
-use pitwall::drive::TelemetryRow;
-use pitwall::embedded;
+use pitwall::race::drive::TelemetryRow;
+use pitwall::scenario::embedded;
 use pitwall::net::NetArgs;
 use pitwall::proto::{CarId, CarStatus, RaceId};
 use pitwall::race;
 use pitwall::server::{self, launch, ServerOptions};
-use pitwall::runner::{run_scenario, DriveReport};
+use pitwall::race::drive::{run_scenario, DriveReport};
 use pitwall::scenario::{load_scenario, parse_scenario, Scenario};
 use pitwall::stats::Summary;
 
@@ -704,7 +704,7 @@ fn bench(paths: &[PathBuf], repeat: usize, json: bool) -> Result<()> {
                 let steps = &rows[0].1;
                 if best.is_empty() {
                     best = vec![f64::INFINITY; steps.len()];
-                    let mean = |f: &dyn Fn(&pitwall::drive::TelemetryRow) -> f64| steps.iter().map(f).sum::<f64>() / steps.len() as f64;
+                    let mean = |f: &dyn Fn(&pitwall::race::drive::TelemetryRow) -> f64| steps.iter().map(f).sum::<f64>() / steps.len() as f64;
                     inner = mean(&|r| r.inner_iterations as f64);
                     rollouts = mean(&|r| r.rollouts as f64);
                 }

@@ -5,7 +5,7 @@
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use pitwall::nmpc::tuning::Preset;
+use pitwall::control::nmpc::tuning::Preset;
 use pitwall::scenario::{load_profile, load_scenario, ConfigError, ControllerConfig};
 
 /// Relative to the package root, where cargo runs integration tests, so that messages show

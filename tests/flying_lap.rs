@@ -7,7 +7,7 @@
 
 use std::path::Path;
 
-use pitwall::runner::run_scenario;
+use pitwall::race::drive::run_scenario;
 use pitwall::scenario::{load_scenario, parse_scenario, Scenario};
 
 /// Minimum flying-lap time of the paper's tracks 1, 2, 3 (s).

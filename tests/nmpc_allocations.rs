@@ -13,7 +13,7 @@ use std::cell::Cell;
 
 use pitwall::control::Observation;
 use pitwall::model::Plant;
-use pitwall::runner::controller_for;
+use pitwall::race::drive::controller_for;
 use pitwall::scenario::load_scenario;
 
 struct Counting;
@@ -48,7 +48,7 @@ fn an_nmpc_step_allocates_only_what_optimization_engine_does() {
         let car = scenario.cars.iter().find(|c| c.id == id).unwrap();
         let mut controller = controller_for(car, &scenario);
         let plant = Plant::new(scenario.plant.vehicle);
-        let mut x = pitwall::drive::start_state(&scenario.track);
+        let mut x = pitwall::race::drive::start_state(&scenario.track);
         let mut u = [0.0, 0.0];
         let (mut during, mut budget) = (0, 0);
         for k in 0..400 {
@@ -72,8 +72,8 @@ fn an_nmpc_step_allocates_only_what_optimization_engine_does() {
 #[test]
 fn the_problem_evaluations_and_reference_generator_do_not_allocate() {
     use pitwall::model::{Prediction, VehicleParams};
-    use pitwall::nmpc::ocp::{CorridorSet, Ocp, Weights};
-    use pitwall::planner::{Reference, ReferenceGenerator};
+    use pitwall::control::nmpc::ocp::{CorridorSet, Ocp, Weights};
+    use pitwall::control::planner::{Reference, ReferenceGenerator};
 
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/paper-track1-obstacles.toml");
     let scenario = load_scenario(&path).unwrap();

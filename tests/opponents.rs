@@ -7,7 +7,7 @@ use std::path::Path;
 
 use pitwall::race::{run_in_process, RaceResults};
 use pitwall::scenario::load_scenario;
-use pitwall::sim::{CarStatus, IncidentKind};
+use pitwall::sim::{RaceStatus, IncidentKind};
 
 fn race(name: &str) -> RaceResults {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -27,7 +27,7 @@ fn aware_cars_race_without_touching_and_blind_ones_touch() {
         let aware = race(&format!("aware-track{track}"));
         assert_eq!(car_car(&aware), 0, "track {track}: aware cars touched: {:?}", aware.results.incidents);
         for s in &aware.results.leaderboard {
-            assert_eq!(s.status, CarStatus::Finished, "track {track}: {} did not finish", s.car);
+            assert_eq!(s.status, RaceStatus::Finished, "track {track}: {} did not finish", s.car);
             assert_eq!(s.laps, 5);
         }
         overtakes += aware.results.leaderboard.iter().map(|s| s.overtakes).sum::<u32>();

@@ -7,8 +7,8 @@
 
 use std::path::Path;
 
-use pitwall::embedded;
-use pitwall::runner::{run_scenario, CarSummary};
+use pitwall::scenario::embedded;
+use pitwall::race::drive::{run_scenario, CarSummary};
 use pitwall::scenario::{load_scenario, parse_scenario, Scenario};
 
 fn scenario(path: &str) -> Scenario {

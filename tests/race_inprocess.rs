@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use pitwall::race::{run_in_process, RaceResults};
 use pitwall::scenario::{parse_scenario, Scenario};
-use pitwall::sim::CarStatus;
+use pitwall::sim::RaceStatus;
 use serde_json::Value;
 
 const FOUR_CARS: &str = "scenarios/four-cars.toml";
@@ -53,8 +53,8 @@ fn a_four_car_race_writes_a_complete_run_folder() {
     // Every car finished, or was retired with a reason.
     assert!(!results.aborted && results.results.over.is_some());
     for s in &results.results.leaderboard {
-        let ok = s.status == CarStatus::Finished
-            || (s.status == CarStatus::Retired && s.reason.is_some());
+        let ok = s.status == RaceStatus::Finished
+            || (s.status == RaceStatus::Retired && s.reason.is_some());
         assert!(ok, "{}: {:?} {:?}", s.car, s.status, s.reason);
     }
 

@@ -1,6 +1,6 @@
 //! Hostile input on the wire against a live server (release mode; loopback only): a `pitwall
 //! server` races three cars in lockstep — two `pitwall agent` processes and a puppet, a car
-//! driven by this test with the library's own `Driver`, so that the test holds a session key —
+//! driven by this test with the library's own `JoinedCar`, so that the test holds a session key —
 //! while a fuzzer publishes over 10^5 hostile messages on the cars' command keys and on keys
 //! of no car, and asks hostile joins. The race must give the same digest as the same race
 //! without them (every car's trajectory untouched), the server must not panic, `wire.json`

@@ -24,14 +24,14 @@
 //!   for a server of the same race to answer again and joins its race (a new race: the world
 //!   of the old one died with its server).
 //!
-//! - `driver`: one car's controller, built from a profile ([`controller_from_profile`]).
+//! - `car`: one car's controller, built from a profile ([`controller_from_profile`]).
 //! - `join`: race info and the claim of a car ([`race_info`], [`claim`]).
 //! - `plans`: the other cars' plans heard on `car/*/plan` (subscribed only by an agent with
 //!   an opponent-aware car), kept for the opponents' predictions. Agents publish their own
 //!   only when some car of the race reads them ([`crate::proto::RaceInfo::plans`]).
 //! - `running`: the loop once joined.
 
-mod driver;
+mod car;
 mod join;
 mod plans;
 mod running;
@@ -44,7 +44,7 @@ use std::time::{Duration, Instant};
 use zenoh::handlers::RingChannel;
 use zenoh::Session;
 
-pub use driver::{controller_from_profile, Driver};
+pub use car::{controller_from_profile, JoinedCar};
 pub use plans::Kept;
 pub use join::{claim, claim_retrying, race_info, wait_for_queryable};
 
@@ -327,7 +327,7 @@ async fn race(
 
     let mut publishers = Vec::new();
     let mut plan_publishers = Vec::new();
-    let mut drivers = Vec::new();
+    let mut joined = Vec::new();
     for (c, p) in opts.cars.iter().zip(profiles) {
         plan_publishers.push(net::control_publisher(session, keys::plan(race, &c.car)).await?);
         let publisher = net::control_publisher(session, keys::cmd(race, &c.car)).await?;
@@ -336,7 +336,7 @@ async fn race(
         let proof =
             join::claim_retrying(session, race, &c.car, c.credential.as_deref(), until).await?;
         let controller = controller_from_profile(p, track.clone(), info.ts);
-        drivers.push(Driver::new(
+        joined.push(JoinedCar::new(
             c.car.clone(),
             controller,
             proof,
@@ -355,12 +355,12 @@ async fn race(
             .map_err(zerr(format!("declaring the liveliness token {key}")))?;
         tokens.push(token);
     }
-    tracing::info!(race = %race, cars = drivers.len(), "joined; waiting for ticks");
+    tracing::info!(race = %race, cars = joined.len(), "joined; waiting for ticks");
     // Plans go out when some car of the race reads them: the scenario says (`info.plans`), or
     // one of ours does (its profile may differ from the scenario's).
     let plan_publishers = (info.plans || aware).then_some(plan_publishers);
-    let run = Running::new(drivers, (publishers, plan_publishers), book.clone(), info.obstacles.clone().into());
-    let report = run.drive(session, &ticks, &events, shutdown).await;
+    let run = Running::new(joined, (publishers, plan_publishers), book.clone(), info.obstacles.clone().into());
+    let report = run.race(session, &ticks, &events, shutdown).await;
     if let Some(b) = &book {
         let dropped = b.lock().unwrap_or_else(|p| p.into_inner()).dropped;
         if dropped > 0 {

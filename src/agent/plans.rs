@@ -10,7 +10,7 @@
 //! publish a false future for its own car (the access-control config keeps everyone else
 //! off its key), which costs the cars that believe it only lap time.
 //! Whether a kept plan is used is decided per solve by
-//! [`predict_from_plan`](crate::opponents::predict_from_plan): fresh, finite, and where the
+//! [`predict_from_plan`](crate::control::opponents::predict_from_plan): fresh, finite, and where the
 //! car really is.
 //!
 //! Why a callback into a book and not a channel: the callback runs on Zenoh's receive path in
@@ -25,7 +25,7 @@ use std::sync::{Arc, Mutex};
 use zenoh::sample::Sample;
 
 use crate::net;
-use crate::opponents::MAX_PLAN_LEN;
+use crate::control::opponents::MAX_PLAN_LEN;
 use crate::proto::{keys, CarId, Plan, RaceId};
 
 /// A car's plan as kept: the tick it answered and its positions.

@@ -11,12 +11,13 @@ use zenoh::pubsub::Publisher;
 use zenoh::sample::Sample;
 use zenoh::Session;
 
-use super::driver::Driver;
+use super::car::JoinedCar;
 use super::plans::{Kept, SharedBook};
 use super::{AgentError, AgentReport, Ending};
+use crate::control::view::FieldCar;
 use crate::model::State;
 use crate::net::{self, NetError};
-use crate::proto::{self, CarStatus, Command, Tick};
+use crate::proto::{self, CarId, CarStatus, Command, Tick};
 use crate::track::Obstacle;
 
 /// How often the agent checks that its router (the server) is still connected, and how many
@@ -24,12 +25,30 @@ use crate::track::Obstacle;
 const WATCHDOG_PERIOD: Duration = Duration::from_millis(250);
 const WATCHDOG_MISSES: u32 = 3;
 
-/// One car's work at a tick: its index, state, the other running cars and their kept plans.
-type Work = (usize, State, Vec<State>, Vec<Option<Kept>>);
+/// One of our cars to step at a tick: its index and its state.
+type Work = (usize, State);
+
+/// The field of a tick as this agent knows it: every car of the race, in the tick's (starting)
+/// order, with its state, whether it is running, and the newest plan kept of it from before
+/// the tick.
+struct Field(Vec<(CarId, State, bool, Option<Kept>)>);
+
+impl Field {
+    fn view(&self) -> Vec<FieldCar<'_>> {
+        let cars = self.0.iter();
+        cars.map(|(id, state, running, plan)| FieldCar {
+            id: id.as_str(),
+            state: *state,
+            running: *running,
+            plan: plan.as_ref().map(|k| (k.tick, &k.positions[..])),
+        })
+        .collect()
+    }
+}
 
 /// The cars of a joined agent and what it last did.
 pub struct Running {
-    drivers: Vec<Driver>,
+    joined: Vec<JoinedCar>,
     publishers: Vec<Publisher<'static>>,
     /// Each car's `car/<car>/plan` publisher, when some car of the race reads plans (see [`crate::proto::RaceInfo::plans`]).
     plan_publishers: Option<Vec<Publisher<'static>>>,
@@ -45,14 +64,14 @@ pub struct Running {
 
 impl Running {
     pub fn new(
-        drivers: Vec<Driver>,
+        joined: Vec<JoinedCar>,
         (publishers, plan_publishers): (Vec<Publisher<'static>>, Option<Vec<Publisher<'static>>>),
         book: Option<SharedBook>,
         obstacles: Arc<[Obstacle]>,
     ) -> Self {
-        let status = vec![None; drivers.len()];
+        let status = vec![None; joined.len()];
         Self {
-            drivers,
+            joined,
             publishers,
             plan_publishers,
             book,
@@ -64,13 +83,13 @@ impl Running {
     }
 
     fn report(&self, ending: Ending) -> AgentReport {
-        let cars = self.drivers.iter().zip(&self.status);
+        let cars = self.joined.iter().zip(&self.status);
         AgentReport {
             ending,
             cars: cars
                 .map(|(d, s)| (d.car.clone(), s.clone(), d.steps))
                 .collect(),
-            predictions: self.drivers.iter().map(|d| d.predictions()).collect(),
+            predictions: self.joined.iter().map(|d| d.predictions()).collect(),
         }
     }
 
@@ -80,7 +99,7 @@ impl Running {
             .all(|s| matches!(s, Some(s) if *s != CarStatus::Running))
     }
 
-    pub async fn drive(
+    pub async fn race(
         mut self,
         session: &Session,
         ticks: &RingChannelHandler<Sample>,
@@ -143,15 +162,15 @@ impl Running {
             return Ok(());
         }
         self.last_tick = Some(tick.tick);
-        let work = self.todo_list(tick);
+        let (work, field) = self.todo_list(tick);
         if work.is_empty() {
             self.sent.clear();
             return Ok(());
         }
-        let drivers = std::mem::take(&mut self.drivers);
-        let (drivers, commands) =
-            step_all(drivers, work, tick.tick, tick.t, self.obstacles.clone()).await?;
-        self.drivers = drivers;
+        let joined = std::mem::take(&mut self.joined);
+        let (joined, commands) =
+            step_all(joined, (work, field), (tick.tick, tick.t), self.obstacles.clone()).await?;
+        self.joined = joined;
         // Each plan before its command: on the same link and priority, it reaches the other
         // agents before the tick that the command completes (see `plans`).
         for (i, _) in &commands {
@@ -171,7 +190,7 @@ impl Running {
         let Some(publishers) = &self.plan_publishers else {
             return Ok(());
         };
-        let Some(plan) = self.drivers[i].plan() else {
+        let Some(plan) = self.joined[i].plan() else {
             return Ok(());
         };
         if let Some(book) = &self.book {
@@ -182,15 +201,15 @@ impl Running {
         Ok(())
     }
 
-    /// Which of our cars are running at this tick, with their states and the other running
-    /// cars' (in starting order, as the in-process runner gives them); records every status.
-    fn todo_list(&mut self, tick: &Tick) -> Vec<Work> {
+    /// Which of our cars are running at this tick, with their states, and the field they see;
+    /// records every status.
+    fn todo_list(&mut self, tick: &Tick) -> (Vec<Work>, Field) {
         let mut work = Vec::new();
         let mut book = self.book.as_ref().map(|b| b.lock().unwrap_or_else(|p| p.into_inner()));
         if let Some(b) = book.as_mut() {
             b.now = b.now.max(tick.tick);
         }
-        for (i, d) in self.drivers.iter().enumerate() {
+        for (i, d) in self.joined.iter().enumerate() {
             let Some(c) = tick.cars.iter().find(|c| c.id == d.car) else {
                 tracing::warn!(car = %d.car, tick = tick.tick, "the tick does not list this car");
                 continue;
@@ -200,13 +219,14 @@ impl Running {
             }
             self.status[i] = Some(c.status.clone());
             if c.status == CarStatus::Running {
-                let running: Vec<_> =
-                    tick.cars.iter().filter(|o| o.id != d.car && o.status == CarStatus::Running).collect();
-                let plans = running.iter().map(|o| book.as_ref().and_then(|b| b.before(&o.id, tick.tick))).collect();
-                work.push((i, c.state, running.iter().map(|o| o.state).collect(), plans));
+                work.push((i, c.state));
             }
         }
-        work
+        let field = tick.cars.iter().map(|o| {
+            let plan = book.as_ref().and_then(|b| b.before(&o.id, tick.tick));
+            (o.id.clone(), o.state, o.status == CarStatus::Running, plan)
+        });
+        (work, Field(field.collect()))
     }
 
     /// A finish or retirement of one of our cars, from the `events` stream: a car's last
@@ -215,7 +235,7 @@ impl Running {
         let Some(car) = e.data.get("car").and_then(|c| c.as_str()) else {
             return;
         };
-        let Some(i) = self.drivers.iter().position(|d| d.car.as_str() == car) else {
+        let Some(i) = self.joined.iter().position(|d| d.car.as_str() == car) else {
             return;
         };
         match e.kind.as_str() {
@@ -235,37 +255,35 @@ impl Running {
     }
 }
 
-/// Runs the controller steps of one tick and hands the drivers back with the commands.
+/// Runs the controller steps of one tick and hands the joined cars back with the commands.
 ///
 /// One car (the usual agent): its step runs right here, on the agent's own task (blocking
 /// its thread for one step). The agent has nothing else to do until the command is out, and
-/// in a lockstep race of 16 agent processes on two cores the two thread hand-overs of the
-/// blocking pool per tick cost more than keeping the solve off this thread saves (`cargo
-/// bench --bench race_throughput`).
+/// in a lockstep race of many agent processes on few cores the two thread hand-overs of the
+/// blocking pool per tick cost more than keeping the solve off this thread saves.
 /// Several cars: on the blocking pool, as many threads as the machine has cores (at most one
 /// per car), each taking the next car not yet stepped, so that the solves run in parallel and
-/// the async runtime is not stalled for their sum. One thread per car instead (16 threads
-/// spawned a tick for 16 cars on two cores) was about 10 % slower: medians of four
-/// interleaved runs of `cargo bench --bench race_throughput`, 16 cars, 10.6× against 11.6×
-/// real time in one agent process and 11.0× against 12.6× in two.
+/// the async runtime is not stalled for their sum. A thread per car spawned every tick is
+/// slower on a field bigger than the machine's cores (the README's "Throughput" has the
+/// figures, from `cargo bench --bench race_throughput`).
 async fn step_all(
-    mut drivers: Vec<Driver>,
-    work: Vec<Work>,
-    tick: u64,
-    t: f64,
+    mut joined: Vec<JoinedCar>,
+    (work, field): (Vec<Work>, Field),
+    at: (u64, f64),
     obstacles: Arc<[Obstacle]>,
-) -> Result<(Vec<Driver>, Vec<(usize, Command)>), AgentError> {
-    if let [(i, x, others, plans)] = work.as_slice() {
-        let step = std::panic::AssertUnwindSafe(|| drivers[*i].step(tick, t, *x, &obstacles, (others, plans)));
+) -> Result<(Vec<JoinedCar>, Vec<(usize, Command)>), AgentError> {
+    if let [(i, x)] = work.as_slice() {
+        let step = std::panic::AssertUnwindSafe(|| joined[*i].step(at, *x, &obstacles, &field.view()));
         let command = std::panic::catch_unwind(step).map_err(|p| AgentError::Panicked(panic_text(&*p)))?;
-        return Ok((drivers, vec![(*i, command)]));
+        return Ok((joined, vec![(*i, command)]));
     }
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(work.len());
     let joined = tokio::task::spawn_blocking(move || {
+        let field = field.view();
         let out = {
-            // Per car stepped this tick: its index, driver, work and, once stepped, its command.
-            type Job<'a> = (usize, &'a mut Driver, &'a Work, Option<Command>);
-            let jobs: Vec<Mutex<Job>> = drivers
+            // Per car stepped this tick: its index, car, work and, once stepped, its command.
+            type Job<'a> = (usize, &'a mut JoinedCar, &'a Work, Option<Command>);
+            let jobs: Vec<Mutex<Job>> = joined
                 .iter_mut()
                 .enumerate()
                 .filter_map(|(i, d)| work.iter().find(|w| w.0 == i).map(|w| Mutex::new((i, d, w, None))))
@@ -274,8 +292,8 @@ async fn step_all(
             let worker = || {
                 while let Some(job) = jobs.get(next.fetch_add(1, Ordering::Relaxed)) {
                     let mut job = job.lock().unwrap_or_else(|p| p.into_inner());
-                    let (_, d, (_, x, others, plans), command) = &mut *job;
-                    *command = Some(d.step(tick, t, *x, &obstacles, (others, plans)));
+                    let (_, d, (_, x), command) = &mut *job;
+                    *command = Some(d.step(at, *x, &obstacles, &field));
                 }
             };
             // A panicking controller is a bug: the scope resumes the panic rather than hide it.
@@ -285,7 +303,7 @@ async fn step_all(
                 }
                 worker();
             });
-            // Every job was taken and stepped before the scope ended, in the drivers' order.
+            // Every job was taken and stepped before the scope ended, in the joined' order.
             jobs.into_iter()
                 .filter_map(|j| {
                     let (i, _, _, command) = j.into_inner().unwrap_or_else(|p| p.into_inner());
@@ -293,7 +311,7 @@ async fn step_all(
                 })
                 .collect::<Vec<_>>()
         };
-        (drivers, out)
+        (joined, out)
     })
     .await;
     joined.map_err(|e| AgentError::Panicked(e.to_string()))

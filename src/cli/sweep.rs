@@ -15,7 +15,7 @@ use anyhow::{bail, Context, Result};
 
 use pitwall::db::{Db, Filter, RankBy};
 use pitwall::race::run_in_process;
-use pitwall::sweep::{load_sweep, scenario_of};
+use pitwall::scenario::sweep::{load_sweep, scenario_of};
 
 use crate::report_cli::{print_leaderboard, write_report, DbArgs};
 

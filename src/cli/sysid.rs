@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use clap::Subcommand;
 
-use pitwall::embedded;
+use pitwall::scenario::embedded;
 use pitwall::scenario::load_scenario;
 use pitwall::sysid::fit::FitOptions;
 use pitwall::sysid::pipeline::{run_fit, FitJob};

@@ -7,7 +7,7 @@ use rusqlite::{params, Transaction};
 
 use super::{run_dir_key, Db, DbError};
 use crate::race::{RaceSetup, RunRecord};
-use crate::sim::CarStatus;
+use crate::sim::RaceStatus;
 use crate::stats::Summary;
 
 /// What [`Db::record`] wrote.
@@ -101,11 +101,11 @@ fn tuning_hash(profile: &serde_json::Value) -> String {
     format!("{:08x}", h >> 32)
 }
 
-fn status_name(s: CarStatus) -> &'static str {
+fn status_name(s: RaceStatus) -> &'static str {
     match s {
-        CarStatus::Finished => "finished",
-        CarStatus::Running => "running",
-        CarStatus::Retired => "retired",
+        RaceStatus::Finished => "finished",
+        RaceStatus::Running => "running",
+        RaceStatus::Retired => "retired",
     }
 }
 

@@ -16,7 +16,7 @@ use std::collections::HashMap;
 use serde::Serialize;
 use serde_json::{json, Value};
 
-use crate::drive::Body;
+use crate::sim::Body;
 use crate::proto::{CarId, CarStatus, ClockMode, Event, Plan, RaceInfo, Standings, Tick};
 use crate::sim::laps::StartLine;
 use crate::track::{Obstacle, Track, TrackError};
@@ -173,7 +173,7 @@ mod tests {
     use crate::proto::{CarSlot, CarTick, TrackInfo, Version};
 
     fn race_info() -> RaceInfo {
-        let csv = crate::embedded::read(std::path::Path::new("tracks/paper-track1.csv")).unwrap();
+        let csv = crate::scenario::embedded::read(std::path::Path::new("tracks/paper-track1.csv")).unwrap();
         RaceInfo {
             v: Version,
             race: "r".parse().unwrap(),

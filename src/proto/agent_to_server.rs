@@ -28,7 +28,7 @@ impl Message for JoinRequest {
 }
 
 /// How the solve that produced a command ended. The wire's own copy of
-/// [`crate::nmpc::SolveStatus`], so that the solver can change without a protocol change.
+/// [`crate::control::nmpc::SolveStatus`], so that the solver can change without a protocol change.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum SolveStatus {
@@ -38,9 +38,9 @@ pub enum SolveStatus {
     Failed,
 }
 
-impl From<crate::nmpc::SolveStatus> for SolveStatus {
-    fn from(s: crate::nmpc::SolveStatus) -> Self {
-        use crate::nmpc::SolveStatus as S;
+impl From<crate::control::nmpc::SolveStatus> for SolveStatus {
+    fn from(s: crate::control::nmpc::SolveStatus) -> Self {
+        use crate::control::nmpc::SolveStatus as S;
         match s {
             S::Converged => SolveStatus::Converged,
             S::MaxIterations => SolveStatus::MaxIterations,
@@ -65,7 +65,7 @@ pub struct SolveStats {
 
 impl SolveStats {
     /// From a controller's answer: the whole step's time, the solver's iterations if any.
-    pub fn from_control(c: &crate::control::Command) -> Self {
+    pub fn from_control(c: &crate::control::Answer) -> Self {
         let (inner, outer) =
             c.solve.map_or((0, 0), |r| (r.inner_iterations as u64, r.outer_iterations as u64));
         Self {

@@ -1,7 +1,7 @@
 //! The one encode/decode pair of the wire.
 //!
-//! JSON, so that any Zenoh client in any language can watch a race or drive a car (DESIGN:
-//! about 0.3 µs per message against about 500 µs for a loopback round trip). The decoder is
+//! JSON, so that any Zenoh client in any language can watch a race or drive a car; encoding
+//! a message costs far less than the loopback round trip that carries it. The decoder is
 //! the gate between the network and the race: it bounds the size before parsing, checks the
 //! protocol version, refuses fields it does not know and anything after the JSON value, and
 //! never panics whatever the bytes (property-tested in `proto::tests`).
@@ -91,7 +91,7 @@ pub enum DecodeError {
 /// Infallible for the messages of this module: they hold only strings, numbers, booleans,
 /// sequences and string-keyed maps, which serde_json always writes. A non-finite float is
 /// written as `null` and then refused by [`decode`] on the other side; the world must not
-/// produce one (DESIGN: "Never NaN").
+/// produce one: a NaN in the world is a bug, never a value on the wire.
 pub fn encode<T: Message>(msg: &T) -> Vec<u8> {
     match serde_json::to_vec(msg) {
         Ok(bytes) => bytes,

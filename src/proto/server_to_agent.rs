@@ -8,7 +8,7 @@ use super::keys::{CarId, RaceId};
 use crate::model::State;
 use crate::track::Obstacle;
 
-/// How the server's clock runs (DESIGN, "The clock"). The agent needs it to know whether a
+/// How the server's clock runs (see [`crate::scenario::Clock`]). The agent needs it to know whether a
 /// slow solve stalls the race (lockstep) or makes its command late (realtime).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

@@ -341,7 +341,7 @@ fn out_of_range_or_non_finite_commands_are_rejected_not_clamped() {
 
 #[test]
 fn solve_status_mirrors_the_solver() {
-    use crate::nmpc::SolveStatus as S;
+    use crate::control::nmpc::SolveStatus as S;
     for (s, w) in [
         (S::Converged, SolveStatus::Converged),
         (S::MaxIterations, SolveStatus::MaxIterations),

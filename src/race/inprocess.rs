@@ -14,11 +14,11 @@ use serde::Serialize;
 use super::results::RaceResults;
 use super::session::{CarCommand, Session};
 use super::RaceError;
-use crate::control::{Controller, Observation};
-use crate::opponents::PlanView;
-use crate::runner::controller_for;
+use crate::control::view::{step_car, FieldCar};
+use crate::control::Controller;
+use super::drive::controller_for;
 use crate::scenario::{Clock, Scenario};
-use crate::sim::CarStatus;
+use crate::sim::RaceStatus;
 
 /// Simulated time between two progress reports (s).
 pub const PROGRESS_EVERY_S: f64 = 5.0;
@@ -62,7 +62,6 @@ pub fn run_in_process(
         .collect();
     let mut commands = vec![CarCommand::default(); controllers.len()];
     let mut next_report = PROGRESS_EVERY_S;
-    let mut others = Vec::with_capacity(controllers.len());
     // Each car's plan of its last step and that step's tick, as its agent would publish it:
     // at tick k every car sees the others' plans of tick k − 1, as networked agents do.
     // Kept only when some car looks at them.
@@ -71,40 +70,31 @@ pub fn run_in_process(
     let mut tick = 0u64;
     while !session.is_over() {
         let snapshot = session.observations();
-        for ((car, controller), command) in snapshot
+        let field: Vec<FieldCar> = snapshot
             .cars
             .iter()
-            .zip(&mut controllers)
-            .zip(&mut commands)
-        {
+            .zip(&plans)
+            .map(|(c, plan)| FieldCar {
+                id: &c.id,
+                state: c.measured,
+                running: c.status == RaceStatus::Running,
+                plan: plan.as_ref().map(|(k, p)| (*k, p.as_slice())),
+            })
+            .collect();
+        for ((car, controller), command) in snapshot.cars.iter().zip(&mut controllers).zip(&mut commands) {
             *command = CarCommand::default();
-            if car.status != CarStatus::Running {
+            if car.status != RaceStatus::Running {
                 continue;
             }
-            others.clear();
-            let mut views = Vec::with_capacity(plans.len());
-            let me = &car.id;
-            let running = snapshot.cars.iter().zip(&plans).filter(|(c, _)| &c.id != me && c.status == CarStatus::Running);
-            for (c, plan) in running {
-                others.push(c.measured);
-                views.push(plan.as_ref().map(|(k, p)| PlanView { age: tick - k, positions: p }));
-            }
-            let obs = Observation {
-                t: snapshot.t_s,
-                state: car.measured,
-                u_prev: car.input,
-                obstacles: &scenario.obstacles,
-                opponents: &others,
-                plans: &views,
-            };
-            let c = controller.step(&obs);
+            let me = (car.id.as_str(), car.measured, car.input);
+            let c = step_car(controller, me, (tick, snapshot.t_s), &scenario.obstacles, &field);
             command.input = Some(c.u);
             command.solve_ms = Some(c.compute_s * 1e3);
             command.status = Some(c.status().name().to_owned());
         }
         // Published after every car's step: none of this tick's plans is seen at this tick.
         for (((car, controller), plan), command) in snapshot.cars.iter().zip(&controllers).zip(&mut plans).zip(&commands) {
-            if aware && car.status == CarStatus::Running && command.input.is_some() {
+            if aware && car.status == RaceStatus::Running && command.input.is_some() {
                 if let Some(p) = controller.plan() {
                     *plan = Some((tick, p));
                 }
@@ -127,7 +117,7 @@ impl Progress {
         let world = session.world();
         let board = world.leaderboard();
         let cars = &session.observations().cars;
-        let count = |s: CarStatus| cars.iter().filter(|c| c.status == s).count();
+        let count = |s: RaceStatus| cars.iter().filter(|c| c.status == s).count();
         let leader = board.first();
         Progress {
             tick: world.tick_index(),
@@ -135,9 +125,9 @@ impl Progress {
             leader: leader.map_or_else(String::new, |s| s.car.clone()),
             leader_laps: leader.map_or(0, |s| s.laps),
             laps,
-            running: count(CarStatus::Running),
-            finished: count(CarStatus::Finished),
-            retired: count(CarStatus::Retired),
+            running: count(RaceStatus::Running),
+            finished: count(RaceStatus::Finished),
+            retired: count(RaceStatus::Retired),
             over: session.is_over(),
         }
     }

@@ -1,6 +1,6 @@
 //! The two logs a race appends to while it runs.
 //!
-//! `events.jsonl`: one [`Event`] per line, as JSON (`{"t_s": 12.3, "event": "lap_completed",
+//! `events.jsonl`: one [`RaceEvent`] per line, as JSON (`{"t_s": 12.3, "event": "lap_completed",
 //! ...}`), each line written with a single `write` on an unbuffered file the moment the event
 //! happens, so that a crashed or killed race still leaves every event it produced, each line
 //! whole, for anyone tailing the file.
@@ -28,7 +28,7 @@ use std::path::{Path, PathBuf};
 
 use super::RaceError;
 use crate::model::{Input, State};
-use crate::sim::{CarStatus, Event};
+use crate::sim::{RaceStatus, RaceEvent};
 
 /// Telemetry reaches the disk at least this often (ticks): about a second at 30 Hz.
 pub const FLUSH_EVERY_TICKS: u64 = 30;
@@ -56,9 +56,9 @@ impl EventLog {
         Ok(Self { file: create(&path)?, path, line: String::new() })
     }
 
-    pub fn write(&mut self, event: &Event) -> Result<(), RaceError> {
+    pub fn write(&mut self, event: &RaceEvent) -> Result<(), RaceError> {
         self.line.clear();
-        // An `Event` is plain data: serialising it cannot fail, and a NaN becomes `null`.
+        // A `RaceEvent` is plain data: serialising it cannot fail, and a NaN becomes `null`.
         self.line.push_str(&serde_json::to_string(event).unwrap_or_else(|_| "{}".into()));
         self.line.push('\n');
         self.file.write_all(self.line.as_bytes()).map_err(RaceError::io(&self.path, "write to"))
@@ -76,7 +76,7 @@ pub(super) struct Row<'a> {
     pub status: Option<&'a str>,
     pub missed: bool,
     pub late: bool,
-    pub car_status: CarStatus,
+    pub car_status: RaceStatus,
 }
 
 pub(super) struct TelemetryLog {
@@ -119,9 +119,9 @@ impl TelemetryLog {
             b.extend(safe);
         }
         let status = match r.car_status {
-            CarStatus::Running => "running",
-            CarStatus::Finished => "finished",
-            CarStatus::Retired => "retired",
+            RaceStatus::Running => "running",
+            RaceStatus::Finished => "finished",
+            RaceStatus::Retired => "retired",
         };
         let _ = writeln!(b, ",{},{},{status}", u8::from(r.missed), u8::from(r.late));
     }

@@ -28,7 +28,7 @@
 //! | `scenario.toml` | at the start | the scenario text as run, credentials redacted |
 //! | `track.csv` | at the start | the track's centre line (see [`setup`]) |
 //! | `race.json` | at the start | [`RaceSetup`]: cars, input bounds, tunings, obstacles, Ts |
-//! | `events.jsonl` | as events happen | one [`crate::sim::Event`] per line, each line whole |
+//! | `events.jsonl` | as events happen | one [`crate::sim::RaceEvent`] per line, each line whole |
 //! | `telemetry.csv` | every 30 ticks and at the end | one row per car per tick (see `log`) |
 //! | `results.json` | at the finish | [`RaceResults`] |
 //! | `leaderboard.md`, `collisions.md` | at the finish | Markdown tables |
@@ -40,6 +40,7 @@
 //!
 //! Depends on `scenario`, `sim`, `control` and `runner`; knows no network.
 
+pub mod drive;
 pub mod inprocess;
 mod log;
 pub mod read;
@@ -48,6 +49,7 @@ pub mod results;
 pub mod run_dir;
 pub mod session;
 pub mod setup;
+mod trace;
 #[cfg(test)]
 mod tests;
 
@@ -56,7 +58,8 @@ use std::path::PathBuf;
 pub use inprocess::{run_in_process, Progress};
 pub use log::TELEMETRY_HEADER;
 pub use results::{CarInfo, RaceResults};
-pub use read::{read_run, CarTrace, Dropped, ReadError, RunRecord};
+pub use read::{read_run, Dropped, ReadError, RunRecord};
+pub use trace::CarTrace;
 pub use run_dir::{default_race_id, run_folder};
 pub use session::{CarCommand, CarView, Session, Snapshot};
 pub use setup::{EntrySetup, RaceSetup};

@@ -14,14 +14,14 @@
 //! written before the first tick, so a folder without them is not a run folder (or one written
 //! by a pitwall from before reports), and the error names the file.
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use super::results::RaceResults;
 use super::setup::RaceSetup;
+use super::trace::CarTrace;
 use super::TELEMETRY_HEADER;
 use crate::model::{Input, State, PX, PY};
-use crate::sim::{CarStatus, Event};
+use crate::sim::{RaceStatus, RaceEvent};
 use crate::track::Track;
 
 /// A run folder, read.
@@ -36,53 +36,11 @@ pub struct RunRecord {
     /// `results.json` was missing or unreadable: `results` come from the logs.
     pub recovered: bool,
     /// `events.jsonl`, in order.
-    pub events: Vec<Event>,
+    pub events: Vec<RaceEvent>,
     /// `telemetry.csv` per car, in starting order: one trace for every car of `setup`.
     pub cars: Vec<CarTrace>,
     /// Lines and files left out, and why.
     pub dropped: Vec<Dropped>,
-}
-
-/// One car's rows of `telemetry.csv`, as columns.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct CarTrace {
-    pub car: String,
-    pub tick: Vec<u64>,
-    /// Race time of the row (s).
-    pub t: Vec<f64>,
-    /// True state `[px, py, phi, vx, vy, omega]` at `t`.
-    pub x: Vec<State>,
-    /// Input applied over `[t, t + Ts]`.
-    pub u: Vec<Input>,
-    /// The agent's solve time (ms); NaN where the row has none.
-    pub solve_ms: Vec<f64>,
-    pub car_status: Vec<CarStatus>,
-    /// Centre-line progress since the car's first row (m), wrap-aware.
-    pub progress_m: Vec<f64>,
-    /// Rows per solver status (`converged`, ...); rows without one are not counted.
-    pub solver_status: BTreeMap<String, usize>,
-    pub missed: u32,
-    pub late: u32,
-}
-
-impl CarTrace {
-    pub fn len(&self) -> usize {
-        self.t.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.t.is_empty()
-    }
-
-    /// The solve times (ms) reported while the car was running: finite, non-negative ones.
-    pub fn solve_times(&self) -> Vec<f64> {
-        self.running().map(|k| self.solve_ms[k]).filter(|v| v.is_finite() && *v >= 0.0).collect()
-    }
-
-    /// Rows while the car was running (a finished or retired car's rows are frozen).
-    pub fn running(&self) -> impl Iterator<Item = usize> + '_ {
-        (0..self.len()).filter(|&i| self.car_status[i] == CarStatus::Running)
-    }
 }
 
 /// Something [`read_run`] left out.
@@ -136,7 +94,7 @@ pub fn read_run(dir: &Path) -> Result<RunRecord, ReadError> {
         .map_err(|e| ReadError::Broken { path, why: e.to_string() })?;
     let (_, text) = required(dir, "events.jsonl", "the race's event log")?;
     let events = lines(&text, "events.jsonl", &mut dropped, |l| {
-        serde_json::from_str::<Event>(l).map_err(|e| e.to_string())
+        serde_json::from_str::<RaceEvent>(l).map_err(|e| e.to_string())
     });
     let (path, text) = required(dir, "telemetry.csv", "the race's per-tick telemetry")?;
     let cars = telemetry(&path, &text, &setup, &track, &mut dropped)?;
@@ -266,7 +224,7 @@ struct Row<'a> {
     status: &'a str,
     missed: bool,
     late: bool,
-    car_status: CarStatus,
+    car_status: RaceStatus,
 }
 
 impl<'a> Row<'a> {
@@ -288,9 +246,9 @@ impl<'a> Row<'a> {
             *v = num(3 + k)?;
         }
         let car_status = match f[15] {
-            "running" => CarStatus::Running,
-            "finished" => CarStatus::Finished,
-            "retired" => CarStatus::Retired,
+            "running" => RaceStatus::Running,
+            "finished" => RaceStatus::Finished,
+            "retired" => RaceStatus::Retired,
             other => return Err(format!("unknown car status {other:?}")),
         };
         Ok(Row {
@@ -350,7 +308,7 @@ mod tests {
         let text = format!("{whole}\n{}", &whole[..20]);
         let mut dropped = Vec::new();
         let events = lines(&text, "events.jsonl", &mut dropped, |l| {
-            serde_json::from_str::<Event>(l).map_err(|e| e.to_string())
+            serde_json::from_str::<RaceEvent>(l).map_err(|e| e.to_string())
         });
         assert_eq!(events.len(), 1);
         assert_eq!(dropped.len(), 1);
@@ -358,7 +316,7 @@ mod tests {
         let text = format!("{whole}\n{}\n", &whole[..20]);
         let mut dropped = Vec::new();
         let events = lines(&text, "events.jsonl", &mut dropped, |l| {
-            serde_json::from_str::<Event>(l).map_err(|e| e.to_string())
+            serde_json::from_str::<RaceEvent>(l).map_err(|e| e.to_string())
         });
         assert_eq!((events.len(), dropped.len()), (1, 1));
         assert!(!dropped[0].why.contains("torn"), "{}", dropped[0]);
@@ -371,7 +329,7 @@ mod tests {
         assert_eq!((r.tick, r.t, r.car), (12, 0.396, "paper"));
         assert_eq!(r.x, [1.0, 2.0, 0.5, 3.0, 0.1, 0.2]);
         assert_eq!((r.u, r.solve_ms, r.status), ([0.9, -0.1], Some(1.25), "converged"));
-        assert!(!r.missed && r.late && r.car_status == CarStatus::Running);
+        assert!(!r.missed && r.late && r.car_status == RaceStatus::Running);
         let none = Row::parse("0,0,a,0,0,0,0,0,0,0,0,,,0,0,retired").unwrap();
         assert_eq!((none.solve_ms, none.status), (None, ""));
         assert!(Row::parse("0,0,a,0,0,0,0,0,0,0,0,,,0,0").is_err());

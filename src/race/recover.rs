@@ -11,12 +11,12 @@
 
 use std::collections::BTreeMap;
 
-use super::read::CarTrace;
+use super::trace::CarTrace;
 use super::results::RaceResults;
 use super::setup::RaceSetup;
 use crate::model::{VX, VY};
 use crate::sim::{
-    rank, CarStatus, Event, EventKind, Incident, IncidentKind, Results, SolveMs, Standing,
+    rank, RaceStatus, RaceEvent, EventKind, Incident, IncidentKind, Results, SolveMs, Standing,
 };
 use crate::stats::Summary;
 use crate::track::Track;
@@ -24,7 +24,7 @@ use crate::track::Track;
 pub(super) fn rebuild(
     setup: &RaceSetup,
     track: &Track,
-    events: &[Event],
+    events: &[RaceEvent],
     cars: &[CarTrace],
 ) -> RaceResults {
     let ticks = cars.iter().filter_map(|c| c.tick.last()).max().map_or(0, |&k| k + 1);
@@ -65,13 +65,13 @@ pub(super) fn rebuild(
 fn standing(
     car: &str,
     profile: &str,
-    events: &[Event],
+    events: &[RaceEvent],
     trace: &CarTrace,
     incidents: &[Incident],
     now: f64,
 ) -> Standing {
     let (mut laps, mut sectors) = (Vec::new(), Vec::new());
-    let (mut status, mut reason, mut total) = (CarStatus::Running, None, now);
+    let (mut status, mut reason, mut total) = (RaceStatus::Running, None, now);
     for e in events {
         match &e.kind {
             EventKind::LapCompleted { car: c, lap_time_s, sectors_s, .. } if c == car => {
@@ -79,10 +79,10 @@ fn standing(
                 sectors.push(*sectors_s);
             }
             EventKind::Finished { car: c, total_time_s, .. } if c == car => {
-                (status, total) = (CarStatus::Finished, *total_time_s);
+                (status, total) = (RaceStatus::Finished, *total_time_s);
             }
             EventKind::Retired { car: c, reason: r } if c == car => {
-                (status, reason, total) = (CarStatus::Retired, Some(*r), e.t_s);
+                (status, reason, total) = (RaceStatus::Retired, Some(*r), e.t_s);
             }
             _ => {}
         }
@@ -121,7 +121,7 @@ fn standing(
 }
 
 /// The incidents of the log, in the order they began, completed by their end events.
-fn incidents(setup: &RaceSetup, track: &Track, events: &[Event], cars: &[CarTrace]) -> Vec<Incident> {
+fn incidents(setup: &RaceSetup, track: &Track, events: &[RaceEvent], cars: &[CarTrace]) -> Vec<Incident> {
     let mut by_index: BTreeMap<usize, Incident> = BTreeMap::new();
     for e in events {
         match &e.kind {

@@ -22,7 +22,7 @@ pub struct CarInfo {
 
 impl CarInfo {
     pub fn of(scenario: &Scenario) -> Vec<CarInfo> {
-        let name = |p: crate::nmpc::tuning::Preset| p.name().to_owned();
+        let name = |p: crate::control::nmpc::tuning::Preset| p.name().to_owned();
         scenario
             .cars
             .iter()

@@ -18,7 +18,7 @@ use super::setup::{track_csv, RaceSetup};
 use super::RaceError;
 use crate::model::{Input, Plant, State};
 use crate::scenario::{Clock, Scenario};
-use crate::sim::{CarSpec, CarStatus, Event, EventKind, RetireReason, SensorNoise, World};
+use crate::sim::{CarSpec, RaceStatus, RaceEvent, EventKind, RetireReason, SensorNoise, World};
 
 /// What arrived for one car before a tick.
 ///
@@ -49,7 +49,7 @@ pub struct CarView {
     pub measured: State,
     /// The input held for it: what was applied over the last tick, `u(t_{k−1})`.
     pub input: Input,
-    pub status: CarStatus,
+    pub status: RaceStatus,
     /// Why it retired, for a retired car.
     pub reason: Option<RetireReason>,
     /// Laps completed.
@@ -135,7 +135,7 @@ impl Session {
                 state,
                 measured,
                 input: [0.0, 0.0],
-                status: CarStatus::Running,
+                status: RaceStatus::Running,
                 reason: None,
                 laps: 0,
             }
@@ -185,7 +185,7 @@ impl Session {
     /// misses, lates and solve times to the world, steps it holding each car's last input,
     /// appends the tick's telemetry rows and logs its events, which it also returns (for the
     /// `events` publication). After the race is over, does nothing.
-    pub fn step(&mut self, commands: &[CarCommand]) -> Result<Vec<Event>, RaceError> {
+    pub fn step(&mut self, commands: &[CarCommand]) -> Result<Vec<RaceEvent>, RaceError> {
         let n = self.snapshot.cars.len();
         if commands.len() != n {
             return Err(RaceError::CommandCount { got: commands.len(), cars: n });
@@ -253,7 +253,7 @@ impl Session {
 
     /// Takes a car out of the race now (its agent was lost, an operator withdrew it, ...); the
     /// events are logged and returned. Nothing happens to a car that is not running.
-    pub fn retire(&mut self, car: &str, reason: RetireReason) -> Result<Vec<Event>, RaceError> {
+    pub fn retire(&mut self, car: &str, reason: RetireReason) -> Result<Vec<RaceEvent>, RaceError> {
         let i = self.world.car_index(car).ok_or_else(|| RaceError::UnknownCar(car.to_owned()))?;
         let events = self.world.retire(i, reason);
         self.apply(&events);
@@ -292,7 +292,7 @@ impl Session {
 
     /// Keeps the snapshot's statuses and laps in step with the world, from its events: every
     /// change of either is an event, so nothing is recomputed per tick.
-    fn apply(&mut self, events: &[Event]) {
+    fn apply(&mut self, events: &[RaceEvent]) {
         for e in events {
             let car = match &e.kind {
                 EventKind::LapCompleted { car, .. }
@@ -303,9 +303,9 @@ impl Session {
             let Some(c) = self.snapshot.cars.iter_mut().find(|c| &c.id == car) else { continue };
             match &e.kind {
                 EventKind::LapCompleted { lap, .. } => c.laps = *lap,
-                EventKind::Finished { .. } => c.status = CarStatus::Finished,
+                EventKind::Finished { .. } => c.status = RaceStatus::Finished,
                 EventKind::Retired { reason, .. } => {
-                    (c.status, c.reason) = (CarStatus::Retired, Some(*reason));
+                    (c.status, c.reason) = (RaceStatus::Retired, Some(*reason));
                 }
                 _ => {}
             }

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use super::run_dir::{check_race_id, run_folder_in};
 use super::*;
 use crate::scenario::{parse_scenario, Scenario};
-use crate::sim::{CarStatus, EventKind, RetireReason};
+use crate::sim::{RaceStatus, EventKind, RetireReason};
 
 /// A closed circle of radius 5 m, 2 m each side, in the F1TENTH format.
 fn circle() -> String {
@@ -70,7 +70,7 @@ fn a_missing_input_is_held_and_too_many_misses_retire_the_car() {
         assert_eq!(retired, k == 2, "tick {k}: {events:?}");
     }
     let a = &session.observations().cars[0];
-    assert_eq!((a.status, a.reason), (CarStatus::Retired, Some(RetireReason::MissedTicks)));
+    assert_eq!((a.status, a.reason), (RaceStatus::Retired, Some(RetireReason::MissedTicks)));
     assert_eq!(session.observations().tick, 4);
     let results = session.finish(true).unwrap();
     assert!(results.aborted);
@@ -117,7 +117,7 @@ fn commands_go_one_per_car_and_cars_by_id() {
     assert!(session.step(&[drive([0.5, 0.0]), drive([0.5, 0.0])]).unwrap().is_empty());
     let r = session.finish(false).unwrap();
     assert!(!r.aborted);
-    assert!(r.results.leaderboard.iter().all(|s| s.status == CarStatus::Retired));
+    assert!(r.results.leaderboard.iter().all(|s| s.status == RaceStatus::Retired));
 }
 
 #[test]

@@ -15,7 +15,7 @@ use serde::Serialize;
 use super::plot::{car_colour, hex};
 use crate::model::{PHI, PX, PY, VX, VY};
 use crate::race::RunRecord;
-use crate::sim::{CarStatus, EventKind};
+use crate::sim::{RaceStatus, EventKind};
 
 /// Most frames the replay carries.
 pub const MAX_FRAMES: usize = 2400;
@@ -100,7 +100,7 @@ pub(super) fn replay(run: &RunRecord) -> Replay {
                 let Some(k) = c.tick.partition_point(|&t| t <= f).checked_sub(1) else {
                     // No row yet (a car whose log starts late): where its first row is.
                     if let Some(x) = c.x.first() {
-                        push(&mut car, x, CarStatus::Running);
+                        push(&mut car, x, RaceStatus::Running);
                     }
                     continue;
                 };
@@ -125,15 +125,15 @@ pub(super) fn replay(run: &RunRecord) -> Replay {
     }
 }
 
-fn push(car: &mut ReplayCar, x: &crate::model::State, status: CarStatus) {
+fn push(car: &mut ReplayCar, x: &crate::model::State, status: RaceStatus) {
     car.x.push(round(x[PX], 100.0));
     car.y.push(round(x[PY], 100.0));
     car.phi.push(round(x[PHI], 1000.0));
     car.v.push(round(x[VX].hypot(x[VY]), 100.0));
     car.status.push(match status {
-        CarStatus::Running => 'r',
-        CarStatus::Finished => 'f',
-        CarStatus::Retired => 'x',
+        RaceStatus::Running => 'r',
+        RaceStatus::Finished => 'f',
+        RaceStatus::Retired => 'x',
     });
 }
 

@@ -7,7 +7,7 @@ use super::fig_solve::solve_row;
 use super::fig_track::incident_svg;
 use super::plot::{car_colour, escape, hex};
 use crate::race::RunRecord;
-use crate::sim::CarStatus;
+use crate::sim::RaceStatus;
 
 /// Incidents that get a map; the table lists every one.
 pub const MAX_INCIDENT_MAPS: usize = 60;
@@ -35,10 +35,10 @@ pub(super) fn leaderboard(run: &RunRecord) -> String {
         let i = car_index(run, &s.car);
         let e = &run.setup.cars[i];
         let status = match (s.status, s.reason) {
-            (CarStatus::Retired, Some(r)) => format!("retired ({})", r.name()),
-            (CarStatus::Retired, None) => "retired".into(),
-            (CarStatus::Finished, _) => "finished".into(),
-            (CarStatus::Running, _) => "running".into(),
+            (RaceStatus::Retired, Some(r)) => format!("retired ({})", r.name()),
+            (RaceStatus::Retired, None) => "retired".into(),
+            (RaceStatus::Finished, _) => "finished".into(),
+            (RaceStatus::Running, _) => "running".into(),
         };
         let gap = match (s.gap_s, s.laps_down) {
             _ if s.position == 1 => "—".into(),

@@ -14,11 +14,13 @@
 //! The race keys (`clock`, `[rules]`, `cars[].credential`; all optional) are checked in
 //! `rules`, which also maps them onto the world's [`crate::sim::RaceRules`].
 
+pub mod embedded;
 mod error;
 pub mod locate;
 mod profile;
 pub mod raw;
 mod rules;
+pub mod sweep;
 mod validate;
 
 use std::io;
@@ -26,8 +28,10 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 pub use error::{ConfigError, Location};
-pub use profile::{file_stem, load_profile, parse_profile, ControllerConfig, Profile};
-pub use rules::{Clock, Credential, RulesConfig, DEFAULT_CONTACT_THRESHOLD_M};
+pub use crate::control::profile::{ControllerConfig, Profile};
+pub use profile::{file_stem, load_profile, parse_profile};
+pub use raw::Clock;
+pub use rules::{Credential, RulesConfig, DEFAULT_CONTACT_THRESHOLD_M};
 
 use crate::model::VehicleParams;
 use crate::sim::SensorNoise;

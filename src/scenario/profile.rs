@@ -2,62 +2,12 @@
 
 use std::path::Path;
 
-use serde::Serialize;
 
 use super::error::{ConfigError, Doc};
 use super::locate::{keys, PathSeg};
 use super::raw::{ControllerKind, RawProfile};
+use crate::control::profile::{ControllerConfig, Profile};
 use crate::model::VehicleParams;
-use crate::nmpc::tuning::{NmpcTuning, Preset};
-use crate::pure_pursuit::PurePursuitTuning;
-use crate::sysid::programme::Programme;
-
-/// A validated agent profile.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Profile {
-    pub name: String,
-    pub description: String,
-    pub controller: ControllerConfig,
-    /// The prediction model's parameters, which may differ from the plant's on purpose.
-    pub vehicle: VehicleParams,
-}
-
-/// The closed set of controller variants, each with its resolved tuning.
-// A race holds a handful of these, built once: not worth a Box in every match.
-#[allow(clippy::large_enum_variant)]
-#[derive(Debug, Clone, PartialEq, Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum ControllerConfig {
-    Nmpc(NmpcTuning),
-    PurePursuit(PurePursuitTuning),
-    Excitation(Programme),
-}
-
-impl ControllerConfig {
-    /// `"nmpc"` or `"pure-pursuit"`, as written in a profile's `controller` key.
-    pub fn variant_name(&self) -> &'static str {
-        match self {
-            ControllerConfig::Nmpc(_) => ControllerKind::Nmpc.name(),
-            ControllerConfig::PurePursuit(_) => ControllerKind::PurePursuit.name(),
-            ControllerConfig::Excitation(_) => ControllerKind::Excitation.name(),
-        }
-    }
-
-    /// Whether this controller predicts the other cars from their plans: an NMPC that keeps
-    /// clear of opponents (`max_opponents > 0`). A race whose cars all answer no has nobody
-    /// to publish plans to.
-    pub fn reads_plans(&self) -> bool {
-        matches!(self, ControllerConfig::Nmpc(t) if t.max_opponents > 0)
-    }
-
-    /// The NMPC preset the tuning started from, so that every result can say which one ran.
-    pub fn preset(&self) -> Option<Preset> {
-        match self {
-            ControllerConfig::Nmpc(t) => Some(t.preset),
-            ControllerConfig::PurePursuit(_) | ControllerConfig::Excitation(_) => None,
-        }
-    }
-}
 
 /// Reads and validates a profile file.
 ///

@@ -2,16 +2,44 @@
 //! defaults written on the fields. Unknown keys are refused everywhere (`deny_unknown_fields`)
 //! because a misspelt key that is silently ignored runs a different race than the one written.
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use crate::model::VehicleParams;
-use crate::nmpc::tuning::TuningOverrides;
-use crate::pure_pursuit::PurePursuitTuning;
+use crate::control::nmpc::tuning::TuningOverrides;
+use crate::control::pure_pursuit::PurePursuitTuning;
 use crate::sim::{RaceRules, SensorNoise};
-use crate::sysid::programme::Programme;
+use crate::control::excitation::Programme;
+pub use crate::control::profile::ControllerKind;
 use crate::track::Obstacle;
 
-use super::rules::Clock;
+
+/// How the server's clock runs.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Clock {
+    /// Tick k waits until every running car's command for tick k is in, or until
+    /// `rules.tick_timeout_ms` of wall-clock time have passed: then the car's last command is
+    /// held for the tick and a missed tick is counted. Nothing that decides the race depends
+    /// on the wall clock unless a timeout fires, so the same scenario gives the same race.
+    #[default]
+    Lockstep,
+    /// A tick every Ts of wall-clock time, whoever is ready. A tick for which no new command
+    /// has arrived holds the car's last command and counts a missed tick; a command computed
+    /// for an earlier tick that arrives later is applied at the next tick and counted late
+    /// (the race does not go back in time for it). A solve that takes 1.5 Ts therefore costs
+    /// one missed tick and one late one. Measures whether a controller keeps up, as the
+    /// paper's 30 Hz loop had to; not reproducible.
+    Realtime,
+}
+
+impl Clock {
+    pub fn name(self) -> &'static str {
+        match self {
+            Clock::Lockstep => "lockstep",
+            Clock::Realtime => "realtime",
+        }
+    }
+}
 
 /// A scenario file as read.
 #[derive(Debug, Clone, Deserialize)]
@@ -148,35 +176,6 @@ pub struct RawPlant {
 impl Default for RawPlant {
     fn default() -> Self {
         Self { substep_s: default_substep_s(), vehicle: VehicleParams::default() }
-    }
-}
-
-/// Which controller a profile runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum ControllerKind {
-    Nmpc,
-    PurePursuit,
-    /// The system-identification driver: plays an excitation programme.
-    Excitation,
-}
-
-impl ControllerKind {
-    pub fn name(self) -> &'static str {
-        match self {
-            ControllerKind::Nmpc => "nmpc",
-            ControllerKind::PurePursuit => "pure-pursuit",
-            ControllerKind::Excitation => "excitation",
-        }
-    }
-
-    /// The table that holds this controller's tuning.
-    pub fn table(self) -> &'static str {
-        match self {
-            ControllerKind::Nmpc => "nmpc",
-            ControllerKind::PurePursuit => "pure_pursuit",
-            ControllerKind::Excitation => "excitation",
-        }
     }
 }
 

@@ -7,41 +7,12 @@
 
 use std::fmt;
 
-use serde::{Deserialize, Serialize};
 
 use super::error::{ConfigError, Doc};
 use super::locate::keys;
 use super::raw::{ContactMode, RawRules};
 use super::Scenario;
 use crate::sim::{ContactPolicy, RaceRules};
-
-/// How the server's clock runs (DESIGN.md, "The clock").
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Clock {
-    /// Tick k waits until every running car's command for tick k is in, or until
-    /// `rules.tick_timeout_ms` of wall-clock time have passed: then the car's last command is
-    /// held for the tick and a missed tick is counted. Nothing that decides the race depends
-    /// on the wall clock unless a timeout fires, so the same scenario gives the same race.
-    #[default]
-    Lockstep,
-    /// A tick every Ts of wall-clock time, whoever is ready. A tick for which no new command
-    /// has arrived holds the car's last command and counts a missed tick; a command computed
-    /// for an earlier tick that arrives later is applied at the next tick and counted late
-    /// (the race does not go back in time for it). A solve that takes 1.5 Ts therefore costs
-    /// one missed tick and one late one. Measures whether a controller keeps up, as the
-    /// paper's 30 Hz loop had to; not reproducible.
-    Realtime,
-}
-
-impl Clock {
-    pub fn name(self) -> &'static str {
-        match self {
-            Clock::Lockstep => "lockstep",
-            Clock::Realtime => "realtime",
-        }
-    }
-}
 
 /// The scenario's `[rules]`, checked.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -6,7 +6,7 @@ use std::io;
 use std::path::{Path, PathBuf};
 
 use super::*;
-use crate::nmpc::tuning::{NmpcTuning, Preset};
+use crate::control::nmpc::tuning::{NmpcTuning, Preset};
 
 /// A closed circle of radius 5 m, 2 m each side, in the F1TENTH format.
 fn circle() -> String {
@@ -157,4 +157,24 @@ fn the_redacted_source_keeps_everything_but_the_credentials() {
         "track = \"c.csv\"\ncars = [{ id = \"a\", profile = \"p.toml\", credential = \"k-2\" }]\n";
     let s = parse_scenario(Path::new("s.toml"), inline, &read).unwrap();
     assert!(!s.redacted_source().contains("k-2"), "{}", s.redacted_source());
+}
+
+#[test]
+fn a_progress_weight_without_the_progress_cost_names_its_line() {
+    let path = std::path::Path::new("agents/broken.toml");
+    let text = "controller = \"nmpc\"\n[nmpc]\npreset = \"strict\"\nq_l = 5.0\n";
+    let e = parse_profile(path, text).unwrap_err().to_string();
+    assert!(e.contains("agents/broken.toml:4:") && e.contains("nmpc.q_l") && e.contains("cost = \"progress\""), "{e}");
+    let bad = "controller = \"nmpc\"\n[nmpc]\ncost = \"progress\"\nv_theta_max = -1.0\n";
+    let e = parse_profile(path, bad).unwrap_err().to_string();
+    assert!(e.contains("agents/broken.toml:4:") && e.contains("nmpc.v_theta_max"), "{e}");
+    let good = "controller = \"nmpc\"\n[nmpc]\ncost = \"progress\"\nline = \"centre\"\nq_v = 3.0\n";
+    let p = parse_profile(path, good).unwrap();
+    match p.controller {
+        ControllerConfig::Nmpc(t) => {
+            let w = t.progress.expect("progress");
+            assert_eq!((w.line, w.q_v), (crate::control::nmpc::tuning::ProgressLine::Centre, 3.0));
+        }
+        _ => panic!("an NMPC profile"),
+    }
 }

@@ -16,7 +16,6 @@
 pub mod acl;
 pub mod certs;
 pub mod files;
-pub mod zenoh_file;
 
 use std::path::{Path, PathBuf};
 

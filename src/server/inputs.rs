@@ -12,7 +12,7 @@ use super::roster::Phase;
 use super::wire::{Input, Payload, Presence};
 use crate::net;
 use crate::proto::{CarId, JoinOutcome, JoinReply, JoinRequest, Version};
-use crate::sim::CarStatus;
+use crate::sim::RaceStatus;
 
 impl Referee<'_> {
     pub(super) async fn input(&mut self, input: Input) {
@@ -31,7 +31,7 @@ impl Referee<'_> {
                     Err(e) => Err(format!("the join request does not decode: {e}")),
                     Ok(req) => {
                         let running = self.roster.index(&car).is_none_or(|i| {
-                            self.session.observations().cars[i].status == CarStatus::Running
+                            self.session.observations().cars[i].status == RaceStatus::Running
                         });
                         self.roster.join(&car, &req, self.phase, running)
                     }

@@ -263,7 +263,7 @@ pub async fn launch(
     Ok(())
 }
 
-/// Writes a built-in scenario (see [`crate::embedded`]) and the files it names under `dir`,
+/// Writes a built-in scenario (see [`crate::scenario::embedded`]) and the files it names under `dir`,
 /// at the same relative places, so that child processes can load it from disk; returns the
 /// scenario's path there.
 pub fn materialize_builtin(scenario: &Scenario, dir: &Path) -> Result<PathBuf, LaunchError> {
@@ -280,7 +280,7 @@ pub fn materialize_builtin(scenario: &Scenario, dir: &Path) -> Result<PathBuf, L
         Ok(path)
     };
     let embedded = |rel: &Path| {
-        crate::embedded::read(rel).map_err(|error| LaunchError::Materialize {
+        crate::scenario::embedded::read(rel).map_err(|error| LaunchError::Materialize {
             path: rel.to_owned(),
             error,
         })

@@ -9,7 +9,7 @@ use crate::proto::{
 };
 use crate::race::Snapshot;
 use crate::scenario::{Clock, Scenario};
-use crate::sim::{self, Event};
+use crate::sim::{self, RaceEvent};
 
 use super::roster::Roster;
 
@@ -19,7 +19,7 @@ pub fn track_csv(scenario: &Scenario) -> std::io::Result<String> {
     match std::fs::read_to_string(&scenario.track_path) {
         Ok(text) => Ok(text),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-            crate::embedded::read(Path::new(&scenario.track_path))
+            crate::scenario::embedded::read(Path::new(&scenario.track_path))
         }
         Err(e) => Err(e),
     }
@@ -70,9 +70,9 @@ pub fn tick(snapshot: &Snapshot, ids: &[CarId]) -> Tick {
             id: id.clone(),
             state: c.measured,
             status: match c.status {
-                sim::CarStatus::Running => CarStatus::Running,
-                sim::CarStatus::Finished => CarStatus::Finished,
-                sim::CarStatus::Retired => CarStatus::Retired {
+                sim::RaceStatus::Running => CarStatus::Running,
+                sim::RaceStatus::Finished => CarStatus::Finished,
+                sim::RaceStatus::Retired => CarStatus::Retired {
                     reason: c.reason.map_or("retired", |r| r.name()).to_owned(),
                 },
             },
@@ -88,7 +88,7 @@ pub fn tick(snapshot: &Snapshot, ids: &[CarId]) -> Tick {
 }
 
 /// A world event on the wire: its `event` tag as the kind, its time, the other fields as data.
-pub fn event(e: &Event) -> proto::Event {
+pub fn event(e: &RaceEvent) -> proto::Event {
     let mut data = serde_json::to_value(e).unwrap_or_default();
     let kind = match data.as_object_mut() {
         Some(map) => {
@@ -151,7 +151,7 @@ mod tests {
 
     #[test]
     fn world_events_keep_their_fields_under_their_kind() {
-        let e = Event {
+        let e = RaceEvent {
             t_s: 1.5,
             kind: EventKind::Retired {
                 car: "a".into(),

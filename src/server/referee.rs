@@ -19,7 +19,7 @@ use crate::proto::{CarId, RaceId};
 use crate::race::inprocess::PROGRESS_EVERY_S;
 use crate::race::{CarCommand, Progress, Session};
 use crate::scenario::{Clock, Scenario};
-use crate::sim::{CarStatus, Event, RetireReason};
+use crate::sim::{RaceStatus, RaceEvent, RetireReason};
 
 /// How long lockstep waits for a tick's commands before it publishes the tick again.
 pub const REPUBLISH_EVERY: Duration = Duration::from_millis(100);
@@ -141,7 +141,7 @@ impl<'a> Referee<'a> {
     }
 
     fn running(&self, i: usize) -> bool {
-        self.session.observations().cars[i].status == CarStatus::Running
+        self.session.observations().cars[i].status == RaceStatus::Running
     }
 
     /// Until every car has an agent, or the join timeout: then the cars without one are
@@ -331,7 +331,7 @@ impl<'a> Referee<'a> {
         self.wire.put(&self.wire.tick, &tick).await;
     }
 
-    async fn publish_events(&mut self, events: &[Event]) {
+    async fn publish_events(&mut self, events: &[RaceEvent]) {
         for e in events {
             // One line per retirement, whatever its cause: operators (and the fault tests)
             // time retirements by it.

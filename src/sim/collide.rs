@@ -27,7 +27,7 @@ use parry2d::math::{Pose, Vector};
 use parry2d::query::{self, ShapeCastOptions};
 use parry2d::shape::{Ball, Cuboid, Polyline, Shape};
 
-use crate::drive::Body;
+use crate::sim::Body;
 use crate::track::Track;
 
 /// Largest relative motion (m) between two confirmation poses: a contact shorter than this

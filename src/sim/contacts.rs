@@ -17,12 +17,12 @@ use parry2d::shape::Shape;
 use crate::model::{PX, PY};
 
 use super::collide::{check, clearance, Hit, Motion, Place};
-use super::events::{Event, EventKind};
+use super::events::{RaceEvent, EventKind};
 use super::fault::{judge, velocity, FaultKind, Party};
 use super::record::{IncidentRecord, Judgement};
 use super::results::IncidentKind;
 use super::rules::{ContactPolicy, RetireReason};
-use super::world::World;
+use super::world::{car_ids, World};
 
 /// Extra reach (m) before edges are checked: covers the polyline's chord error and the
 /// resampled widths' interpolation, both well under a centimetre.
@@ -52,7 +52,7 @@ fn merge(a: Option<Hit>, b: Hit) -> Hit {
 }
 
 impl World {
-    pub(super) fn contacts(&mut self, t0: f64, events: &mut Vec<Event>) {
+    pub(super) fn contacts(&mut self, t0: f64, events: &mut Vec<RaceEvent>) {
         let (n, m) = (self.cars.len(), self.obstacles.len());
         let margin = self.rules.near_miss_m;
         let r = self.shapes.car_radius;
@@ -128,7 +128,7 @@ impl World {
     }
 
     /// Track limits for car `i` (see the module documentation).
-    fn limits(&mut self, i: usize, t0: f64, events: &mut Vec<Event>) {
+    fn limits(&mut self, i: usize, t0: f64, events: &mut Vec<RaceEvent>) {
         let mi = self.motions[i];
         let hint = self.cars[i].hint;
         let reach = self.shapes.car_radius + mi.travel() + EDGE_MARGIN_M;
@@ -184,7 +184,7 @@ impl World {
         obstacle: Option<usize>,
         speed: f64,
         t0: f64,
-        events: &mut Vec<Event>,
+        events: &mut Vec<RaceEvent>,
     ) -> f64 {
         let ts = self.rules.ts;
         let open = *self.slot(slot);
@@ -226,7 +226,7 @@ impl World {
         t: f64,
         point: [f64; 2],
         speed: f64,
-        events: &mut Vec<Event>,
+        events: &mut Vec<RaceEvent>,
     ) -> usize {
         for i in [Some(a), b].into_iter().flatten() {
             self.cars[i].incidents += 1;
@@ -247,15 +247,15 @@ impl World {
             relative_speed_mps: speed,
             judgement,
         };
-        events.push(Event {
+        events.push(RaceEvent {
             t_s: t,
             kind: EventKind::IncidentStarted {
                 incident: id,
                 kind,
-                cars: record.car_ids(&self.cars),
+                cars: record.car_ids(&car_ids(&self.cars)),
                 x: point[0],
                 y: point[1],
-                fault: judgement.map(|j| j.to_fault(&self.cars)),
+                fault: judgement.map(|j| j.to_fault(&car_ids(&self.cars))),
             },
         });
         if let Some(Judgement { kind, at_fault: Some(c), penalty_s, .. }) = judgement {
@@ -263,7 +263,7 @@ impl World {
                 let c = c as usize;
                 self.cars[c].penalty_s += penalty_s;
                 let car = self.cars[c].spec.id.clone();
-                events.push(Event { t_s: t, kind: EventKind::Penalty { car, incident: id, kind, seconds: penalty_s } });
+                events.push(RaceEvent { t_s: t, kind: EventKind::Penalty { car, incident: id, kind, seconds: penalty_s } });
             }
         }
         self.incidents.push(record);
@@ -290,17 +290,17 @@ impl World {
         Judgement { kind, behind: behind as u32, at_fault: at_fault.map(|c| c as u32), penalty_s }
     }
 
-    fn close(&mut self, id: usize, t: f64, events: &mut Vec<Event>) {
+    fn close(&mut self, id: usize, t: f64, events: &mut Vec<RaceEvent>) {
         let inc = &mut self.incidents[id];
         let t = t.max(inc.t_start_s);
         inc.t_end_s = Some(t);
         let inc = &self.incidents[id];
-        events.push(Event {
+        events.push(RaceEvent {
             t_s: t,
             kind: EventKind::IncidentEnded {
                 incident: id,
                 kind: inc.kind,
-                cars: inc.car_ids(&self.cars),
+                cars: inc.car_ids(&car_ids(&self.cars)),
                 duration_s: t - inc.t_start_s,
                 max_penetration_m: inc.max_penetration_m,
             },
@@ -308,7 +308,7 @@ impl World {
     }
 
     /// Ends, at `at`, every open incident car `i` is part of: it no longer takes part.
-    pub(super) fn leave_track(&mut self, i: usize, at: f64, events: &mut Vec<Event>) {
+    pub(super) fn leave_track(&mut self, i: usize, at: f64, events: &mut Vec<RaceEvent>) {
         let (n, m) = (self.cars.len(), self.obstacles.len());
         let slots = (0..n)
             .filter(|&j| j != i)

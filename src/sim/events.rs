@@ -4,12 +4,12 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::results::IncidentKind;
+use super::results::{IncidentKind, OverReason};
 use super::rules::RetireReason;
 
 /// One thing that happened, at race time `t_s`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Event {
+pub struct RaceEvent {
     pub t_s: f64,
     #[serde(flatten)]
     pub kind: EventKind,
@@ -69,16 +69,4 @@ pub enum EventKind {
         passed: String,
         lap: u32,
     },
-}
-
-/// Why the race ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum OverReason {
-    /// Every car has finished or retired.
-    NoCarRunning,
-    /// The grace period after the leader's finish ran out.
-    GraceExpired,
-    /// The race's time limit was reached.
-    TimeLimit,
 }

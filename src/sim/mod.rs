@@ -20,12 +20,13 @@
 //! - [`laps`]: start/finish crossings, progress, lap and sector times.
 //! - [`rules`]: [`RaceRules`], [`ContactPolicy`], [`RetireReason`], the grid.
 //! - [`sensors`]: [`SensorNoise`], what the agents are told of the cars' states.
-//! - [`events`]: [`Event`]s of a step.
+//! - [`events`]: [`RaceEvent`]s of a step.
 //! - [`results`]: [`Results`] as written to `results.json`, the ranking.
 //! - `standings`: results from the world's state; [`render`]: Markdown tables.
 //!
 //! Depends on `model`, `track`, `stats` and `drive::Body` only.
 
+mod body;
 pub mod collide;
 mod contacts;
 pub mod fault;
@@ -42,10 +43,11 @@ mod standings;
 mod tests;
 pub mod world;
 
-pub use events::{Event, EventKind, OverReason};
+pub use body::Body;
+pub use events::{RaceEvent, EventKind};
 pub use fault::{Fault, FaultKind};
 pub use render::{collisions_md, leaderboard_md};
-pub use results::{rank, CarStatus, Incident, IncidentKind, Results, SolveMs, Standing};
+pub use results::{rank, RaceStatus, OverReason, Incident, IncidentKind, Results, SolveMs, Standing};
 pub use rules::{grid, ContactPolicy, RaceRules, RetireReason};
 pub use sensors::SensorNoise;
 pub use world::{CarSpec, SimError, World};

@@ -8,7 +8,7 @@
 //! compared, so a retirement never counts as one. Passing a car a lap down does not change
 //! race order and is not an overtake.
 
-use super::events::{Event, EventKind};
+use super::events::{RaceEvent, EventKind};
 
 /// How far ahead (m of race distance) a car must be to lead a pair.
 pub const CLEAR_M: f64 = 0.5;
@@ -47,7 +47,7 @@ impl PassTracker {
     /// One tick: per car its race distance, whether it runs, its id (for the events) and the
     /// laps it has completed. Pushes an [`EventKind::Overtake`] per change of clear leader and
     /// adds, per car, the overtakes it made into `made`.
-    pub fn update(&mut self, t_s: f64, cars: &[PassView<'_>], made: &mut [u32], events: &mut Vec<Event>) {
+    pub fn update(&mut self, t_s: f64, cars: &[PassView<'_>], made: &mut [u32], events: &mut Vec<RaceEvent>) {
         let n = self.n;
         for i in 0..n {
             for j in i + 1..n {
@@ -62,7 +62,7 @@ impl PassTracker {
                 if *was != 0 {
                     let (car, passed) = if now > 0 { (i, j) } else { (j, i) };
                     made[car] += 1;
-                    events.push(Event {
+                    events.push(RaceEvent {
                         t_s,
                         kind: EventKind::Overtake {
                             car: cars[car].id.to_owned(),

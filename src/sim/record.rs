@@ -1,11 +1,10 @@
 //! How the world keeps its incidents while the race runs: by car index, without a string,
 //! so that a long race's record costs a fixed ~100 bytes per incident and no allocation (a
 //! 16-car soak of 20 minutes opens thousands). [`Incident`], with car ids, is built from it
-//! for the results.
+//! for the results, by the world's `id` of a car index.
 
 use super::fault::{Fault, FaultKind};
 use super::results::{Incident, IncidentKind};
-use super::world::Car;
 
 /// A car–car judgement by car index (see [`Fault`]).
 #[derive(Debug, Clone, Copy)]
@@ -40,18 +39,15 @@ impl IncidentRecord {
     }
 
     /// The ids of the cars involved.
-    pub fn car_ids(&self, cars: &[Car]) -> Vec<String> {
-        self.car_indices()
-            .iter()
-            .map(|&i| cars[i as usize].spec.id.clone())
-            .collect()
+    pub fn car_ids(&self, id: &dyn Fn(u32) -> String) -> Vec<String> {
+        self.car_indices().iter().map(|&i| id(i)).collect()
     }
 
     /// The incident with car ids.
-    pub fn to_incident(self, cars: &[Car]) -> Incident {
+    pub fn to_incident(self, id: &dyn Fn(u32) -> String) -> Incident {
         Incident {
             kind: self.kind,
-            cars: self.car_ids(cars),
+            cars: self.car_ids(id),
             obstacle: self.obstacle.map(|o| o as usize),
             t_start_s: self.t_start_s,
             t_end_s: self.t_end_s,
@@ -60,14 +56,13 @@ impl IncidentRecord {
             s_m: self.s_m,
             max_penetration_m: self.max_penetration_m,
             relative_speed_mps: self.relative_speed_mps,
-            fault: self.judgement.map(|j| j.to_fault(cars)),
+            fault: self.judgement.map(|j| j.to_fault(id)),
         }
     }
 }
 
 impl Judgement {
-    pub fn to_fault(self, cars: &[Car]) -> Fault {
-        let id = |i: u32| cars[i as usize].spec.id.clone();
+    pub fn to_fault(self, id: &dyn Fn(u32) -> String) -> Fault {
         Fault {
             kind: self.kind,
             behind: id(self.behind),

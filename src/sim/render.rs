@@ -3,7 +3,7 @@
 
 use std::fmt::Write;
 
-use super::results::{CarStatus, Results};
+use super::results::{RaceStatus, Results};
 
 fn secs(v: Option<f64>) -> String {
     v.map_or_else(|| "—".into(), |t| format!("{t:.3}"))
@@ -21,10 +21,10 @@ pub fn leaderboard_md(r: &Results) -> String {
     out.push_str("|---:|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|\n");
     for s in &r.leaderboard {
         let status = match (s.status, s.reason) {
-            (CarStatus::Retired, Some(reason)) => format!("retired ({})", reason.name()),
-            (CarStatus::Retired, None) => "retired".into(),
-            (CarStatus::Finished, _) => "finished".into(),
-            (CarStatus::Running, _) => "running".into(),
+            (RaceStatus::Retired, Some(reason)) => format!("retired ({})", reason.name()),
+            (RaceStatus::Retired, None) => "retired".into(),
+            (RaceStatus::Finished, _) => "finished".into(),
+            (RaceStatus::Running, _) => "running".into(),
         };
         let gap = match (s.gap_s, s.laps_down) {
             _ if s.position == 1 => "—".into(),

@@ -7,7 +7,6 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::events::OverReason;
 use super::rules::RetireReason;
 use crate::stats::Summary;
 
@@ -70,10 +69,22 @@ impl Incident {
     }
 }
 
+/// Why the race ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OverReason {
+    /// Every car has finished or retired.
+    NoCarRunning,
+    /// The grace period after the leader's finish ran out.
+    GraceExpired,
+    /// The race's time limit was reached.
+    TimeLimit,
+}
+
 /// Where a car's race stands.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub enum CarStatus {
+pub enum RaceStatus {
     Finished,
     Running,
     Retired,
@@ -101,7 +112,7 @@ pub struct Standing {
     pub position: u32,
     pub car: String,
     pub profile: String,
-    pub status: CarStatus,
+    pub status: RaceStatus,
     /// Why it retired, for a retired car.
     pub reason: Option<RetireReason>,
     pub laps: u32,
@@ -169,7 +180,7 @@ pub struct Results {
 /// Sorts the standings into race order and fills in position, gap and laps down.
 pub fn rank(standings: &mut [Standing]) {
     standings.sort_by(|a, b| {
-        let (fa, fb) = (a.status == CarStatus::Finished, b.status == CarStatus::Finished);
+        let (fa, fb) = (a.status == RaceStatus::Finished, b.status == RaceStatus::Finished);
         match (fa, fb) {
             (true, true) => a.ranked_time_s().total_cmp(&b.ranked_time_s()),
             (true, false) => std::cmp::Ordering::Less,
@@ -179,10 +190,10 @@ pub fn rank(standings: &mut [Standing]) {
     });
     let Some(leader) = standings.first() else { return };
     let (finished, time, laps) =
-        (leader.status == CarStatus::Finished, leader.ranked_time_s(), leader.laps);
+        (leader.status == RaceStatus::Finished, leader.ranked_time_s(), leader.laps);
     for (i, s) in standings.iter_mut().enumerate() {
         s.position = i as u32 + 1;
-        if finished && s.status == CarStatus::Finished {
+        if finished && s.status == RaceStatus::Finished {
             (s.gap_s, s.laps_down) = (Some(s.ranked_time_s() - time), None);
         } else {
             (s.gap_s, s.laps_down) = (None, Some(laps.saturating_sub(s.laps)));

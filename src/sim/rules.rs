@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::drive::Body;
+use crate::sim::Body;
 use crate::model::State;
 use crate::track::Track;
 

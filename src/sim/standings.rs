@@ -1,8 +1,8 @@
 //! The live standings and the final results, built from the world's state at any tick: the
 //! server publishes them while the race runs, and writes them when it is over.
 
-use super::results::{rank, CarStatus, Results, SolveMs, Standing};
-use super::world::{Status, World};
+use super::results::{rank, RaceStatus, Results, SolveMs, Standing};
+use super::world::{car_ids, Status, World};
 
 impl World {
     /// The results as they stand now (final once [`World::is_over`]).
@@ -15,7 +15,7 @@ impl World {
             ticks: self.tick,
             over: self.over,
             leaderboard: self.leaderboard(),
-            incidents: self.incidents.iter().map(|i| i.to_incident(&self.cars)).collect(),
+            incidents: self.incidents.iter().map(|i| i.to_incident(&car_ids(&self.cars))).collect(),
             digest: self.digest.hex(),
         }
     }
@@ -29,9 +29,9 @@ impl World {
             .iter()
             .map(|c| {
                 let (status, reason, total) = match c.status {
-                    Status::Running => (CarStatus::Running, None, now),
-                    Status::Finished { at } => (CarStatus::Finished, None, at),
-                    Status::Retired { reason, at } => (CarStatus::Retired, Some(reason), at),
+                    Status::Running => (RaceStatus::Running, None, now),
+                    Status::Finished { at } => (RaceStatus::Finished, None, at),
+                    Status::Retired { reason, at } => (RaceStatus::Retired, Some(reason), at),
                 };
                 Standing {
                     position: 0,

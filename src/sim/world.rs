@@ -18,13 +18,14 @@
 
 use std::sync::Arc;
 
-use crate::drive::Body;
+use crate::sim::Body;
 use crate::model::{Input, Plant, State, PHI, PX, PY, VX};
 use crate::stats::{Digest, LogHistogram};
 use crate::track::{Obstacle, Track};
 
 use super::collide::{Motion, Place, Shapes};
-use super::events::{Event, EventKind, OverReason};
+use super::events::{RaceEvent, EventKind};
+use super::results::OverReason;
 use super::laps::{LapTracker, StartLine};
 use super::overtakes::{PassTracker, PassView};
 use super::record::IncidentRecord;
@@ -86,6 +87,11 @@ pub(super) struct Car {
     pub overtakes: u32,
     /// Time penalties given (s).
     pub penalty_s: f64,
+}
+
+/// A car's id by its index, for the incident record (see `record`).
+pub(super) fn car_ids(cars: &[Car]) -> impl Fn(u32) -> String + '_ {
+    move |i| cars[i as usize].spec.id.clone()
 }
 
 impl Car {
@@ -260,7 +266,7 @@ impl World {
     /// running are ignored; a missing one coasts (`[0, 0]`); a non-finite component is taken
     /// as 0 and the steering is clamped to the rules' stop. Returns what happened, in time
     /// order. After the race is over, does nothing.
-    pub fn step(&mut self, inputs: &[Input]) -> Vec<Event> {
+    pub fn step(&mut self, inputs: &[Input]) -> Vec<RaceEvent> {
         let mut events = Vec::new();
         if self.over.is_some() {
             return events;
@@ -319,7 +325,7 @@ impl World {
     }
 
     /// Progress, laps, finishes and stuck cars, for the cars that moved this tick.
-    fn laps_and_rules(&mut self, t0: f64, events: &mut Vec<Event>) {
+    fn laps_and_rules(&mut self, t0: f64, events: &mut Vec<RaceEvent>) {
         let (ts, t1, length) = (self.rules.ts, self.time(), self.track.length());
         let mut finishing: Vec<(usize, f64)> = Vec::new();
         for (i, c) in self.cars.iter_mut().enumerate() {
@@ -332,7 +338,7 @@ impl World {
             let gain = LapTracker::credit(ds, self.motions[i].travel());
             (c.hint, c.s, c.lost) = (proj.index, proj.s, false);
             if let Some(lap) = c.laps.step(&self.line, length, (p0, p1), gain, (t0, ts)) {
-                events.push(Event {
+                events.push(RaceEvent {
                     t_s: lap.at_s,
                     kind: EventKind::LapCompleted {
                         car: c.spec.id.clone(),
@@ -359,7 +365,7 @@ impl World {
             let c = &mut self.cars[i];
             c.status = Status::Finished { at };
             c.x[VX..].fill(0.0);
-            events.push(Event {
+            events.push(RaceEvent {
                 t_s: at,
                 kind: EventKind::Finished {
                     car: c.spec.id.clone(),
@@ -377,7 +383,7 @@ impl World {
     }
 
     /// Changes of race order among the cars still running after this tick's rules.
-    fn overtakes(&mut self, t1: f64, events: &mut Vec<Event>) {
+    fn overtakes(&mut self, t1: f64, events: &mut Vec<RaceEvent>) {
         if self.cars.len() < 2 {
             return;
         }
@@ -398,7 +404,7 @@ impl World {
         }
     }
 
-    fn check_over(&mut self, events: &mut Vec<Event>) {
+    fn check_over(&mut self, events: &mut Vec<RaceEvent>) {
         let t = self.time();
         let reason = if !self.cars.iter().any(Car::running) {
             Some(OverReason::NoCarRunning)
@@ -411,7 +417,7 @@ impl World {
         };
         if let Some(reason) = reason {
             self.over = Some(reason);
-            events.push(Event { t_s: t, kind: EventKind::RaceOver { reason } });
+            events.push(RaceEvent { t_s: t, kind: EventKind::RaceOver { reason } });
         }
     }
 
@@ -428,7 +434,7 @@ impl World {
     /// The car's command for the coming tick did not arrive in time (the caller holds its last
     /// one). Call before [`World::step`]; more than [`RaceRules::max_missed_ticks`] in a row
     /// retire the car, and the events say so.
-    pub fn report_missed(&mut self, car: usize) -> Vec<Event> {
+    pub fn report_missed(&mut self, car: usize) -> Vec<RaceEvent> {
         let limit = self.rules.max_missed_ticks;
         let Some(c) = self.cars.get_mut(car).filter(|c| c.running()) else { return Vec::new() };
         c.missed += 1;
@@ -450,7 +456,7 @@ impl World {
     /// Takes a running car out of the race now; the events (the retirement, and the race's
     /// end if it was the last car running) are returned and digested. Nothing for a car that
     /// is not running.
-    pub fn retire(&mut self, car: usize, reason: RetireReason) -> Vec<Event> {
+    pub fn retire(&mut self, car: usize, reason: RetireReason) -> Vec<RaceEvent> {
         let mut events = Vec::new();
         if !self.is_running(car) || self.over.is_some() {
             return events;
@@ -468,7 +474,7 @@ impl World {
         i: usize,
         reason: RetireReason,
         at: f64,
-        events: &mut Vec<Event>,
+        events: &mut Vec<RaceEvent>,
     ) {
         let c = &mut self.cars[i];
         if !c.running() {
@@ -476,13 +482,13 @@ impl World {
         }
         c.status = Status::Retired { reason, at };
         c.x[VX..].fill(0.0);
-        events.push(Event { t_s: at, kind: EventKind::Retired { car: c.spec.id.clone(), reason } });
+        events.push(RaceEvent { t_s: at, kind: EventKind::Retired { car: c.spec.id.clone(), reason } });
         self.leave_track(i, at, events);
     }
 }
 
 /// Adds an event to the digest through its JSON form: every field, in a fixed order.
-fn digest_event(d: &mut Digest, e: &Event) {
+fn digest_event(d: &mut Digest, e: &RaceEvent) {
     if let Ok(bytes) = serde_json::to_vec(e) {
         for chunk in bytes.chunks(8) {
             let mut w = [0u8; 8];

@@ -442,5 +442,4 @@ fn split_with_columns(raw: &str) -> Vec<(usize, &str)> {
 }
 
 #[cfg(test)]
-#[path = "data_tests.rs"]
 mod tests;

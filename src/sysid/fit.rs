@@ -55,14 +55,11 @@ use crate::model::{VehicleParams, OMEGA, VX, VY};
 use crate::stats::hash_uniform;
 use lm::{minimise, Outcome, Pair, Problem};
 
-#[path = "fit_bounds.rs"]
 mod bounds;
-#[path = "fit_lm.rs"]
 mod lm;
 pub use bounds::{BoundsError, BoundsProblem};
 
 #[cfg(test)]
-#[path = "fit_tests.rs"]
 mod tests;
 
 /// Pairs needed per identified parameter.

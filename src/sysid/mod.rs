@@ -23,13 +23,13 @@ pub mod data;
 pub mod fit;
 pub mod identify;
 pub mod pipeline;
-pub mod programme;
 pub mod record;
 pub mod report;
 pub mod validate;
 
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
+pub use crate::control::excitation::Role;
 use crate::model::{Input, Plant, State, VehicleParams};
 
 /// Number of identified parameters.
@@ -55,24 +55,6 @@ pub fn one_step(params: &VehicleParams, x: &State, u: &Input, ts: f64, substep_s
     let mut plant = Plant::new(*params);
     plant.substep = substep_s;
     plant.advance(x, u, ts)
-}
-
-/// Whether a segment's samples are fitted on or held out for validation.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Role {
-    #[default]
-    Fit,
-    Validate,
-}
-
-impl Role {
-    pub fn name(self) -> &'static str {
-        match self {
-            Role::Fit => "fit",
-            Role::Validate => "validate",
-        }
-    }
 }
 
 /// One segment of an experiment, as the dataset knows it.

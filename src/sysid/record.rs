@@ -13,7 +13,7 @@
 
 use std::path::{Path, PathBuf};
 
-use super::programme::Programme;
+use crate::control::excitation::Programme;
 use super::{Dataset, Sample, Segment};
 use crate::race::{read_run, ReadError};
 use crate::scenario::{ControllerConfig, Scenario};

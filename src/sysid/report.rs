@@ -495,5 +495,4 @@ fn list(names: &[&str]) -> String {
 }
 
 #[cfg(test)]
-#[path = "report_tests.rs"]
 mod tests;

@@ -1,5 +1,5 @@
 //! The puppet: car `p` driven by this test as an agent would drive it (the pure-pursuit
-//! profile through the library's `Driver`), so that the test holds the car's session key and
+//! profile through the library's `JoinedCar`), so that the test holds the car's session key and
 //! can send hostile commands the key makes pass the proof check.
 
 use std::collections::HashMap;
@@ -7,7 +7,8 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use pitwall::agent::{self, controller_from_profile, Driver};
+use pitwall::agent::{self, controller_from_profile, JoinedCar};
+use pitwall::control::view::FieldCar;
 use pitwall::net;
 use pitwall::proto::{self, keys, CarId, Event, RaceId, Tick};
 use pitwall::scenario::load_profile;
@@ -28,7 +29,7 @@ pub struct Puppet {
     pub hostile: HashMap<&'static str, u64>,
 }
 
-/// Drives car `p` like an agent (the pure-pursuit profile through the library's `Driver`),
+/// Drives car `p` like an agent (the pure-pursuit profile through the library's `JoinedCar`),
 /// and when `evil`, follows each command with hostile ones under the car's own key.
 pub async fn puppet(session: Session, race: RaceId, evil: bool) -> Puppet {
     let car = CarId::new(PUPPET).unwrap();
@@ -56,7 +57,7 @@ pub async fn puppet(session: Session, race: RaceId, evil: bool) -> Puppet {
         .declare_token(keys::agent_token(&race, &car))
         .await
         .unwrap();
-    let mut driver = Driver::new(
+    let mut driver = JoinedCar::new(
         car.clone(),
         controller_from_profile(&profile, track, info.ts),
         proof.clone(),
@@ -81,13 +82,17 @@ pub async fn puppet(session: Session, race: RaceId, evil: bool) -> Puppet {
                     }
                 }
                 if me.status != proto::CarStatus::Running { continue; }
-                let others: Vec<_> = t
+                let field: Vec<FieldCar> = t
                     .cars
                     .iter()
-                    .filter(|o| o.id != car && o.status == proto::CarStatus::Running)
-                    .map(|o| o.state)
+                    .map(|o| FieldCar {
+                        id: o.id.as_str(),
+                        state: o.state,
+                        running: o.status == proto::CarStatus::Running,
+                        plan: None,
+                    })
                     .collect();
-                let c = driver.step(t.tick, t.t, me.state, &info.obstacles, (&others, &[]));
+                let c = driver.step((t.tick, t.t), me.state, &info.obstacles, &field);
                 let bytes = proto::encode(&c);
                 publisher.put(bytes.clone()).await.unwrap();
                 done.good += 1;

@@ -24,7 +24,7 @@
 //! reverse cumulative sum of the lag errors).
 
 use crate::model::{State, PX, PY, VX};
-use crate::nmpc::tuning::ProgressWeights;
+use crate::control::nmpc::tuning::ProgressWeights;
 
 /// At most this many line samples in one window (0.1 m apart at the least: 40 m).
 const MAX_WINDOW: usize = 400;
@@ -221,5 +221,4 @@ fn wrap(a: f64) -> f64 {
 }
 
 #[cfg(test)]
-#[path = "progress_tests.rs"]
 mod tests;

@@ -6,21 +6,21 @@ use std::path::Path;
 
 /// `(file name, contents)` of every embedded file.
 const FILES: &[(&str, &str)] = &[
-    ("paper-track1.toml", include_str!("../scenarios/paper-track1.toml")),
-    ("paper-track2.toml", include_str!("../scenarios/paper-track2.toml")),
-    ("paper-track3.toml", include_str!("../scenarios/paper-track3.toml")),
-    ("paper-track1-obstacles.toml", include_str!("../scenarios/paper-track1-obstacles.toml")),
-    ("paper-track2-obstacles.toml", include_str!("../scenarios/paper-track2-obstacles.toml")),
-    ("paper-track3-obstacles.toml", include_str!("../scenarios/paper-track3-obstacles.toml")),
-    ("paper-track1.csv", include_str!("../tracks/paper-track1.csv")),
-    ("paper-track2.csv", include_str!("../tracks/paper-track2.csv")),
-    ("paper-track3.csv", include_str!("../tracks/paper-track3.csv")),
-    ("nmpc-paper.toml", include_str!("../agents/nmpc-paper.toml")),
-    ("nmpc-strict.toml", include_str!("../agents/nmpc-strict.toml")),
-    ("pure-pursuit.toml", include_str!("../agents/pure-pursuit.toml")),
-    ("sysid-pad.toml", include_str!("../scenarios/sysid-pad.toml")),
-    ("sysid-pad.csv", include_str!("../tracks/sysid-pad.csv")),
-    ("sysid-excitation.toml", include_str!("../agents/sysid-excitation.toml")),
+    ("paper-track1.toml", include_str!("../../scenarios/paper-track1.toml")),
+    ("paper-track2.toml", include_str!("../../scenarios/paper-track2.toml")),
+    ("paper-track3.toml", include_str!("../../scenarios/paper-track3.toml")),
+    ("paper-track1-obstacles.toml", include_str!("../../scenarios/paper-track1-obstacles.toml")),
+    ("paper-track2-obstacles.toml", include_str!("../../scenarios/paper-track2-obstacles.toml")),
+    ("paper-track3-obstacles.toml", include_str!("../../scenarios/paper-track3-obstacles.toml")),
+    ("paper-track1.csv", include_str!("../../tracks/paper-track1.csv")),
+    ("paper-track2.csv", include_str!("../../tracks/paper-track2.csv")),
+    ("paper-track3.csv", include_str!("../../tracks/paper-track3.csv")),
+    ("nmpc-paper.toml", include_str!("../../agents/nmpc-paper.toml")),
+    ("nmpc-strict.toml", include_str!("../../agents/nmpc-strict.toml")),
+    ("pure-pursuit.toml", include_str!("../../agents/pure-pursuit.toml")),
+    ("sysid-pad.toml", include_str!("../../scenarios/sysid-pad.toml")),
+    ("sysid-pad.csv", include_str!("../../tracks/sysid-pad.csv")),
+    ("sysid-excitation.toml", include_str!("../../agents/sysid-excitation.toml")),
 ];
 
 /// The experiment `pitwall sysid record` runs when given no scenario.

@@ -113,7 +113,7 @@ pub struct Ocp {
     pub active_obstacles: usize,
     /// Where the model clamps its inputs. PANOC evaluates the cost at unprojected line-search
     /// candidates far outside the input box (7f) (d = 20, δ = 1.5 seen), where the Euler
-    /// rollout runs away; [`crate::nmpc::Nmpc`] sets this a box-width outside the box.
+    /// rollout runs away; [`crate::control::nmpc::Nmpc`] sets this a box-width outside the box.
     pub u_min: Input,
     pub u_max: Input,
     cached_u: Vec<f64>,
@@ -558,7 +558,6 @@ pub struct Violations {
 }
 
 #[cfg(test)]
-#[path = "ocp_tests.rs"]
 mod tests;
 
 impl Violations {

@@ -18,10 +18,27 @@ use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
-use super::Role;
 use crate::model::{Input, State, VehicleParams, VX};
-use crate::pure_pursuit::{PurePursuit, PurePursuitTuning};
+use crate::control::pure_pursuit::{PurePursuit, PurePursuitTuning};
 use crate::track::Track;
+
+/// Whether a segment's samples are fitted on or held out for validation.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Role {
+    #[default]
+    Fit,
+    Validate,
+}
+
+impl Role {
+    pub fn name(self) -> &'static str {
+        match self {
+            Role::Fit => "fit",
+            Role::Validate => "validate",
+        }
+    }
+}
 
 /// Steering stop the programme stays inside (rad): the rules' default, π/6.
 pub const MAX_STEER_RAD: f64 = std::f64::consts::FRAC_PI_6;

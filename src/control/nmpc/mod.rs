@@ -27,7 +27,7 @@ use optimization_engine::{FunctionCallResult, SolverError};
 use serde::Serialize;
 
 use crate::model::{Forces, Input, Prediction, State, VehicleParams, NU, PX, PY, VX};
-use crate::planner::Reference;
+use crate::control::planner::Reference;
 use crate::track::{Obstacle, Track};
 use ocp::{CorridorSet, Ocp, Violations, Weights};
 use progress::Progress;
@@ -56,9 +56,8 @@ const MAX_MULTIPLIER: f64 = 1e6;
 /// On the raw inputs that probe runs along the drive inputs (δ is often negative: 1e-12), while
 /// the cost curves most along the steering (the terminal cost's sensitivity to δ); the
 /// estimate came out about 2^6 too small and PANOC's backtracking doubled it six times, a
-/// rollout each. Offset, the probe runs mostly along the steering. `cargo run --release --
-/// bench` (rollouts a step, deterministic): offset 0: `paper` 33.2, `strict` 60.8; 1: 28.6,
-/// 42.6; 3: 27.2, 41.1; 10: 27.3, 42.4; 30: 27.7, 47.2; 100: 28.7, 53.3.
+/// rollout each. Offset, the probe runs mostly along the steering; 3 takes the fewest
+/// rollouts a step of the offsets tried (the README's "Solve times" has the figures).
 const PROBE_OFFSET: f64 = 3.0;
 
 /// How a solve ended.

@@ -1,6 +1,6 @@
 use super::*;
 use crate::model::{Plant, NX};
-use crate::nmpc::tuning::Preset;
+use crate::control::nmpc::tuning::Preset;
 
 /// A straight corridor along +x, 2 m half-width, an obstacle just off the line ahead.
 fn straight_reference(x0: &State, n: usize) -> Reference {

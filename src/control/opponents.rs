@@ -163,7 +163,7 @@ mod tests {
 
     #[test]
     fn selection_is_by_distance_along_the_track() {
-        let text = include_str!("../tracks/sysid-pad.csv");
+        let text = include_str!("../../tracks/sysid-pad.csv");
         let track = Track::from_csv_str("pad", text, Track::DEFAULT_SPACING).expect("pad");
         let at = |x: f64, y: f64| [x, y, 0.0, 2.0, 0.0, 0.0];
         let ego = at(5.0, 0.0);

@@ -205,9 +205,9 @@ mod tests {
 
     const TS: f64 = 0.033;
 
-    const T1: &str = include_str!("../tracks/paper-track1.csv");
-    const T2: &str = include_str!("../tracks/paper-track2.csv");
-    const T3: &str = include_str!("../tracks/paper-track3.csv");
+    const T1: &str = include_str!("../../tracks/paper-track1.csv");
+    const T2: &str = include_str!("../../tracks/paper-track2.csv");
+    const T3: &str = include_str!("../../tracks/paper-track3.csv");
 
     fn track(name: &str, text: &str) -> Arc<Track> {
         Arc::new(

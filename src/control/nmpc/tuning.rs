@@ -192,8 +192,8 @@ impl NmpcTuning {
                 initial_penalty: 100.0,
                 penalty_update_factor: 10.0,
                 // The inner tolerance is 1e-4 from the first outer iteration: OpEn's ALM
-                // takes two outer iterations at least, and a schedule from 1e-2 made it three
-                // (3.1 on average against 2.25, 20 % slower, no fewer violations).
+                // takes two outer iterations at least, and a schedule from 1e-2 makes it take
+                // more, slower and with no fewer violations.
                 tolerance: 1e-4,
                 constraint_tolerance: 1e-3,
                 warm_start_multipliers: true,

@@ -139,7 +139,7 @@ fn list_sets(list: &Item) -> Result<Vec<Set>, String> {
 
 fn read_profile(car: &CarEntry) -> Result<String, SweepError> {
     std::fs::read_to_string(&car.profile_path)
-        .or_else(|_| crate::embedded::read(&car.profile_path))
+        .or_else(|_| crate::scenario::embedded::read(&car.profile_path))
         .map_err(|error| SweepError::Read { path: car.profile_path.clone(), error })
 }
 

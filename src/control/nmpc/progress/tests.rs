@@ -1,6 +1,6 @@
 use super::*;
 use crate::model::{Prediction, VehicleParams, NU};
-use crate::nmpc::ocp::{CorridorSet, Ocp, Weights};
+use crate::control::nmpc::ocp::{CorridorSet, Ocp, Weights};
 
 /// A centre line on a circle of radius 6 m (a bend, so that the linearisation points differ
 /// in heading), one sample every 0.1 m.
@@ -84,24 +84,4 @@ fn errors_vanish_on_the_line_at_the_linearisation_point() {
     // θ 0.1 m ahead of the car is a lag error of 0.1.
     let (ec, el) = p.errors(1, &[0.2, 0.1, 0.0, 2.0, 0.0, 0.0], 0.3);
     assert!((ec + 0.1).abs() < 1e-12 && (el - 0.1).abs() < 1e-12, "{ec} {el}");
-}
-
-#[test]
-fn a_progress_weight_without_the_progress_cost_names_its_line() {
-    let path = std::path::Path::new("agents/broken.toml");
-    let text = "controller = \"nmpc\"\n[nmpc]\npreset = \"strict\"\nq_l = 5.0\n";
-    let e = crate::scenario::parse_profile(path, text).unwrap_err().to_string();
-    assert!(e.contains("agents/broken.toml:4:") && e.contains("nmpc.q_l") && e.contains("cost = \"progress\""), "{e}");
-    let bad = "controller = \"nmpc\"\n[nmpc]\ncost = \"progress\"\nv_theta_max = -1.0\n";
-    let e = crate::scenario::parse_profile(path, bad).unwrap_err().to_string();
-    assert!(e.contains("agents/broken.toml:4:") && e.contains("nmpc.v_theta_max"), "{e}");
-    let good = "controller = \"nmpc\"\n[nmpc]\ncost = \"progress\"\nline = \"centre\"\nq_v = 3.0\n";
-    let p = crate::scenario::parse_profile(path, good).unwrap();
-    match p.controller {
-        crate::scenario::ControllerConfig::Nmpc(t) => {
-            let w = t.progress.expect("progress");
-            assert_eq!((w.line, w.q_v), (crate::nmpc::tuning::ProgressLine::Centre, 3.0));
-        }
-        _ => panic!("an NMPC profile"),
-    }
 }

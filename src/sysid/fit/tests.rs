@@ -7,7 +7,6 @@
 //! Cf·Df and Cr·Dr within 0.6 % (standard errors 0.26 % and 1.1–1.4 %), Cm1, Cm3, Cm4
 //! within 1.3 % (standard errors 0.7–1.1 %).
 
-#[path = "fit_tests_data.rs"]
 mod data;
 
 use std::path::Path;

@@ -105,9 +105,9 @@ mod tests {
 
     fn tracks() -> [Track; 3] {
         [
-            track(include_str!("../tracks/paper-track1.csv")),
-            track(include_str!("../tracks/paper-track2.csv")),
-            track(include_str!("../tracks/paper-track3.csv")),
+            track(include_str!("../../tracks/paper-track1.csv")),
+            track(include_str!("../../tracks/paper-track2.csv")),
+            track(include_str!("../../tracks/paper-track3.csv")),
         ]
     }
 

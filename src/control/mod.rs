@@ -4,19 +4,27 @@
 //! feeding problem (7)), the pure-pursuit baseline, and the system-identification driver. Both are built once per car and reused
 //! every tick.
 
+pub mod excitation;
+pub mod nmpc;
+pub mod opponents;
+pub mod planner;
+pub mod profile;
+pub mod pure_pursuit;
+pub mod view;
+
 use std::sync::Arc;
 use std::time::Instant;
 
 use serde::Serialize;
 
 use crate::model::{Input, State, VehicleParams};
-use crate::nmpc::tuning::NmpcTuning;
-use crate::nmpc::{Nmpc, Opponent, SolveReport, SolveStatus};
-use crate::opponents::{self, PlanView};
-use crate::planner::{Reference, ReferenceGenerator};
-use crate::pure_pursuit::{PurePursuit, PurePursuitTuning};
-use crate::scenario::{ControllerConfig, Profile};
-use crate::sysid::programme::Excitation;
+use crate::control::nmpc::tuning::NmpcTuning;
+use crate::control::nmpc::{Nmpc, Opponent, SolveReport, SolveStatus};
+use opponents::PlanView;
+use crate::control::planner::{Reference, ReferenceGenerator};
+use crate::control::pure_pursuit::{PurePursuit, PurePursuitTuning};
+use profile::{ControllerConfig, Profile};
+use crate::control::excitation::Excitation;
 use crate::track::{Obstacle, Track};
 
 /// What a controller sees at tick k.
@@ -39,7 +47,7 @@ pub struct Observation<'a> {
 
 /// What a controller answers.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct Command {
+pub struct Answer {
     /// `[d, delta]`, inside the controller's input box.
     pub u: Input,
     /// Wall-clock time of the whole step: reference generation and solve (s).
@@ -48,7 +56,7 @@ pub struct Command {
     pub solve: Option<SolveReport>,
 }
 
-impl Command {
+impl Answer {
     /// The solver status, or `converged` for controllers without a solver.
     pub fn status(&self) -> SolveStatus {
         self.solve.map_or(SolveStatus::Converged, |s| s.status)
@@ -99,7 +107,7 @@ impl NmpcController {
         &self.reference
     }
 
-    pub fn step(&mut self, obs: &Observation) -> Command {
+    pub fn step(&mut self, obs: &Observation) -> Answer {
         let start = Instant::now();
         self.nmpc.shift();
         let x = obs.state;
@@ -146,7 +154,7 @@ impl NmpcController {
         let t = self.nmpc.tuning();
         let u = self.nmpc.first_input();
         let u = [u[0].clamp(t.u_min[0], t.u_max[0]), u[1].clamp(t.u_min[1], t.u_max[1])];
-        Command { u, compute_s: start.elapsed().as_secs_f64(), solve: Some(solve) }
+        Answer { u, compute_s: start.elapsed().as_secs_f64(), solve: Some(solve) }
     }
 }
 
@@ -205,18 +213,18 @@ impl Controller {
         }
     }
 
-    pub fn step(&mut self, obs: &Observation) -> Command {
+    pub fn step(&mut self, obs: &Observation) -> Answer {
         match self {
             Controller::Nmpc(c) => c.step(obs),
             Controller::PurePursuit(pp) => {
                 let start = Instant::now();
                 let u = pp.step(&obs.state);
-                Command { u, compute_s: start.elapsed().as_secs_f64(), solve: None }
+                Answer { u, compute_s: start.elapsed().as_secs_f64(), solve: None }
             }
             Controller::Excitation(e) => {
                 let start = Instant::now();
                 let u = e.step(obs.t, &obs.state);
-                Command { u, compute_s: start.elapsed().as_secs_f64(), solve: None }
+                Answer { u, compute_s: start.elapsed().as_secs_f64(), solve: None }
             }
         }
     }

@@ -4,23 +4,22 @@
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use super::plans::Kept;
-use crate::control::{Controller, Observation};
+use crate::control::view::{step_car, FieldCar};
+use crate::control::Controller;
 use crate::model::{Input, State};
-use crate::opponents::PlanView;
 use crate::proto::{CarId, Command, Plan, SolveStats, Version};
 use crate::scenario::Profile;
 use crate::track::{Obstacle, Track};
 
 /// The controller a profile asks for, believing the profile's vehicle parameters: the same
-/// construction as [`crate::runner::controller_for`], from the pieces an agent has (its own
+/// construction as [`crate::race::drive::controller_for`], from the pieces an agent has (its own
 /// profile file, the track and `Ts` the server sent) rather than from a scenario it never saw.
 pub fn controller_from_profile(profile: &Profile, track: Arc<Track>, ts: f64) -> Controller {
     Controller::from_profile(profile, track, ts)
 }
 
 /// A car this agent drives: the controller, what it last sent, and the proof of its join.
-pub struct Driver {
+pub struct JoinedCar {
     pub car: CarId,
     controller: Controller,
     /// The input sent for the previous tick: the `u(t_{i-1})` the controller starts from. In
@@ -36,7 +35,7 @@ pub struct Driver {
     last_tick: u64,
 }
 
-impl Driver {
+impl JoinedCar {
     pub fn new(car: CarId, controller: Controller, proof: String, extra_compute: Duration) -> Self {
         Self {
             car,
@@ -60,33 +59,15 @@ impl Driver {
         Some(Plan { v: Version, car: self.car.clone(), tick: self.last_tick, positions })
     }
 
-    /// The command for tick `tick` at race time `t`, from the car's state and the other running
-    /// cars' with the plans kept of them (which an opponent-aware NMPC takes as moving
-    /// obstacles).
+    /// The command for tick `tick` at race time `t`, from the car's state and the field of
+    /// the tick: the other running cars, with the plans kept of them (which an
+    /// opponent-aware NMPC takes as moving obstacles), as [`Others::of`](crate::control::view::Others::of) sees them.
     ///
     /// CPU-bound (an NMPC solve takes milliseconds): call it off the async runtime.
-    pub fn step(
-        &mut self,
-        tick: u64,
-        t: f64,
-        state: State,
-        obstacles: &[Obstacle],
-        (opponents, kept): (&[State], &[Option<Kept>]),
-    ) -> Command {
+    pub fn step(&mut self, (tick, t): (u64, f64), state: State, obstacles: &[Obstacle], field: &[FieldCar]) -> Command {
         let start = Instant::now();
-        let plans: Vec<Option<PlanView>> = kept
-            .iter()
-            .map(|k| k.as_ref().map(|k| PlanView { age: tick.saturating_sub(k.tick), positions: &k.positions }))
-            .collect();
-        let obs = Observation {
-            t,
-            state,
-            u_prev: self.u_prev,
-            obstacles,
-            opponents,
-            plans: &plans,
-        };
-        let c = self.controller.step(&obs);
+        let me = (self.car.as_str(), state, self.u_prev);
+        let c = step_car(&mut self.controller, me, (tick, t), obstacles, field);
         // Spinning, not sleeping: the knob stands for a slower solver, which keeps a core
         // busy, and a sleep's wake-up would add the scheduler's jitter on top.
         while start.elapsed() < self.extra_compute {

@@ -2,7 +2,7 @@
 //! session configuration, opening with retry, the publishers of the two traffic classes, JSON
 //! in and out, and readiness signals that replace sleeps.
 //!
-//! Facts this module is built on (DESIGN, "The wire", measured with zenoh 1.10.2):
+//! Facts of zenoh 1.10.2 this module is built on:
 //! - The server is the router (no separate router binary); agents are clients (or peers).
 //! - Zenoh's default listen endpoint binds port 7447 on every interface, so
 //!   [`NetArgs::config`] always writes `listen/endpoints` itself.
@@ -11,6 +11,8 @@
 //!   [`wait_for_subscribers`] or [`wait_for_token`] instead of sleeping.
 //! - A hung peer is noticed only after the transport lease (10 s by default):
 //!   [`FAST_LEASE_MS`] brings that to about a second.
+
+pub mod zenoh_file;
 
 use std::future::IntoFuture;
 use std::path::PathBuf;
@@ -26,7 +28,6 @@ use zenoh::sample::{Sample, SampleKind};
 use zenoh::{Config, Session};
 
 use crate::proto::{decode, encode, DecodeError, Message};
-use crate::secure::zenoh_file;
 
 /// Where a router listens when no `--listen` is given: loopback only, on Zenoh's usual port.
 /// Serving remote agents is a deliberate `--listen tcp/0.0.0.0:7447`.
@@ -352,8 +353,8 @@ pub async fn within<F: IntoFuture>(
 
 /// The control-loop publisher (ticks, commands): batched rather than express, dropped rather
 /// than queued under congestion (a stale state or command is worthless: the next tick
-/// supersedes it), at real-time priority. DESIGN measured express with Drop losing 2.7 % of
-/// commands at 16 cars; this combination lost none.
+/// supersedes it), at real-time priority. Express with Drop loses commands when 16 cars
+/// answer at once; this combination does not.
 pub async fn control_publisher(
     session: &Session,
     key: String,

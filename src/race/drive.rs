@@ -1,6 +1,7 @@
-//! The in-process closed loop of `pitwall drive`: one car alone in a [`World`] (the race
-//! server's world: plant, laps at the start/finish line, stuck rule), from the paper's
-//! standing start on the line. Pure: the caller builds the controller and writes the results.
+//! `pitwall drive`: every car of a scenario driven alone, in process, plant in the loop: one
+//! car alone in a [`World`] (the race server's world: plant, laps at the start/finish line,
+//! stuck rule), from the paper's standing start on the line. Pure: the caller writes the
+//! results.
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
@@ -8,8 +9,9 @@ use std::sync::Arc;
 use serde::Serialize;
 
 use crate::control::{Controller, Observation};
+use crate::scenario::{CarEntry, Scenario};
 use crate::model::{Input, Plant, State, OMEGA, PHI, PX, PY, VX, VY};
-use crate::sim::{CarSpec, CarStatus, RaceRules, RetireReason, World};
+use crate::sim::{Body, CarSpec, RaceStatus, RaceRules, RetireReason, World};
 use crate::stats::{Digest, Summary};
 use crate::track::{Obstacle, Track};
 
@@ -18,42 +20,6 @@ const START_BEHIND_M: f64 = 0.01;
 
 /// A car that gains less than 0.5 m of progress in this long is retired stuck (s).
 pub const STUCK_AFTER_S: f64 = 10.0;
-
-/// The car body, centred on the CoG: 0.40 m × 0.25 m (DESIGN.md).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct Body {
-    pub length: f64,
-    pub width: f64,
-}
-
-impl Default for Body {
-    fn default() -> Self {
-        Self { length: 0.40, width: 0.25 }
-    }
-}
-
-impl Body {
-    /// The four corners at pose (x, y, phi).
-    pub fn corners(&self, x: f64, y: f64, phi: f64) -> [[f64; 2]; 4] {
-        let (s, c) = phi.sin_cos();
-        let (hl, hw) = (0.5 * self.length, 0.5 * self.width);
-        [(hl, hw), (hl, -hw), (-hl, -hw), (-hl, hw)]
-            .map(|(a, b)| [x + a * c - b * s, y + a * s + b * c])
-    }
-
-    /// Distance from the body to a circle's edge (negative: penetration depth).
-    pub fn clearance(&self, x: f64, y: f64, phi: f64, o: &Obstacle) -> f64 {
-        let (s, c) = phi.sin_cos();
-        let (dx, dy) = (o.x - x, o.y - y);
-        // The obstacle centre in the body frame, then the nearest point of the box to it.
-        let (lx, ly) = (dx * c + dy * s, -dx * s + dy * c);
-        let (hl, hw) = (0.5 * self.length, 0.5 * self.width);
-        let (qx, qy) = (lx.clamp(-hl, hl), ly.clamp(-hw, hw));
-        let outside = ((lx - qx).powi(2) + (ly - qy).powi(2)).sqrt();
-        let inside = if outside == 0.0 { -(hl - lx.abs()).min(hw - ly.abs()) } else { 0.0 };
-        outside + inside - o.radius
-    }
-}
 
 /// The loop's fixed settings.
 #[derive(Debug, Clone, Copy)]
@@ -259,7 +225,7 @@ pub fn drive_car(
     run.lap_times_s = me.lap_times_s.clone();
     // The world times laps line to line; the first from the start signal instead, as a
     // standing-start lap is timed.
-    if me.status == CarStatus::Finished {
+    if me.status == RaceStatus::Finished {
         let reference = me.total_time_s - me.lap_times_s.iter().sum::<f64>();
         if let Some(first) = run.lap_times_s.first_mut() {
             *first += reference.max(0.0);
@@ -267,7 +233,7 @@ pub fn drive_car(
     }
     run.laps_completed = me.laps;
     run.outcome = match (me.status, me.reason) {
-        (CarStatus::Finished, _) => Outcome::Finished,
+        (RaceStatus::Finished, _) => Outcome::Finished,
         (_, Some(RetireReason::Stuck)) => Outcome::Stuck,
         _ => Outcome::TimeLimit,
     };
@@ -278,21 +244,72 @@ pub fn drive_car(
     run
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
+/// The controller a car's profile asks for, believing the profile's vehicle parameters.
+pub fn controller_for(car: &CarEntry, scenario: &Scenario) -> Controller {
+    Controller::from_profile(&car.profile, scenario.track.clone(), scenario.ts)
+}
 
-    #[test]
-    fn body_corners_and_clearance() {
-        let b = Body::default();
-        let c = b.corners(1.0, 2.0, 0.0);
-        assert_eq!(c[0], [1.2, 2.125]);
-        let o = Obstacle { x: 2.0, y: 2.0, radius: 0.5 };
-        assert!((b.clearance(1.0, 2.0, 0.0, &o) - 0.3).abs() < 1e-12);
-        // Rotated a quarter turn the box is 0.125 long towards the obstacle.
-        let r = b.clearance(1.0, 2.0, std::f64::consts::FRAC_PI_2, &o);
-        assert!((r - 0.375).abs() < 1e-12, "{r}");
-        let inside = Obstacle { x: 1.0, y: 2.0, radius: 0.1 };
-        assert!(b.clearance(1.0, 2.0, 0.0, &inside) < -0.1);
+/// The loop settings of a scenario.
+pub fn drive_config(scenario: &Scenario) -> DriveConfig {
+    let mut plant = Plant::new(scenario.plant.vehicle);
+    plant.substep = scenario.plant.substep_s;
+    DriveConfig { ts: scenario.ts, laps: scenario.laps, time_limit_s: scenario.time_limit_s, plant, body: Body::default() }
+}
+
+/// One car's summary as `pitwall drive` prints it.
+#[derive(Debug, Clone, Serialize)]
+pub struct CarSummary {
+    pub id: String,
+    pub profile: String,
+    pub variant: &'static str,
+    /// The NMPC preset the profile starts from (none for other controllers).
+    pub preset: Option<&'static str>,
+    #[serde(flatten)]
+    pub run: CarRun,
+}
+
+/// Everything `pitwall drive` reports.
+#[derive(Debug, Clone, Serialize)]
+pub struct DriveReport {
+    pub scenario: String,
+    pub track: String,
+    pub ts: f64,
+    pub laps: u32,
+    pub obstacles: usize,
+    pub cars: Vec<CarSummary>,
+}
+
+/// Drives the scenario's cars (those in `only`, or all) one after the other; `telemetry`
+/// collects `(car id, rows)` when given.
+pub fn run_scenario(
+    scenario: &Scenario,
+    only: &[String],
+    mut telemetry: Option<&mut Vec<(String, Vec<TelemetryRow>)>>,
+) -> DriveReport {
+    let cfg = drive_config(scenario);
+    let x0 = start_state(&scenario.track);
+    let mut cars = Vec::new();
+    for car in scenario.cars.iter().filter(|c| only.is_empty() || only.contains(&c.id)) {
+        let mut controller = controller_for(car, scenario);
+        let mut rows = telemetry.as_ref().map(|_| Vec::new());
+        let run = drive_car(&scenario.track, &scenario.obstacles, &cfg, &mut controller, x0, rows.as_mut());
+        if let (Some(t), Some(rows)) = (telemetry.as_deref_mut(), rows) {
+            t.push((car.id.clone(), rows));
+        }
+        cars.push(CarSummary {
+            id: car.id.clone(),
+            profile: car.profile.name.clone(),
+            variant: controller.variant(),
+            preset: car.profile.controller.preset().map(|p| p.name()),
+            run,
+        });
+    }
+    DriveReport {
+        scenario: scenario.name.clone(),
+        track: scenario.track.name().to_owned(),
+        ts: scenario.ts,
+        laps: scenario.laps,
+        obstacles: scenario.obstacles.len(),
+        cars,
     }
 }

@@ -136,9 +136,9 @@ mod tests {
 
     fn track(n: u8) -> Track {
         let text = match n {
-            1 => include_str!("../../tracks/paper-track1.csv"),
-            2 => include_str!("../../tracks/paper-track2.csv"),
-            _ => include_str!("../../tracks/paper-track3.csv"),
+            1 => include_str!("../../../tracks/paper-track1.csv"),
+            2 => include_str!("../../../tracks/paper-track2.csv"),
+            _ => include_str!("../../../tracks/paper-track3.csv"),
         };
         Track::from_csv_str("t", text, Track::DEFAULT_SPACING).expect("paper track")
     }
