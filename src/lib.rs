@@ -24,12 +24,15 @@
 //! - [`agent`] (edge): a car agent: joins a race, turns each tick into a controller step and
 //!   a command.
 //! - [`live`] (edge: Zenoh and HTTP): the live view of a race in the browser.
+//! - [`bench`] (pure): closed-loop NMPC solve times, the figures of `pitwall bench`.
 //!
 //! Dependencies point one way: `model` ← `track` ← `planner` ← `nmpc`, `pure_pursuit` ←
 //! `control`; `sim` ← `race` ← `report`, `db` (both read a run folder through
-//! [`race::read_run`]). The binary (`src/main.rs`) parses the command line and prints.
+//! [`race::read_run`]). The binary (`src/main.rs` and `src/cli/`) parses the command line and
+//! prints.
 
 pub mod agent;
+pub mod bench;
 pub mod control;
 pub mod db;
 pub mod drive;
