@@ -1,37 +1,42 @@
-//! `pitwall report`, `pitwall leaderboard`, `pitwall runs`, and what `pitwall race` does after
-//! every race: the run folder's `report.html` and its record in the results database.
-//!
-//! When a race is recorded (see `pitwall::db` for the database's decisions):
-//! - `pitwall race`, at the end of every race, finished or aborted, in process or networked
-//!   (read back from the run folder the server wrote), then any unrecorded run folder beside
-//!   it whose race is not running (a race killed before it could record itself);
-//! - `pitwall report DIR`, every time (the folder's rows are replaced), unless the race is
-//!   still running: then the report is written but nothing is recorded.
+//! `pitwall report`, `pitwall leaderboard` and `pitwall runs`: the commands that read a run
+//! folder or the results database (they share the filters of `leaderboard` and `runs`; the
+//! report and the record of a run folder are in `common`, as `race` and `sweep` make them too).
 
-use std::io::Write;
-use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::path::PathBuf;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 
 use pitwall::db::{self, Db, Filter, RankBy, DEFAULT_DB};
-use pitwall::race::{self, RunRecord};
 
-/// Where the results go.
-#[derive(clap::Args, Debug, Clone)]
-pub struct DbArgs {
-    /// The results database (SQLite; created if missing).
-    #[arg(long, value_name = "PATH", default_value = DEFAULT_DB)]
-    pub db: PathBuf,
-    /// Record nothing in the results database.
-    #[arg(long)]
-    pub no_db: bool,
+use super::common::{opt, print_leaderboard, record, write_report, DbArgs};
+
+/// The flags of `pitwall report`.
+#[derive(clap::Args)]
+pub struct ReportArgs {
+    /// The run folder (runs/<race id>/).
+    run_dir: PathBuf,
+    #[command(flatten)]
+    db: DbArgs,
 }
 
-impl Default for DbArgs {
-    fn default() -> Self {
-        DbArgs { db: PathBuf::from(DEFAULT_DB), no_db: false }
-    }
+/// The flags of `pitwall leaderboard`.
+#[derive(clap::Args)]
+pub struct LeaderboardArgs {
+    #[command(flatten)]
+    filter: FilterArgs,
+    /// The ranking key (the others break ties).
+    #[arg(long, value_enum, default_value = "best-lap")]
+    by: RankBy,
+}
+
+/// The flags of `pitwall runs`.
+#[derive(clap::Args)]
+pub struct RunsArgs {
+    #[command(flatten)]
+    filter: FilterArgs,
+    /// At most this many.
+    #[arg(long, default_value_t = 20)]
+    limit: usize,
 }
 
 /// The filters of `leaderboard` and `runs`.
@@ -57,171 +62,66 @@ pub struct FilterArgs {
     json: bool,
 }
 
-impl FilterArgs {
-    fn filter(&self) -> Filter {
+impl From<&FilterArgs> for Filter {
+    fn from(args: &FilterArgs) -> Filter {
         Filter {
-            scenario: self.scenario.clone(),
-            track: self.track.clone(),
-            profile: self.profile.clone(),
-            sweep: self.sweep.clone(),
+            scenario: args.scenario.clone(),
+            track: args.track.clone(),
+            profile: args.profile.clone(),
+            sweep: args.sweep.clone(),
         }
     }
-}
-
-
-/// Writes `dir/report.html` from the run folder; returns what was read.
-pub fn write_report(dir: &Path) -> Result<RunRecord> {
-    let started = Instant::now();
-    let run = race::read_run(dir).context("reading the run folder for its report")?;
-    let html = pitwall::report::html(&run);
-    let path = dir.join("report.html");
-    // Written aside and renamed: a reader never sees half a page.
-    let tmp = dir.join(".report.html.tmp");
-    std::fs::write(&tmp, &html).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, &path).with_context(|| format!("writing {}", path.display()))?;
-    for d in &run.dropped {
-        eprintln!("warning: {}: left out {d}", dir.display());
-    }
-    if run.recovered {
-        eprintln!(
-            "warning: {}: no results.json; the results were rebuilt from the logs (aborted race)",
-            dir.display()
-        );
-    }
-    eprintln!(
-        "report: {} ({:.0} kB, {:.0} ms)",
-        path.display(),
-        html.len() as f64 / 1e3,
-        started.elapsed().as_secs_f64() * 1e3
-    );
-    Ok(run)
-}
-
-/// Records `run` in the database at `path`.
-fn record(db: &mut Db, run: &RunRecord) -> Result<()> {
-    let r = db.record(run, None)?;
-    eprintln!(
-        "recorded in {} as {}{}",
-        db.path().display(),
-        r.status,
-        if r.replaced { " (replacing its earlier record)" } else { "" }
-    );
-    Ok(())
 }
 
 /// `pitwall report RUN_DIR`.
-pub fn report(dir: &Path, args: &DbArgs) -> Result<()> {
+pub fn report(args: ReportArgs) -> Result<()> {
+    let (dir, db) = (&args.run_dir, &args.db);
     let run = write_report(dir)?;
-    if args.no_db {
+    if db.no_db {
         return Ok(());
     }
     if db::is_running(dir) {
-        eprintln!("the race of {} is still running: not recorded (its end records it)", dir.display());
+        eprintln!(
+            "the race of {} is still running: not recorded (its end records it)",
+            dir.display()
+        );
         return Ok(());
     }
-    record(&mut Db::open(&args.db)?, &run)
-}
-
-/// After `pitwall race`: the report and the record of `dir`, then of the unrecorded run folders
-/// beside it. Failures are warnings: the race itself is what the command reports on.
-pub fn after_race(dir: &Path, args: &DbArgs) {
-    let run = match write_report(dir) {
-        Ok(run) => run,
-        Err(e) => {
-            eprintln!("warning: no report: {e:#}");
-            return;
-        }
-    };
-    if args.no_db {
-        return;
-    }
-    let recorded = Db::open(&args.db).map_err(anyhow::Error::from).and_then(|mut db| {
-        record(&mut db, &run)?;
-        let beside = dir.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-        for other in db.unrecorded(beside)? {
-            match race::read_run(&other) {
-                Ok(run) => {
-                    eprintln!("found the unrecorded race {}", other.display());
-                    record(&mut db, &run)?;
-                }
-                Err(e) => eprintln!("warning: {} is not recorded: {e}", other.display()),
-            }
-        }
-        Ok(())
-    });
-    if let Err(e) = recorded {
-        eprintln!("warning: the race is not in the results database: {e:#}");
-    }
-}
-
-fn opt(v: Option<f64>, decimals: usize) -> String {
-    v.map_or_else(|| "-".into(), |v| format!("{v:.decimals$}"))
+    record(&mut Db::open(&db.db)?, &run)
 }
 
 /// `pitwall leaderboard`.
-pub fn leaderboard(args: &FilterArgs, by: RankBy) -> Result<()> {
-    print_leaderboard(&args.db, &args.filter(), by, args.json)
-}
-
-/// The leaderboard of the races `filter` keeps in the database at `path`, as a table or JSON.
-pub fn print_leaderboard(path: &Path, filter: &Filter, by: RankBy, json: bool) -> Result<()> {
-    let db = Db::open(path)?;
-    let rows = db.leaderboard(filter, by)?;
-    if json {
-        say!("{}", serde_json::to_string_pretty(&rows)?);
-        return Ok(());
-    }
-    if rows.is_empty() {
-        say!("no races recorded in {} match", path.display());
-        return Ok(());
-    }
-    let wp = rows.iter().map(|r| r.profile.len()).max().unwrap_or(0).max(8);
-    say!(
-        "{:>4} {:<wp$} {:<8} {:<20} {:>5} {:>8} {:>5} {:>10} {:>10} {:>9} {:>10} {:>9}",
-        "rank", "profile", "tuning", "controller", "races", "finishes", "laps", "best (s)", "mean (s)",
-        "inc/lap", "solve (ms)", "p99 (ms)"
-    );
-    for r in &rows {
-        let controller = match &r.preset {
-            Some(p) => format!("{} ({p})", r.controller),
-            None => r.controller.clone(),
-        };
-        say!(
-            "{:>4} {:<wp$} {:<8} {:<20} {:>5} {:>8} {:>5} {:>10} {:>10} {:>9} {:>10} {:>9}",
-            r.rank,
-            r.profile,
-            r.tuning_hash,
-            controller,
-            r.races,
-            format!("{}/{}", r.finishes, r.entries),
-            r.laps,
-            opt(r.best_lap_s, 3),
-            opt(r.mean_lap_s, 3),
-            opt(r.incidents_per_lap, 2),
-            opt(r.mean_solve_ms, 3),
-            opt(r.worst_p99_solve_ms, 3)
-        );
-    }
-    Ok(())
+pub fn leaderboard(args: LeaderboardArgs) -> Result<()> {
+    let f = &args.filter;
+    print_leaderboard(&f.db, &f.into(), args.by, f.json)
 }
 
 /// `pitwall runs`.
-pub fn runs(args: &FilterArgs, limit: usize) -> Result<()> {
-    let db = Db::open(&args.db)?;
-    let rows = db.runs(&args.filter(), limit)?;
-    if args.json {
+pub fn runs(args: RunsArgs) -> Result<()> {
+    let f = &args.filter;
+    let db = Db::open(&f.db)?;
+    let rows = db.runs(&f.into(), args.limit)?;
+    if f.json {
         say!("{}", serde_json::to_string_pretty(&rows)?);
         return Ok(());
     }
     if rows.is_empty() {
-        say!("no races recorded in {} match", args.db.display());
+        say!("no races recorded in {} match", f.db.display());
         return Ok(());
     }
     let wi = rows.iter().map(|r| r.race_id.len()).max().unwrap_or(0).max(7);
     let ws = rows.iter().map(|r| r.scenario.len()).max().unwrap_or(0).max(8);
     say!(
         "{:<wi$} {:<ws$} {:<14} {:<9} {:>9} {:>4} {:<14} {:>9} {:>9}  run folder",
-        "race id", "scenario", "track", "status", "time (s)", "cars", "first", "best (s)", "incidents"
+        "race id",
+        "scenario",
+        "track",
+        "status",
+        "time (s)",
+        "cars",
+        "first",
+        "best (s)",
+        "incidents"
     );
     for r in &rows {
         let status = if r.recovered { format!("{}*", r.status) } else { r.status.clone() };

@@ -6,8 +6,7 @@
 //! `-<n>` the first free suffix, so a sweep run again never mixes with the last one; its
 //! races are recorded under the label `<sweep>-<n>` too.
 
-use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc;
 
@@ -17,11 +16,31 @@ use pitwall::db::{Db, Filter, RankBy};
 use pitwall::race::run_in_process;
 use pitwall::sweep::{load_sweep, scenario_of};
 
-use crate::report_cli::{print_leaderboard, write_report, DbArgs};
+use super::common::{print_leaderboard, write_report, DbArgs};
 
-pub fn sweep(path: &Path, out: Option<&Path>, jobs: Option<usize>, by: RankBy, db: &DbArgs) -> Result<()> {
-    let sweep = load_sweep(path)?;
-    let root = out.map_or_else(|| PathBuf::from("runs/sweeps"), Path::to_owned);
+/// The flags of `pitwall sweep`.
+#[derive(clap::Args)]
+pub struct SweepArgs {
+    /// The sweep file (TOML).
+    sweep: PathBuf,
+    /// Root of the sweep's run folders (default: runs/sweeps).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Races at a time (default: the number of cores).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// The ranking key (the others break ties).
+    #[arg(long, value_enum, default_value = "best-lap")]
+    by: RankBy,
+    #[command(flatten)]
+    db: DbArgs,
+}
+
+/// `pitwall sweep`.
+pub fn run(args: SweepArgs) -> Result<()> {
+    let SweepArgs { sweep: path, out, jobs, by, db } = args;
+    let sweep = load_sweep(&path)?;
+    let root = out.unwrap_or_else(|| PathBuf::from("runs/sweeps"));
     let (label, dir) = (1..10_000)
         .map(|n| {
             let label = if n == 1 { sweep.name.clone() } else { format!("{}-{n}", sweep.name) };
@@ -29,7 +48,8 @@ pub fn sweep(path: &Path, out: Option<&Path>, jobs: Option<usize>, by: RankBy, d
         })
         .find(|(_, d)| !d.exists())
         .context("no free sweep folder")?;
-    let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
+    let jobs =
+        jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
     let total = sweep.variants.len();
     eprintln!(
         "sweep {label}: {total} variants of car {} on {} ({}), {jobs} at a time, into {}",
@@ -64,21 +84,26 @@ pub fn sweep(path: &Path, out: Option<&Path>, jobs: Option<usize>, by: RankBy, d
         drop(tx);
         for (count, (i, result)) in rx.iter().enumerate() {
             let filled = 30 * (count + 1) / total;
-            eprintln!("[{}{}] {}/{total} {}", "#".repeat(filled), ".".repeat(30 - filled), count + 1, sweep.variants[i].label);
+            let bar = "#".repeat(filled) + &".".repeat(30 - filled);
+            eprintln!("[{bar}] {}/{total} {}", count + 1, sweep.variants[i].label);
             done[i] = Some(result);
         }
     });
     let mut store = (!db.no_db).then(|| Db::open(&db.db)).transpose()?;
     for (v, result) in sweep.variants.iter().zip(done) {
-        let run = result.unwrap_or_else(|| Err(anyhow::anyhow!("variant {} did not run", v.label)))?;
+        let run =
+            result.unwrap_or_else(|| Err(anyhow::anyhow!("variant {} did not run", v.label)))?;
         let record = write_report(&run)?;
         if let Some(store) = store.as_mut() {
             store.record(&record, Some(&label))?;
         }
     }
     if db.no_db {
-        bail!("--no-db: the {total} races are in {}, but without the database there is no ranking", dir.display());
+        bail!(
+            "--no-db: the {total} races are in {}, but without the database there is no ranking",
+            dir.display()
+        );
     }
-    let _ = writeln!(std::io::stdout(), "sweep {label}, ranked (pitwall leaderboard --sweep {label}):");
+    say!("sweep {label}, ranked (pitwall leaderboard --sweep {label}):");
     print_leaderboard(&db.db, &Filter { sweep: Some(label), ..Filter::default() }, by, false)
 }

@@ -1,5 +1,6 @@
 //! `pitwall view --race ID`, and the view of `pitwall race --view`: the live view of a race in
-//! the browser (see `pitwall::live`), and the pacing that makes a lockstep race watchable.
+//! the browser (see `pitwall::live`), and the pacing that makes a lockstep race watchable (the
+//! view flags of `pitwall race` and the pace flag of `pitwall server`).
 
 use std::time::{Duration, Instant};
 
@@ -11,23 +12,25 @@ use pitwall::proto::RaceId;
 use pitwall::scenario::Scenario;
 use pitwall::server::launch::{self, Launch};
 
+use super::seconds;
+
 /// The flags of `pitwall view`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct ViewArgs {
     /// The race id the server runs.
     #[arg(long)]
-    pub race: String,
+    race: String,
     /// Serve the page on 127.0.0.1:PORT (0: any free port).
     #[arg(long, value_name = "PORT", default_value_t = live::DEFAULT_PORT)]
-    pub view_port: u16,
+    view_port: u16,
     /// After the end of the race, stay up this long (s) so that a browser gets the last state.
     #[arg(long, value_name = "S", default_value_t = live::DEFAULT_LINGER.as_secs_f64())]
-    pub linger_s: f64,
+    linger_s: f64,
     /// Give up if the server and its race cannot be reached within this long (s).
     #[arg(long, value_name = "S", default_value_t = 30.0)]
-    pub connect_timeout_s: f64,
+    connect_timeout_s: f64,
     #[command(flatten)]
-    pub net: NetArgs,
+    net: NetArgs,
 }
 
 /// The view flags of `pitwall race`.
@@ -50,7 +53,9 @@ pub struct RaceViewArgs {
 fn parse_pace(s: &str) -> Result<f64, String> {
     match s.parse::<f64>() {
         Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
-        _ => Err(format!("{s:?} is not a pace: give a positive number (1 = real time, 2 = twice as fast)")),
+        _ => Err(format!(
+            "{s:?} is not a pace: give a positive number (1 = real time, 2 = twice as fast)"
+        )),
     }
 }
 
@@ -82,29 +87,37 @@ impl RaceViewArgs {
     }
 }
 
-fn seconds(flag: &str, s: f64) -> Result<Duration> {
-    Duration::try_from_secs_f64(s).map_err(|_| anyhow::anyhow!("{flag} must be a finite number >= 0 (got {s})"))
+/// The flags of `pitwall view` but the port, checked.
+impl TryFrom<ViewArgs> for ViewOptions {
+    type Error = anyhow::Error;
+
+    fn try_from(args: ViewArgs) -> Result<ViewOptions> {
+        Ok(ViewOptions {
+            race: RaceId::new(args.race.as_str()).context("--race")?,
+            net: args.net,
+            connect_within: seconds("--connect-timeout-s", args.connect_timeout_s)?,
+            linger: seconds("--linger-s", args.linger_s)?,
+        })
+    }
 }
 
 /// `pitwall view`: serves the view of race `--race` until it is over (and `--linger-s`), the
 /// server goes away, or ctrl-c.
-pub fn view(args: ViewArgs) -> Result<()> {
-    let race = RaceId::new(args.race.as_str()).context("--race")?;
-    let opts = ViewOptions {
-        race: race.clone(),
-        net: args.net,
-        connect_within: seconds("--connect-timeout-s", args.connect_timeout_s)?,
-        linger: seconds("--linger-s", args.linger_s)?,
-    };
+pub fn run(args: ViewArgs) -> Result<()> {
+    let port = args.view_port;
+    let opts = ViewOptions::try_from(args)?;
+    let race = opts.race.clone();
     let ending = super::runtime()?.block_on(async {
-        let view = View::bind(args.view_port).await?;
+        let view = View::bind(port).await?;
         eprintln!("live view: {}", view.url());
         view.run(opts, super::stop_signal()).await
     })?;
     match ending {
         Ending::RaceOver => eprintln!("race {race}: over; the view is closed"),
         Ending::Stopped => eprintln!("race {race}: the view was stopped"),
-        Ending::ServerGone => bail!("race {race}: the server went away before the end of the race"),
+        Ending::ServerGone => {
+            bail!("race {race}: the server went away before the end of the race")
+        }
     }
     Ok(())
 }
@@ -113,7 +126,11 @@ pub fn view(args: ViewArgs) -> Result<()> {
 /// this process beside the launcher. The view's session listens on a loopback port of its own
 /// before the server starts, and the server connects to it (`--connect`): so the view is
 /// there from the first tick, and no one knocks on a port that is not open yet.
-pub async fn launch_watched(scenario: &Scenario, mut l: Launch, watch: &RaceViewArgs) -> Result<()> {
+pub async fn launch_watched(
+    scenario: &Scenario,
+    mut l: Launch,
+    watch: &RaceViewArgs,
+) -> Result<()> {
     let view = View::bind(watch.view_port.unwrap_or(live::DEFAULT_PORT)).await?;
     let endpoint = loopback_endpoint(net::free_loopback_port()?);
     let net = NetArgs {
@@ -140,7 +157,9 @@ pub async fn launch_watched(scenario: &Scenario, mut l: Launch, watch: &RaceView
     let raced = launch::launch(scenario, &l, super::stop_signal()).await;
     if raced.is_ok() {
         // The view saw the end; it lingers, then stops.
-        match tokio::time::timeout(live::DEFAULT_LINGER + Duration::from_secs(10), &mut viewing).await {
+        match tokio::time::timeout(live::DEFAULT_LINGER + Duration::from_secs(10), &mut viewing)
+            .await
+        {
             Ok(Ok(Err(e))) => eprintln!("live view: {e}"),
             Ok(_) => {}
             Err(_) => viewing.abort(),
