@@ -40,6 +40,7 @@
 //!
 //! Depends on `scenario`, `sim`, `control` and `runner`; knows no network.
 
+pub mod bench;
 pub mod drive;
 pub mod inprocess;
 mod log;
