@@ -145,8 +145,6 @@ fn a_short_cut_does_not_count() {
     assert!(c.progress_m < 0.7 * l, "credited {} m of {l}", c.progress_m);
 }
 
-/// (f) The digest is a function of the inputs.
-
 /// (g) Finished by time, then the rest by laps and progress; gaps in s or laps.
 #[test]
 fn ranking_and_gaps() {

@@ -139,7 +139,6 @@ fn race_ends_a_grace_period_after_the_leader() {
 
 /// Scripted head-on-from-behind: `parked` at 5 m on the first straight, `rammer` 3 m behind
 /// it at full throttle, straight.
-
 fn ram(contact: ContactPolicy, d: f64) -> (World, Vec<RaceEvent>) {
     let rules = RaceRules { contact, ..RaceRules::default() };
     let mut w = world(track1(), vec![], rules, &["parked", "rammer"]);
@@ -178,6 +177,7 @@ fn entry(car: &str, status: RaceStatus, laps: u32, progress: f64, total: f64) ->
 mod contact;
 mod laps;
 
+/// (f) The digest is a function of the inputs.
 #[test]
 fn same_inputs_same_digest() {
     let one = |d: f64| ram(ContactPolicy::Ghost, d).0.results();
