@@ -1,5 +1,5 @@
 //! The session's rules on a small circle, one tick at a time: held inputs, misses, retirements,
-//! the run folder's files. The full race, in process, is `tests/race_inprocess.rs`.
+//! the run folder's files. The full race, in process, is `tests/offline/race_inprocess.rs`.
 
 use std::collections::HashMap;
 use std::io;

@@ -3,8 +3,6 @@
 //! messages; killed when dropped, so that a failing test leaves no process behind. Every wait
 //! is bounded; readiness comes from the processes' own lines, never from sleeping.
 
-#![allow(dead_code)]
-
 use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};

@@ -4,9 +4,6 @@
 //! server's ready line, a queryable's matching status, a process's stderr closing), never
 //! from sleeping. Races are short: one lap of the paper's track 1, or a few seconds.
 
-#[path = "support/procs.rs"]
-mod procs;
-
 use std::time::Instant;
 
 use pitwall::agent::{self, AgentError};
@@ -14,8 +11,10 @@ use pitwall::net::{self, free_loopback_port, loopback_endpoint, Mode, NetArgs};
 use pitwall::proto::{self, keys, CarId, RaceId};
 use pitwall::race::run_in_process;
 use pitwall::scenario::load_scenario;
-use procs::{agent, json, repo, scenario, server, server_on, standing as car, strings, Proc, LIMIT};
 use serde_json::Value;
+
+use crate::support::procs::{agent, json, repo, scenario, server, server_on, standing as car, strings, Proc, LIMIT};
+use crate::support::shared;
 
 const THREE: [(&str, &str); 3] = [
     ("paper", "nmpc-paper.toml"),
@@ -39,6 +38,7 @@ fn everyone_accounted_for(results: &Value) {
 
 #[test]
 fn a_server_and_three_agent_processes_race_one_lap_to_the_finish_in_lockstep() {
+    let _turn = shared();
     let tmp = tempfile::tempdir().unwrap();
     let path = scenario(
         tmp.path(),
@@ -89,6 +89,7 @@ fn a_server_and_three_agent_processes_race_one_lap_to_the_finish_in_lockstep() {
 
 #[test]
 fn lockstep_races_repeat_to_the_same_digest_which_is_the_in_process_digest() {
+    let _turn = shared();
     let tmp = tempfile::tempdir().unwrap();
     let path = scenario(tmp.path(), "twice", "laps = 1\ntime_limit_s = 60", &THREE);
     let mut digests = Vec::new();
@@ -132,6 +133,7 @@ fn lockstep_races_repeat_to_the_same_digest_which_is_the_in_process_digest() {
 /// second process have pitwall credentials, which the launcher hands that process together.
 #[test]
 fn pitwall_race_with_two_agent_processes_for_three_cars_is_the_in_process_race() {
+    let _turn = shared();
     let tmp = tempfile::tempdir().unwrap();
     let path = scenario(tmp.path(), "shared", "laps = 1\ntime_limit_s = 60", &THREE);
     let mut text = std::fs::read_to_string(&path).unwrap();
@@ -177,6 +179,7 @@ fn pitwall_race_with_two_agent_processes_for_three_cars_is_the_in_process_race()
 /// the race is still the in-process one.
 #[test]
 fn one_agent_process_drives_three_cars_to_the_in_process_digest() {
+    let _turn = shared();
     let tmp = tempfile::tempdir().unwrap();
     let path = scenario(tmp.path(), "all-in-one", "laps = 1\ntime_limit_s = 60", &THREE);
     let (race, out) = ("all-in-one", tmp.path().join("run"));
@@ -200,6 +203,7 @@ fn one_agent_process_drives_three_cars_to_the_in_process_digest() {
 
 #[test]
 fn agents_on_the_server_s_second_endpoint_join_the_same_race() {
+    let _turn = shared();
     let tmp = tempfile::tempdir().unwrap();
     let cars = [
         ("one", "pure-pursuit.toml"),
@@ -239,6 +243,7 @@ fn agents_on_the_server_s_second_endpoint_join_the_same_race() {
 
 #[tokio::test(flavor = "multi_thread")]
 async fn joins_for_an_unknown_car_or_a_taken_car_are_refused_with_their_reasons() {
+    let _turn = shared();
     let tmp = tempfile::tempdir().unwrap();
     let cars = [("a", "pure-pursuit.toml"), ("b", "pure-pursuit.toml")];
     let path = scenario(tmp.path(), "doorman", "time_limit_s = 5", &cars);
@@ -346,6 +351,7 @@ async fn joins_for_an_unknown_car_or_a_taken_car_are_refused_with_their_reasons(
 /// that agent is deterministically slower than Ts = 33 ms.
 #[test]
 fn a_slow_agent_in_a_realtime_race_is_counted_late_and_the_race_goes_on() {
+    let _turn = shared();
     let tmp = tempfile::tempdir().unwrap();
     let cars = [
         ("quick", "pure-pursuit.toml"),

@@ -1,14 +1,9 @@
 //! The live view (`pitwall view`, `pitwall race --view`) over real processes on loopback
-//! (release mode: `cargo test --release --test live_view`): a server, agents and a view, each
-//! on a free port, multicast scouting off; the view's stream read by a plain HTTP/1.0 client.
-//! Every wait is bounded; readiness comes from the processes' lines and the stream's messages,
-//! never from sleeping. Then pacing: a paced race is the same race. And the browser: the page
-//! during a paced race in headless Chromium (`tests/browser/live.mjs`).
-
-#[path = "support/procs.rs"]
-mod procs;
-#[path = "support/browser.rs"]
-mod browser;
+//! (release mode: `cargo test --release --test network live_view`): a server, agents and a
+//! view, each on a free port, multicast scouting off; the view's stream read by a plain
+//! HTTP/1.0 client. Every wait is bounded; readiness comes from the processes' lines and the
+//! stream's messages, never from sleeping. Then pacing: a paced race is the same race. And the
+//! browser: the page during a paced race in headless Chromium (`tests/browser/live.mjs`).
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::TcpStream;
@@ -18,8 +13,10 @@ use std::sync::mpsc::{self, Receiver};
 use std::time::{Duration, Instant};
 
 use pitwall::net::{free_loopback_port, loopback_endpoint};
-use procs::{agent, json, scenario, server, strings, Proc, LIMIT};
 use serde_json::Value;
+
+use crate::support::procs::{agent, json, scenario, server, strings, Proc, LIMIT};
+use crate::support::{browser, shared};
 
 const TWO: [(&str, &str); 2] = [("paper", "nmpc-paper.toml"), ("pp", "pure-pursuit.toml")];
 /// One lap with an obstacle beside the line: a race of about 30 s of race time.
@@ -82,6 +79,7 @@ fn view(race: &str, connect: &str, extra: &[&str]) -> Proc {
 
 #[test]
 fn the_view_streams_the_track_cars_standings_and_finish_then_exits() {
+    let _turn = shared();
     let tmp = tempfile::tempdir().unwrap();
     let path = scenario(tmp.path(), "watched", KEYS, &TWO);
     let endpoint = loopback_endpoint(free_loopback_port().unwrap());
@@ -144,6 +142,7 @@ fn the_view_streams_the_track_cars_standings_and_finish_then_exits() {
 
 #[test]
 fn an_unknown_race_is_named_with_the_endpoint_after_the_timeout() {
+    let _turn = shared();
     let tmp = tempfile::tempdir().unwrap();
     let path = scenario(tmp.path(), "real", KEYS, &TWO);
     let endpoint = loopback_endpoint(free_loopback_port().unwrap());
@@ -157,6 +156,7 @@ fn an_unknown_race_is_named_with_the_endpoint_after_the_timeout() {
 
 #[test]
 fn a_port_in_use_is_named() {
+    let _turn = shared();
     let taken = std::net::TcpListener::bind(("127.0.0.1", 0)).unwrap();
     let port = taken.local_addr().unwrap().port().to_string();
     let mut v = Proc::spawn("view", &strings(&["view", "--race", "r", "--connect", "tcp/127.0.0.1:9", "--view-port", &port]));
@@ -185,6 +185,7 @@ fn race_bytes(run: &Path) -> Value {
 
 #[test]
 fn a_paced_race_is_the_same_race() {
+    let _turn = shared();
     let tmp = tempfile::tempdir().unwrap();
     let path = scenario(tmp.path(), "paced", KEYS, &TWO);
     let run = |name: &str, extra: &[&str]| -> (PathBuf, Duration) {
@@ -209,6 +210,7 @@ fn a_paced_race_is_the_same_race() {
 
 #[test]
 fn the_live_page_draws_a_paced_race_in_chromium() {
+    let _turn = shared();
     let Some(browser_dir) = browser::browser_dir() else { return };
     let tmp = tempfile::tempdir().unwrap();
     let path = scenario(tmp.path(), "live", KEYS, &TWO);

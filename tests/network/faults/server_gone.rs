@@ -7,14 +7,16 @@ use std::time::{Duration, Instant};
 
 use pitwall::net::{free_loopback_port, loopback_endpoint};
 
-use super::procs::{agent, json, scenario, server, standing, Proc};
+use crate::support::alone;
+use crate::support::procs::{agent, json, scenario, server, standing, Proc};
+
 use super::CARS;
 
 /// Three agents race; the server is SIGKILLed mid-race. Without `--wait-for-server-s` every
 /// agent notices within a second or two, says so and exits with status 3.
 #[test]
 fn agents_exit_with_a_message_when_the_server_dies_mid_race() {
-    let _alone = super::alone();
+    let _alone = alone();
     let tmp = tempfile::tempdir().unwrap();
     let path = scenario(tmp.path(), "orphans", "laps = 1\ntime_limit_s = 90", &CARS);
     let (race, out) = ("orphans", tmp.path().join("run"));
@@ -52,7 +54,7 @@ fn agents_exit_with_a_message_when_the_server_dies_mid_race() {
 /// comes up on the same endpoint, they join its race and drive it to the finish.
 #[test]
 fn agents_asked_to_wait_join_the_restarted_server_s_race() {
-    let _alone = super::alone();
+    let _alone = alone();
     let tmp = tempfile::tempdir().unwrap();
     let path = scenario(tmp.path(), "comeback", "laps = 1\ntime_limit_s = 90", &CARS);
     let race = "comeback";

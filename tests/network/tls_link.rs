@@ -21,6 +21,8 @@ use zenoh::pubsub::Subscriber;
 use zenoh::qos::CongestionControl;
 use zenoh::{Config, Session};
 
+use crate::support::shared;
+
 /// Samples per direction, and the bytes of each: enough TLS records both ways that reads and
 /// writes overlap thousands of times.
 const SAMPLES: u32 = 20_000;
@@ -123,6 +125,7 @@ async fn all_in_order(what: &str, mut rx: mpsc::UnboundedReceiver<u32>) {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn tls_link_carries_both_directions_at_once_whole_and_in_order() {
+    let _turn = shared();
     let dir = tempfile::tempdir().expect("a temporary folder");
     let (router, client) = router_and_client(dir.path()).await;
     let (_up, up) = receive(&router, "stress/up").await;

@@ -1,8 +1,9 @@
 //! The recovery claims, end to end through the race world: the experiment of
 //! `scenarios/sysid-pad*.toml` recorded (in process: the same world as the server's, see
-//! `sysid_cli.rs` for the networked one giving the same bytes), fitted from a start that is not
-//! the truth, and every parameter or combination the report calls determined compared with the
-//! plant's: within 1 % without measurement noise, within 5 % with the scenario's.
+//! `tests/network/sysid_cli.rs` for the networked one giving the same bytes), fitted from a
+//! start that is not the truth, and every parameter or combination the report calls
+//! determined compared with the plant's: within 1 % without measurement noise, within 5 % with
+//! the scenario's.
 
 use std::path::Path;
 

@@ -17,6 +17,8 @@ use zenoh::bytes::Encoding;
 use zenoh::sample::SampleKind;
 use zenoh::Session;
 
+use crate::support::shared;
+
 /// Generous: loopback operations take milliseconds, but CI shares 2 cores with the build.
 const LIMIT: Duration = Duration::from_secs(10);
 
@@ -72,6 +74,7 @@ fn race_info() -> RaceInfo {
 
 #[tokio::test(flavor = "multi_thread")]
 async fn a_client_gets_race_info_and_joins_through_queryables() {
+    let _turn = shared();
     let (router, client) = router_and_client().await;
     let r = race();
 
@@ -149,6 +152,7 @@ async fn a_client_gets_race_info_and_joins_through_queryables() {
 
 #[tokio::test(flavor = "multi_thread")]
 async fn ticks_reach_the_client_and_commands_reach_the_router() {
+    let _turn = shared();
     let (router, client) = router_and_client().await;
     let (r, blue) = (race(), car("blue"));
 
@@ -215,6 +219,7 @@ async fn ticks_reach_the_client_and_commands_reach_the_router() {
 
 #[tokio::test(flavor = "multi_thread")]
 async fn an_agent_token_appears_and_vanishes_with_its_session() {
+    let _turn = shared();
     let (router, client) = router_and_client().await;
     let (r, blue) = (race(), car("blue"));
 
@@ -261,6 +266,7 @@ async fn an_agent_token_appears_and_vanishes_with_its_session() {
 
 #[tokio::test(flavor = "multi_thread")]
 async fn a_client_started_before_its_router_connects_by_retrying() {
+    let _turn = shared();
     let port = free_loopback_port().expect("finding a free port");
     let client_config = NetArgs::loopback_client(port).config(Mode::Client).expect("client config");
 
@@ -294,6 +300,7 @@ async fn a_client_started_before_its_router_connects_by_retrying() {
 
 #[tokio::test(flavor = "multi_thread")]
 async fn opening_gives_up_at_the_deadline_and_says_where_it_tried() {
+    let _turn = shared();
     let port = free_loopback_port().expect("finding a free port");
     let config = NetArgs::loopback_client(port).config(Mode::Client).expect("client config");
     let started = Instant::now();
@@ -317,6 +324,7 @@ async fn opening_gives_up_at_the_deadline_and_says_where_it_tried() {
 /// small message comes, and drop that instead.
 #[tokio::test(flavor = "multi_thread")]
 async fn a_router_drops_what_is_larger_than_any_message_and_keeps_the_link() {
+    let _turn = shared();
     let (router, client) = router_and_client().await;
     let key = "pitwall/loopback/car/blue/cmd";
     let sub = within!("subscribing", router.declare_subscriber(key)).expect("subscriber");

@@ -13,10 +13,7 @@
 //!
 //! Readiness comes from the processes' lines and Zenoh's matching status; the rogues flush
 //! with a `standings` query, whose reply the race loop sends after it took everything sent
-//! before on the same link (as in `tests/wire_fuzz.rs`).
-
-#[path = "support/procs.rs"]
-mod procs;
+//! before on the same link (as in `wire_fuzz.rs`).
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -25,9 +22,11 @@ use pitwall::net::{self, free_loopback_port, Mode, NetArgs};
 use pitwall::proto::{
     self, keys, CarId, Command, RaceId, SolveStats, SolveStatus, Standings, Version,
 };
-use procs::{json, repo, strings, Proc, LIMIT};
 use zenoh::qos::CongestionControl;
 use zenoh::{Config, Session};
+
+use crate::support::procs::{self, json, repo, strings, Proc, LIMIT};
+use crate::support::shared;
 
 const RACE: &str = "secure";
 const CREDENTIALS: [(&str, &str, &str); 2] = [
@@ -341,6 +340,7 @@ async fn race(dir: &Path, name: &str, attacked: bool) -> Race {
 
 #[tokio::test(flavor = "multi_thread")]
 async fn over_tls_only_the_right_account_and_credential_move_a_car() {
+    let _turn = shared();
     let tmp = tempfile::tempdir().unwrap();
     let clean = race(tmp.path(), "clean", false).await;
     let attacked = race(tmp.path(), "attacked", true).await;
@@ -378,6 +378,7 @@ async fn over_tls_only_the_right_account_and_credential_move_a_car() {
 
 #[test]
 fn init_writes_secrets_private_and_never_overwrites() {
+    let _turn = shared();
     let tmp = tempfile::tempdir().unwrap();
     let scenario = scenario(tmp.path());
     let keys = init(tmp.path(), &scenario, 7447);

@@ -12,9 +12,6 @@
 //! is timed by the server's `car X retired (reason)` line. The grace is 1 s and the lease
 //! 500 ms here, so that 20 races take about a minute; the restart test uses the defaults.
 
-#[path = "support/procs.rs"]
-mod procs;
-#[path = "faults/server_gone.rs"]
 mod server_gone;
 
 use std::path::Path;
@@ -22,7 +19,9 @@ use std::time::{Duration, Instant};
 
 use pitwall::net::{free_loopback_port, loopback_endpoint};
 use pitwall::stats::hash_uniform;
-use procs::{agent, events, json, scenario, server, standing, Proc};
+
+use crate::support::procs::{self, agent, events, json, scenario, server, standing, Proc};
+use crate::support::{alone, shared};
 
 const CARS: [(&str, &str); 3] = [
     ("a", "nmpc-paper.toml"),
@@ -37,17 +36,6 @@ const LEASE_MS: &str = "500";
 /// waits for something else, such as a whole lease more or the default grace.
 const WALL_MARGIN_S: f64 = 0.9;
 const SEED: u64 = 0x7a17;
-
-/// One race of this file at a time. Each is a server and three agents racing flat out; run
-/// side by side on two cores, the test threads' races starved each other's Zenoh threads
-/// past the 500 ms lease (a fresh-clone CI run saw a healthy agent lose its router and stop
-/// with "the server is gone").
-pub static ONE_RACE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-/// Holds [`ONE_RACE_AT_A_TIME`] (a test that panicked while holding it does not matter).
-pub fn alone() -> std::sync::MutexGuard<'static, ()> {
-    ONE_RACE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner())
-}
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Fault {
@@ -257,6 +245,7 @@ async fn a_reclaimed_car_gets_a_new_session_key_and_the_old_one_stops_working() 
     use pitwall::net::{self, Mode, NetArgs};
     use pitwall::proto::{self, keys, CarId, RaceId};
 
+    let _turn = shared();
     let tmp = tempfile::tempdir().unwrap();
     let cars = [("a", "pure-pursuit.toml"), ("b", "pure-pursuit.toml")];
     let path = scenario(tmp.path(), "reclaim", "time_limit_s = 5", &cars);

@@ -4,10 +4,7 @@
 //! figure type into `target/report-screenshots/` (beside the report itself), and the replay's
 //! Play button moves a car.
 //!
-//! What it needs, and when it may skip: `tests/support/browser.rs`.
-
-#[path = "support/browser.rs"]
-mod browser;
+//! What it needs, and when it may skip: `support/browser.rs`.
 
 use std::path::Path;
 use std::process::Command;
@@ -16,11 +13,14 @@ use std::time::Duration;
 use pitwall::race::{read_run, run_in_process};
 use pitwall::scenario::load_scenario;
 
+use crate::support::{browser, shared};
+
 /// Longest the browser script may run.
 const LIMIT: Duration = Duration::from_secs(180);
 
 #[test]
 fn the_report_renders_in_chromium_and_its_replay_plays() {
+    let _turn = shared();
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let Some(browser_dir) = browser::browser_dir() else { return };
 

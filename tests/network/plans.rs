@@ -5,13 +5,12 @@
 //! in-process race to the digest (where every car sees the others' plans of the tick before
 //! by construction), so no plan came late or was lost, and the agents say they used them.
 
-#[path = "support/procs.rs"]
-mod procs;
-
 use pitwall::net::{free_loopback_port, loopback_endpoint};
 use pitwall::race::run_in_process;
 use pitwall::scenario::load_scenario;
-use procs::{agent, json, scenario, server, Proc};
+
+use crate::support::procs::{agent, json, scenario, server, Proc};
+use crate::support::shared;
 
 const CARS: [(&str, &str); 4] = [
     ("paper-1", "nmpc-paper-aware.toml"),
@@ -35,6 +34,7 @@ fn predictions(log: &str, car: &str) -> (u64, u64) {
 
 #[test]
 fn aware_agents_race_on_each_other_s_plans_to_the_in_process_digest() {
+    let _turn = shared();
     let tmp = tempfile::tempdir().unwrap();
     let path = scenario(tmp.path(), "plans", "laps = 1\ntime_limit_s = 90", &CARS);
     let (race, out) = ("plans", tmp.path().join("run"));

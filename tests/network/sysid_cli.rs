@@ -9,6 +9,8 @@ use std::process::{Command, Output};
 use pitwall::scenario::load_profile;
 use pitwall::sysid::ZETA_NAMES;
 
+use crate::support::shared;
+
 fn pitwall(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_pitwall"))
         .args(args)
@@ -38,6 +40,7 @@ fn record_in_process(scenario: &str, dir: &Path, name: &str) -> PathBuf {
 
 #[test]
 fn the_networked_experiment_records_what_the_in_process_one_does() {
+    let _turn = shared();
     let tmp = tempfile::tempdir().unwrap();
     let local = record_in_process("scenarios/sysid-pad.toml", tmp.path(), "local");
     let net = tmp.path().join("net.csv");
@@ -57,6 +60,7 @@ fn the_networked_experiment_records_what_the_in_process_one_does() {
 
 #[test]
 fn a_fit_writes_a_profile_that_loads_and_a_report_with_its_figure() {
+    let _turn = shared();
     let tmp = tempfile::tempdir().unwrap();
     let csv = record_in_process("scenarios/sysid-pad.toml", tmp.path(), "data");
     let profile = tmp.path().join("agents/mine.toml");
@@ -84,6 +88,7 @@ fn zeta_of(profile: &Path) -> [f64; 10] {
 /// The checked-in profiles come from the README's commands: rerun them, compare ζ.
 #[test]
 fn the_checked_in_identified_profiles_are_what_the_readme_commands_write() {
+    let _turn = shared();
     let tmp = tempfile::tempdir().unwrap();
     for (scenario, checked_in) in [
         ("scenarios/sysid-pad.toml", "agents/identified.toml"),
@@ -131,6 +136,7 @@ fn rows(n: usize, constant_d: bool) -> String {
 
 #[test]
 fn bad_data_is_one_clear_error() {
+    let _turn = shared();
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
     let e = fit_error(dir, "missing.csv", "t,segment,role,px,py,phi,vx,vy,d\n0,s,fit,0,0,0,1,0,0.3\n");
@@ -153,6 +159,7 @@ fn bad_data_is_one_clear_error() {
 
 #[test]
 fn an_experiment_without_a_programme_or_time_is_refused() {
+    let _turn = shared();
     let out = pitwall(&["sysid", "record", "--scenario", "scenarios/paper-track1.toml", "--in-process"]);
     assert_eq!(out.status.code(), Some(1));
     let e = String::from_utf8_lossy(&out.stderr);

@@ -13,11 +13,7 @@
 //! burst of [`BURST`] forged commands on one car's key goes unpaced: that car's queue
 //! overflows (counted), the other cars' do not.
 
-#[path = "wire_fuzz/hostile.rs"]
 mod hostile;
-#[path = "support/procs.rs"]
-mod procs;
-#[path = "wire_fuzz/puppet.rs"]
 mod puppet;
 
 use std::collections::HashMap;
@@ -27,10 +23,12 @@ use std::time::Instant;
 use hostile::{command, hostile};
 use pitwall::net::{self, free_loopback_port, loopback_endpoint, Mode, NetArgs};
 use pitwall::proto::{self, keys, CarId, RaceId, Standings, Version};
-use procs::{agent, json, scenario, server, Proc, LIMIT};
 use puppet::{puppet, Puppet};
 use zenoh::qos::CongestionControl;
 use zenoh::Session;
+
+use crate::support::alone;
+use crate::support::procs::{agent, json, scenario, server, Proc, LIMIT};
 
 const CARS: [(&str, &str); 3] = [
     ("a", "nmpc-paper.toml"),
@@ -233,6 +231,7 @@ fn count(wire: &serde_json::Value, car: &str, kind: &str) -> u64 {
 
 #[tokio::test(flavor = "multi_thread")]
 async fn a_hundred_thousand_hostile_messages_change_nothing_in_the_race() {
+    let _alone = alone();
     let tmp = tempfile::tempdir().unwrap();
     // Everyone finishes three laps (pure pursuit is 40 % slower than the NMPC), and the race
     // lasts longer than the fuzzing.

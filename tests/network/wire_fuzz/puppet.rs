@@ -15,8 +15,9 @@ use pitwall::track::Track;
 use zenoh::qos::CongestionControl;
 use zenoh::Session;
 
+use crate::support::procs::{repo, LIMIT};
+
 use super::hostile::command;
-use super::procs::{repo, LIMIT};
 use super::PUPPET;
 
 /// What the puppet did: its good commands, repeats (a republished tick), and the hostile

@@ -15,6 +15,8 @@ use pitwall::race::{read_run, run_in_process};
 use pitwall::report::{html, FIGURE_KINDS};
 use pitwall::scenario::{parse_scenario, Scenario};
 
+use crate::support::shared;
+
 /// Longest any process of these tests may take to reach a point or to exit.
 const LIMIT: Duration = Duration::from_secs(240);
 
@@ -48,6 +50,7 @@ fn s(p: &Path) -> &str {
 
 #[test]
 fn the_report_of_a_real_race_has_every_figure_and_table() {
+    let _turn = shared();
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("run");
     let sc = scenario("paper-track1-obstacles.toml", None);
@@ -97,6 +100,7 @@ fn the_report_of_a_real_race_has_every_figure_and_table() {
 
 #[test]
 fn the_database_ranks_the_variants_of_two_races_and_lists_them() {
+    let _turn = shared();
     let tmp = tempfile::tempdir().unwrap();
     let db_path = tmp.path().join("results.sqlite");
     let mut db = Db::open(&db_path).unwrap();
@@ -242,6 +246,7 @@ fn killed_race_is_reported_and_recorded(dir: &Path, db_path: &Path) {
 
 #[test]
 fn a_race_killed_mid_way_is_reported_and_recorded_as_aborted() {
+    let _turn = shared();
     let tmp = tempfile::tempdir().unwrap();
     let (dir, db) = (tmp.path().join("killed"), tmp.path().join("db.sqlite"));
     let scenario = root().join("scenarios/paper-track1-obstacles.toml");
@@ -276,6 +281,7 @@ fn a_race_killed_mid_way_is_reported_and_recorded_as_aborted() {
 /// report and a record of an aborted race, with what the logs had.
 #[test]
 fn five_races_whose_server_is_killed_are_recorded_as_aborted() {
+    let _turn = shared();
     if !cfg!(target_os = "linux") {
         eprintln!("skipped: finds the server child through /proc");
         return;
@@ -324,6 +330,7 @@ fn cmdline(pid: u32) -> Vec<String> {
 
 #[test]
 fn a_missing_or_broken_run_folder_is_named() {
+    let _turn = shared();
     let tmp = tempfile::tempdir().unwrap();
     let missing = tmp.path().join("nope");
     let err = |dir: &PathBuf| {
@@ -346,6 +353,7 @@ fn a_missing_or_broken_run_folder_is_named() {
 
 #[test]
 fn a_database_from_a_newer_pitwall_is_refused_untouched() {
+    let _turn = shared();
     let tmp = tempfile::tempdir().unwrap();
     let path = tmp.path().join("sub/db.sqlite");
     drop(Db::open(&path).unwrap()); // creates the folder and the schema
