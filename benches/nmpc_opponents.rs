@@ -13,14 +13,17 @@ use std::path::Path;
 use criterion::{criterion_group, criterion_main, Criterion};
 use pitwall::control::{Controller, Observation};
 use pitwall::model::State;
-use pitwall::race::{read_run, run_in_process};
 use pitwall::race::drive::controller_for;
+use pitwall::race::{read_run, run_in_process};
 use pitwall::scenario::load_scenario;
 
 /// Per car, per tick while it ran: state and applied input, from the run folder.
 fn telemetry(dir: &Path) -> HashMap<String, Vec<(State, [f64; 2])>> {
     let run = read_run(dir).unwrap();
-    run.cars.iter().map(|c| (c.car.clone(), c.running().map(|k| (c.x[k], c.u[k])).collect())).collect()
+    run.cars
+        .iter()
+        .map(|c| (c.car.clone(), c.running().map(|k| (c.x[k], c.u[k])).collect()))
+        .collect()
 }
 
 fn bench(c: &mut Criterion) {
@@ -47,7 +50,14 @@ fn bench(c: &mut Criterion) {
                     k += 1;
                     let u_prev = if i == 0 { [0.0, 0.0] } else { own[i - 1].1 };
                     let opponents: &[State] = if with { &others[i] } else { &[] };
-                    let o = Observation { t: 0.0, state: own[i].0, u_prev, obstacles: &scenario.obstacles, opponents, plans: &[] };
+                    let o = Observation {
+                        t: 0.0,
+                        state: own[i].0,
+                        u_prev,
+                        obstacles: &scenario.obstacles,
+                        opponents,
+                        plans: &[],
+                    };
                     let cmd = std::hint::black_box(controller.step(&o));
                     if let Controller::Nmpc(n) = &controller {
                         let chosen = n.opponents_in_last_solve();
@@ -57,7 +67,10 @@ fn bench(c: &mut Criterion) {
                 })
             });
             if with && steps > 0 {
-                println!("{name}: {:.2} cars in the horizon per step on average, {most} at most", seen as f64 / steps as f64);
+                println!(
+                    "{name}: {:.2} cars in the horizon per step on average, {most} at most",
+                    seen as f64 / steps as f64
+                );
             }
         }
     }

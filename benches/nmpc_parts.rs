@@ -21,12 +21,12 @@
 use std::path::Path;
 use std::time::Instant;
 
-use pitwall::control::{Controller, Observation};
-use pitwall::scenario::embedded;
-use pitwall::model::{Forces, SlipPartials, NU, NX};
 use pitwall::control::nmpc::ocp::Ocp;
 use pitwall::control::nmpc::Nmpc;
+use pitwall::control::{Controller, Observation};
+use pitwall::model::{Forces, SlipPartials, NU, NX};
 use pitwall::race::drive::{controller_for, run_scenario};
+use pitwall::scenario::embedded;
 use pitwall::scenario::{parse_scenario, CarEntry, Scenario};
 
 const REPLAYS: usize = 5;
@@ -85,7 +85,10 @@ fn observations(scenario: &Scenario, car: &CarEntry) -> Vec<([f64; 6], [f64; 2])
 }
 
 /// Fastest per-call time (s) of `eval` over the snapshots, in batches.
-fn time_calls(snaps: &mut [(Ocp, Vec<f64>, Vec<f64>)], mut eval: impl FnMut(&mut Ocp, &[f64])) -> f64 {
+fn time_calls(
+    snaps: &mut [(Ocp, Vec<f64>, Vec<f64>)],
+    mut eval: impl FnMut(&mut Ocp, &[f64]),
+) -> f64 {
     let mut best = f64::INFINITY;
     for _ in 0..BATCHES {
         let start = Instant::now();
@@ -142,7 +145,14 @@ fn measure(scenario: &Scenario, car: &CarEntry) -> Parts {
     for replay in 0..REPLAYS {
         let mut controller = controller_for(car, scenario);
         for (k, (state, u_prev)) in obs.iter().enumerate() {
-            let o = Observation { t: 0.0, state: *state, u_prev: *u_prev, obstacles: &scenario.obstacles, opponents: &[], plans: &[] };
+            let o = Observation {
+                t: 0.0,
+                state: *state,
+                u_prev: *u_prev,
+                obstacles: &scenario.obstacles,
+                opponents: &[],
+                plans: &[],
+            };
             let start = Instant::now();
             std::hint::black_box(controller.step(&o));
             fastest[k] = fastest[k].min(start.elapsed().as_secs_f64());
@@ -209,13 +219,24 @@ fn main() {
     println!("Where an NMPC step goes, the paper's six scenarios (per-step minimum of {REPLAYS} replays; per-call fastest of {BATCHES} batches)");
     println!(
         "{:<8} {:>6} {:>10} {:>9} {:>10} {:>12} {:>9} {:>13} {:>14} {:>14} {:>11}",
-        "preset", "steps", "step (ms)", "rollouts", "gradients", "rollout (us)", "cost (us)", "gradient (us)", "jacobians (us)", "problem (us)", "rest (us)"
+        "preset",
+        "steps",
+        "step (ms)",
+        "rollouts",
+        "gradients",
+        "rollout (us)",
+        "cost (us)",
+        "gradient (us)",
+        "jacobians (us)",
+        "problem (us)",
+        "rest (us)"
     );
     for (name, t) in &presets {
         let steps = t.steps as f64;
         let loops = t.loops as f64;
         let (r, g) = (t.rollouts as f64 / steps, t.gradients as f64 / steps);
-        let (tr, tc, tg) = (t.rollout_s / loops * 1e6, t.cost_s / loops * 1e6, t.gradient_s / loops * 1e6);
+        let (tr, tc, tg) =
+            (t.rollout_s / loops * 1e6, t.cost_s / loops * 1e6, t.gradient_s / loops * 1e6);
         let tj = t.jacobians_s / loops * 1e6;
         let step_us = t.step_s / steps * 1e6;
         let problem = r * tc + g * tg;

@@ -8,8 +8,8 @@ use std::path::Path;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use pitwall::control::{Controller, Observation};
-use pitwall::scenario::embedded;
 use pitwall::race::drive::{controller_for, run_scenario};
+use pitwall::scenario::embedded;
 use pitwall::scenario::parse_scenario;
 
 fn bench(c: &mut Criterion) {
@@ -33,7 +33,14 @@ fn bench(c: &mut Criterion) {
             b.iter(|| {
                 let (state, u_prev) = obs[k % obs.len()];
                 k += 1;
-                let o = Observation { t: 0.0, state, u_prev, obstacles: &scenario.obstacles, opponents: &[], plans: &[] };
+                let o = Observation {
+                    t: 0.0,
+                    state,
+                    u_prev,
+                    obstacles: &scenario.obstacles,
+                    opponents: &[],
+                    plans: &[],
+                };
                 std::hint::black_box(controller.step(&o))
             })
         });

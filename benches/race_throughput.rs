@@ -21,17 +21,17 @@ use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use pitwall::control::pure_pursuit::PurePursuitTuning;
 use pitwall::control::view::step_car;
 use pitwall::control::Controller;
-use pitwall::scenario::embedded;
 use pitwall::model::{Plant, VehicleParams};
 use pitwall::net::{free_loopback_port, loopback_endpoint, NetArgs};
 use pitwall::proto::RaceId;
-use pitwall::control::pure_pursuit::PurePursuitTuning;
+use pitwall::scenario::embedded;
 use pitwall::scenario::{load_scenario, parse_scenario};
 use pitwall::server::launch::{agent_args, agent_groups};
 use pitwall::server::{self, ServerOptions};
-use pitwall::sim::{CarSpec, RaceStatus, ContactPolicy, RaceRules, World};
+use pitwall::sim::{CarSpec, ContactPolicy, RaceRules, RaceStatus, World};
 use pitwall::track::Track;
 
 #[path = "support/mod.rs"]
@@ -52,7 +52,9 @@ fn race_s() -> f64 {
 /// The numbers of agent processes to race a field of `cars` with: `PITWALL_THROUGHPUT_AGENTS`,
 /// else one per car and, for a field larger than that, one per core.
 fn layouts(cars: usize) -> Vec<usize> {
-    if let Some(k) = std::env::var("PITWALL_THROUGHPUT_AGENTS").ok().and_then(|v| v.parse::<usize>().ok()) {
+    if let Some(k) =
+        std::env::var("PITWALL_THROUGHPUT_AGENTS").ok().and_then(|v| v.parse::<usize>().ok())
+    {
         return vec![k.clamp(1, cars)];
     }
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
@@ -80,11 +82,8 @@ fn network_race(n: usize, processes: usize, dir: &Path) -> (u64, f64, f64) {
     let race = format!("throughput-{n}");
     let mut net = NetArgs::loopback_router(port);
     net.listen = vec![endpoint.clone()];
-    let mut opts = ServerOptions::new(
-        RaceId::new(race.clone()).unwrap(),
-        dir.join(format!("run-{n}")),
-        net,
-    );
+    let mut opts =
+        ServerOptions::new(RaceId::new(race.clone()).unwrap(), dir.join(format!("run-{n}")), net);
 
     // Agents start once the server listens; their processes are killed if the bench panics.
     let agents: Arc<Mutex<Vec<Child>>> = Arc::default();
@@ -115,10 +114,7 @@ fn network_race(n: usize, processes: usize, dir: &Path) -> (u64, f64, f64) {
         }
     }));
 
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-        .unwrap();
+    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build().unwrap();
     let results = rt.block_on(server::run(&scenario, opts, std::future::pending()));
     for mut child in agents.lock().unwrap().drain(..) {
         if results.is_err() {
@@ -129,15 +125,15 @@ fn network_race(n: usize, processes: usize, dir: &Path) -> (u64, f64, f64) {
     let results = results.expect("the race runs");
     // The figure times the whole field: a car retired on the way would flatter it.
     for car in &results.results.leaderboard {
-        assert!(car.status != RaceStatus::Retired, "car {} retired in the bench race: {car:?}", car.car);
+        assert!(
+            car.status != RaceStatus::Retired,
+            "car {} retired in the bench race: {car:?}",
+            car.car
+        );
     }
     let (start, end) = *marks.lock().unwrap();
     let wall = end.expect("the end was reported") - start.expect("the race started");
-    (
-        results.results.ticks,
-        results.results.time_s,
-        wall.as_secs_f64(),
-    )
+    (results.results.ticks, results.results.time_s, wall.as_secs_f64())
 }
 
 /// Best of three: µs per tick of `World::step` with `n` cars.
@@ -154,21 +150,10 @@ fn world_step(n: usize) -> f64 {
     };
     let mut best = f64::INFINITY;
     for _ in 0..3 {
-        let cars = (0..n)
-            .map(|i| CarSpec {
-                id: format!("c{i}"),
-                profile: "pp".into(),
-            })
-            .collect();
+        let cars = (0..n).map(|i| CarSpec { id: format!("c{i}"), profile: "pp".into() }).collect();
         let plant = Plant::new(VehicleParams::default());
-        let mut world = World::new(
-            track.clone(),
-            scenario.obstacles.clone(),
-            plant,
-            rules,
-            cars,
-        )
-        .unwrap();
+        let mut world =
+            World::new(track.clone(), scenario.obstacles.clone(), plant, rules, cars).unwrap();
         let mut drivers: Vec<Controller> = (0..n)
             .map(|_| {
                 Controller::pure_pursuit(
@@ -211,7 +196,9 @@ fn main() {
         for processes in layouts(n) {
             // Best of two: the first race of a size also pays for cold caches and process start.
             let (ticks, sim, wall) = (0..2)
-                .map(|k| network_race(n, processes, &tmp.path().join(format!("{n}-{processes}-{k}"))))
+                .map(|k| {
+                    network_race(n, processes, &tmp.path().join(format!("{n}-{processes}-{k}")))
+                })
                 .min_by(|a, b| a.2.total_cmp(&b.2))
                 .expect("two races");
             println!(
@@ -235,10 +222,7 @@ fn main() {
         let per_car = per_tick / n as f64;
         let base = *first.get_or_insert(per_car);
         let half = prev.map_or("-".to_owned(), |p: f64| format!("{:.2}x", per_car / p));
-        println!(
-            "{n:>5} {per_tick:>12.2} {per_car:>16.3} {:>13.2}x {half:>12}",
-            per_car / base
-        );
+        println!("{n:>5} {per_tick:>12.2} {per_car:>16.3} {:>13.2}x {half:>12}", per_car / base);
         prev = Some(per_car);
     }
 }

@@ -39,7 +39,14 @@ const RATE_DROP_OK: f64 = 0.90;
 /// A race that runs to its time limit: more laps than anyone drives in it.
 fn write_scenario(dir: &Path, race_s: f64) -> PathBuf {
     let keys = format!("ts = {TS}\nlaps = 1000\ntime_limit_s = {race_s}");
-    support::ghost_field(dir, "soak", "tracks/paper-track1.csv", CARS, &keys, "stuck_after_s = 1000000\n")
+    support::ghost_field(
+        dir,
+        "soak",
+        "tracks/paper-track1.csv",
+        CARS,
+        &keys,
+        "stuck_after_s = 1000000\n",
+    )
 }
 
 /// The 1-minute load average: the rate depends on what else the machine runs.
@@ -171,7 +178,14 @@ fn main() {
     println!("Soak: {CARS} nmpc-paper agents, lockstep over Zenoh (loopback), {race_s} s of race time, windows of {window_s} s");
     println!(
         "{:>9} {:>9} {:>10} {:>12} {:>13} {:>14} {:>11} {:>11}",
-        "race (s)", "wall (s)", "sim s / s", "server MiB", "agents MiB", "max agent MiB", "server µs", "agent µs"
+        "race (s)",
+        "wall (s)",
+        "sim s / s",
+        "server MiB",
+        "agents MiB",
+        "max agent MiB",
+        "server µs",
+        "agent µs"
     );
     let (mut windows, mut t_mark, mut over) = (Vec::<Window>::new(), 0.0, false);
     let started = mark;
@@ -210,7 +224,14 @@ fn main() {
         if !(over && t - t_mark < window_s / 2.0 && !windows.is_empty()) {
             println!(
                 "{:>9.0} {:>9.2} {:>10.2} {:>12.1} {:>13.1} {:>14.1} {:>11.0} {:>11.0}",
-                w.t_end, w.wall_s, w.rate, w.server_mib, w.agents_mib, w.agent_max_mib, w.server_us, w.agent_us
+                w.t_end,
+                w.wall_s,
+                w.rate,
+                w.server_mib,
+                w.agents_mib,
+                w.agent_max_mib,
+                w.server_us,
+                w.agent_us
             );
             windows.push(w);
         }
@@ -254,8 +275,14 @@ fn main() {
     let agent_cpu_ratio = ratio(agent_cpu.0, agent_cpu.1);
     println!("medians of the first {k} windows against the last {k}:");
     println!("  rate        {:>8.2} -> {:>8.2} sim s / s  ({rate_ratio:.3}x)", rates.0, rates.1);
-    println!("  server CPU  {:>8.0} -> {:>8.0} µs / tick  ({server_cpu_ratio:.3}x)", server_cpu.0, server_cpu.1);
-    println!("  agent CPU   {:>8.0} -> {:>8.0} µs / tick / car  ({agent_cpu_ratio:.3}x)", agent_cpu.0, agent_cpu.1);
+    println!(
+        "  server CPU  {:>8.0} -> {:>8.0} µs / tick  ({server_cpu_ratio:.3}x)",
+        server_cpu.0, server_cpu.1
+    );
+    println!(
+        "  agent CPU   {:>8.0} -> {:>8.0} µs / tick / car  ({agent_cpu_ratio:.3}x)",
+        agent_cpu.0, agent_cpu.1
+    );
     // Growth per car per tick over the windows after the first (start-up excluded): 8 bytes
     // is one f64 kept per car per tick.
     if windows.len() >= 3 {

@@ -112,7 +112,12 @@ impl LogHistogram {
         if self.n == 0 {
             return Summary::default();
         }
-        Summary { mean: self.sum / self.n as f64, p50: self.quantile(0.5), p99: self.quantile(0.99), max: self.max }
+        Summary {
+            mean: self.sum / self.n as f64,
+            p50: self.quantile(0.5),
+            p99: self.quantile(0.99),
+            max: self.max,
+        }
     }
 }
 
@@ -169,7 +174,9 @@ mod histogram_tests {
 
     #[test]
     fn the_histogram_agrees_with_the_exact_summary_to_its_resolution() {
-        let values: Vec<f64> = (0..10_000).map(|i| 0.05 + (i as f64 * 0.618_034).fract() * (1.0 + (i % 97) as f64)).collect();
+        let values: Vec<f64> = (0..10_000)
+            .map(|i| 0.05 + (i as f64 * 0.618_034).fract() * (1.0 + (i % 97) as f64))
+            .collect();
         let mut h = LogHistogram::default();
         values.iter().for_each(|&v| h.add(v));
         h.add(f64::NAN);

@@ -37,15 +37,7 @@ pub struct JoinedCar {
 
 impl JoinedCar {
     pub fn new(car: CarId, controller: Controller, proof: String, extra_compute: Duration) -> Self {
-        Self {
-            car,
-            controller,
-            u_prev: [0.0, 0.0],
-            proof,
-            extra_compute,
-            steps: 0,
-            last_tick: 0,
-        }
+        Self { car, controller, u_prev: [0.0, 0.0], proof, extra_compute, steps: 0, last_tick: 0 }
     }
 
     /// Opponent predictions so far: (from their plans, by CTRV); zeros without an NMPC.
@@ -64,7 +56,13 @@ impl JoinedCar {
     /// opponent-aware NMPC takes as moving obstacles), as [`Others::of`](crate::control::view::Others::of) sees them.
     ///
     /// CPU-bound (an NMPC solve takes milliseconds): call it off the async runtime.
-    pub fn step(&mut self, (tick, t): (u64, f64), state: State, obstacles: &[Obstacle], field: &[FieldCar]) -> Command {
+    pub fn step(
+        &mut self,
+        (tick, t): (u64, f64),
+        state: State,
+        obstacles: &[Obstacle],
+        field: &[FieldCar],
+    ) -> Command {
         let start = Instant::now();
         let me = (self.car.as_str(), state, self.u_prev);
         let c = step_car(&mut self.controller, me, (tick, t), obstacles, field);

@@ -53,10 +53,7 @@ pub async fn race_info(
     let key = keys::info(race);
     wait_for_queryable(session, &key, deadline)
         .await
-        .map_err(|e| AgentError::NoServer {
-            race: race.clone(),
-            last: e.to_string(),
-        })?;
+        .map_err(|e| AgentError::NoServer { race: race.clone(), last: e.to_string() })?;
     loop {
         let left = deadline.saturating_duration_since(Instant::now());
         let timeout = QUERY_TIMEOUT.min(left).max(Duration::from_millis(100));
@@ -72,10 +69,7 @@ pub async fn race_info(
             Err(e @ NetError::Decode { .. }) => return Err(e.into()),
             Err(e) => {
                 if Instant::now() + RETRY_PAUSE >= deadline {
-                    return Err(AgentError::NoServer {
-                        race: race.clone(),
-                        last: e.to_string(),
-                    });
+                    return Err(AgentError::NoServer { race: race.clone(), last: e.to_string() });
                 }
                 tracing::debug!(error = %e, "no race info yet, asking again");
                 tokio::time::sleep(RETRY_PAUSE).await;
@@ -107,10 +101,7 @@ pub async fn claim(
     }
     match reply.outcome {
         JoinOutcome::Accepted { session_key } => Ok(session_key),
-        JoinOutcome::Refused { reason } => Err(AgentError::Refused {
-            car: car.clone(),
-            reason,
-        }),
+        JoinOutcome::Refused { reason } => Err(AgentError::Refused { car: car.clone(), reason }),
     }
 }
 

@@ -45,8 +45,8 @@ use zenoh::handlers::RingChannel;
 use zenoh::Session;
 
 pub use car::{controller_from_profile, JoinedCar};
-pub use plans::Kept;
 pub use join::{claim, claim_retrying, race_info, wait_for_queryable};
+pub use plans::Kept;
 
 use crate::net::{self, Mode, NetArgs, NetError, DEFAULT_ROUTER_LISTEN, FAST_LEASE_MS};
 use crate::proto::{keys, CarId, CarStatus, RaceId};
@@ -116,13 +116,7 @@ pub enum AgentError {
     #[error("car {car}: {error}")]
     Profile { car: CarId, error: ConfigError },
     #[error("car {car}: profile {path}: nmpc.{field}: {message} (with the server's Ts = {ts} s)")]
-    Tuning {
-        car: CarId,
-        path: PathBuf,
-        field: &'static str,
-        message: String,
-        ts: f64,
-    },
+    Tuning { car: CarId, path: PathBuf, field: &'static str, message: String, ts: f64 },
     #[error("the track {name:?} the server sent does not load: {error}")]
     Track { name: String, error: TrackError },
     #[error("the server refused car {car}: {reason}")]
@@ -166,7 +160,8 @@ pub async fn run(
         };
         let result = match open {
             Ok(session) => {
-                let r = race(&session, &opts, &profiles, (deadline, taken_for), &mut shutdown).await;
+                let r =
+                    race(&session, &opts, &profiles, (deadline, taken_for), &mut shutdown).await;
                 // Closing undeclares the tokens at once: the server sees the agent leave
                 // without waiting for the lease.
                 if let Err(e) = session.close().await {
@@ -178,9 +173,10 @@ pub async fn run(
         };
         let report = match (result, before.take()) {
             // Waiting for a server that did not come back: the earlier race's report.
-            (Err(AgentError::NoServer { .. } | AgentError::Net(NetError::Open { .. })), Some(b)) => {
-                return Ok(b)
-            }
+            (
+                Err(AgentError::NoServer { .. } | AgentError::Net(NetError::Open { .. })),
+                Some(b),
+            ) => return Ok(b),
             (Err(e), _) => return Err(e),
             (Ok(r), b) => merged(r, b),
         };
@@ -227,7 +223,10 @@ fn merged(mut r: AgentReport, before: Option<AgentReport>) -> AgentReport {
 fn agent_net(given: &NetArgs) -> NetArgs {
     let mut n = given.clone();
     // A --zenoh-config file that names its own connect endpoints keeps them.
-    if n.connect.is_empty() && n.mode_or(Mode::Client) == Mode::Client && !n.file_connects().unwrap_or(false) {
+    if n.connect.is_empty()
+        && n.mode_or(Mode::Client) == Mode::Client
+        && !n.file_connects().unwrap_or(false)
+    {
         n.connect.push(DEFAULT_ROUTER_LISTEN.to_string());
     }
     n.lease_ms.get_or_insert(FAST_LEASE_MS);
@@ -246,10 +245,8 @@ fn load_profiles(opts: &AgentOptions) -> Result<Vec<Profile>, AgentError> {
     opts.cars
         .iter()
         .map(|c| {
-            load_profile(&c.profile).map_err(|error| AgentError::Profile {
-                car: c.car.clone(),
-                error,
-            })
+            load_profile(&c.profile)
+                .map_err(|error| AgentError::Profile { car: c.car.clone(), error })
         })
         .collect()
 }
@@ -274,21 +271,17 @@ async fn race(
         )));
     }
     let track = Track::from_csv_str(&info.track.name, &info.track.csv, Track::DEFAULT_SPACING)
-        .map_err(|error| AgentError::Track {
-            name: info.track.name.clone(),
-            error,
-        })?;
+        .map_err(|error| AgentError::Track { name: info.track.name.clone(), error })?;
     let track = Arc::new(track);
     for (c, p) in opts.cars.iter().zip(profiles) {
         if let ControllerConfig::Nmpc(t) = &p.controller {
-            t.validate(info.ts)
-                .map_err(|(field, message)| AgentError::Tuning {
-                    car: c.car.clone(),
-                    path: c.profile.clone(),
-                    field,
-                    message,
-                    ts: info.ts,
-                })?;
+            t.validate(info.ts).map_err(|(field, message)| AgentError::Tuning {
+                car: c.car.clone(),
+                path: c.profile.clone(),
+                field,
+                message,
+                ts: info.ts,
+            })?;
         }
     }
 
@@ -336,12 +329,7 @@ async fn race(
         let proof =
             join::claim_retrying(session, race, &c.car, c.credential.as_deref(), until).await?;
         let controller = controller_from_profile(p, track.clone(), info.ts);
-        joined.push(JoinedCar::new(
-            c.car.clone(),
-            controller,
-            proof,
-            opts.extra_compute,
-        ));
+        joined.push(JoinedCar::new(c.car.clone(), controller, proof, opts.extra_compute));
         publishers.push(publisher);
     }
     // Held until the agent returns: dropping a token tells the server the car is gone.
@@ -359,12 +347,20 @@ async fn race(
     // Plans go out when some car of the race reads them: the scenario says (`info.plans`), or
     // one of ours does (its profile may differ from the scenario's).
     let plan_publishers = (info.plans || aware).then_some(plan_publishers);
-    let run = Running::new(joined, (publishers, plan_publishers), book.clone(), info.obstacles.clone().into());
+    let run = Running::new(
+        joined,
+        (publishers, plan_publishers),
+        book.clone(),
+        info.obstacles.clone().into(),
+    );
     let report = run.race(session, &ticks, &events, shutdown).await;
     if let Some(b) = &book {
         let dropped = b.lock().unwrap_or_else(|p| p.into_inner()).dropped;
         if dropped > 0 {
-            tracing::warn!(dropped, "plans dropped: not from the car their key names, or malformed");
+            tracing::warn!(
+                dropped,
+                "plans dropped: not from the car their key names, or malformed"
+            );
         }
     }
     // The tokens go last: until here, the server sees the cars' agents as present.

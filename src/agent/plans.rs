@@ -24,8 +24,8 @@ use std::sync::{Arc, Mutex};
 
 use zenoh::sample::Sample;
 
-use crate::net;
 use crate::control::opponents::MAX_PLAN_LEN;
+use crate::net;
 use crate::proto::{keys, CarId, Plan, RaceId};
 
 /// A car's plan as kept: the tick it answered and its positions.

@@ -86,17 +86,13 @@ impl Running {
         let cars = self.joined.iter().zip(&self.status);
         AgentReport {
             ending,
-            cars: cars
-                .map(|(d, s)| (d.car.clone(), s.clone(), d.steps))
-                .collect(),
+            cars: cars.map(|(d, s)| (d.car.clone(), s.clone(), d.steps)).collect(),
             predictions: self.joined.iter().map(|d| d.predictions()).collect(),
         }
     }
 
     fn all_out(&self) -> bool {
-        self.status
-            .iter()
-            .all(|s| matches!(s, Some(s) if *s != CarStatus::Running))
+        self.status.iter().all(|s| matches!(s, Some(s) if *s != CarStatus::Running))
     }
 
     pub async fn race(
@@ -109,11 +105,7 @@ impl Running {
         let mut watchdog = tokio::time::interval(WATCHDOG_PERIOD);
         let mut no_router = 0u32;
         let mut shutdown = std::pin::pin!(shutdown);
-        let closed = |what: &str| {
-            AgentError::Net(NetError::Closed {
-                what: what.to_owned(),
-            })
-        };
+        let closed = |what: &str| AgentError::Net(NetError::Closed { what: what.to_owned() });
         loop {
             tokio::select! {
                 biased;
@@ -241,14 +233,8 @@ impl Running {
         match e.kind.as_str() {
             "finished" => self.status[i] = Some(CarStatus::Finished),
             "retired" => {
-                let reason = e
-                    .data
-                    .get("reason")
-                    .and_then(|r| r.as_str())
-                    .unwrap_or("retired");
-                self.status[i] = Some(CarStatus::Retired {
-                    reason: reason.to_owned(),
-                });
+                let reason = e.data.get("reason").and_then(|r| r.as_str()).unwrap_or("retired");
+                self.status[i] = Some(CarStatus::Retired { reason: reason.to_owned() });
             }
             _ => {}
         }
@@ -273,8 +259,10 @@ async fn step_all(
     obstacles: Arc<[Obstacle]>,
 ) -> Result<(Vec<JoinedCar>, Vec<(usize, Command)>), AgentError> {
     if let [(i, x)] = work.as_slice() {
-        let step = std::panic::AssertUnwindSafe(|| joined[*i].step(at, *x, &obstacles, &field.view()));
-        let command = std::panic::catch_unwind(step).map_err(|p| AgentError::Panicked(panic_text(&*p)))?;
+        let step =
+            std::panic::AssertUnwindSafe(|| joined[*i].step(at, *x, &obstacles, &field.view()));
+        let command =
+            std::panic::catch_unwind(step).map_err(|p| AgentError::Panicked(panic_text(&*p)))?;
         return Ok((joined, vec![(*i, command)]));
     }
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(work.len());
@@ -286,7 +274,9 @@ async fn step_all(
             let jobs: Vec<Mutex<Job>> = joined
                 .iter_mut()
                 .enumerate()
-                .filter_map(|(i, d)| work.iter().find(|w| w.0 == i).map(|w| Mutex::new((i, d, w, None))))
+                .filter_map(|(i, d)| {
+                    work.iter().find(|w| w.0 == i).map(|w| Mutex::new((i, d, w, None)))
+                })
                 .collect();
             let next = AtomicUsize::new(0);
             let worker = || {
@@ -319,6 +309,9 @@ async fn step_all(
 
 /// The message of a caught panic.
 fn panic_text(p: &(dyn std::any::Any + Send)) -> String {
-    let text = p.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| p.downcast_ref::<String>().cloned());
+    let text = p
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| p.downcast_ref::<String>().cloned());
     text.unwrap_or_else(|| "(no message)".into())
 }

@@ -12,8 +12,8 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
-use pitwall::scenario::embedded;
 use pitwall::race::Progress;
+use pitwall::scenario::embedded;
 use pitwall::scenario::{load_scenario, parse_scenario, Scenario};
 
 /// `println!` that does not panic when stdout is closed early (`pitwall drive | head`).

@@ -18,8 +18,8 @@ use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
-use crate::model::{Input, State, VehicleParams, VX};
 use crate::control::pure_pursuit::{PurePursuit, PurePursuitTuning};
+use crate::model::{Input, State, VehicleParams, VX};
 use crate::track::Track;
 
 /// Whether a segment's samples are fitted on or held out for validation.
@@ -122,7 +122,11 @@ impl Programme {
     pub fn validate(&self) -> Result<(), (Option<usize>, &'static str, String)> {
         let fail = |i: usize, f: &'static str, m: String| Err((Some(i), f, m));
         if !(self.speed_gain.is_finite() && self.speed_gain >= 0.0) {
-            return Err((None, "speed_gain", format!("must be finite and >= 0 (got {})", self.speed_gain)));
+            return Err((
+                None,
+                "speed_gain",
+                format!("must be finite and >= 0 (got {})", self.speed_gain),
+            ));
         }
         if self.segment.is_empty() {
             return Err((None, "segment", "the programme has no [[excitation.segment]]".into()));
@@ -130,21 +134,36 @@ impl Programme {
         for (i, s) in self.segment.iter().enumerate() {
             let ok = |c: char| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.');
             if s.name.is_empty() || !s.name.chars().all(ok) {
-                let msg = format!("{:?}: use letters, digits, `-`, `_` and `.` (it becomes a CSV field)", s.name);
+                let msg = format!(
+                    "{:?}: use letters, digits, `-`, `_` and `.` (it becomes a CSV field)",
+                    s.name
+                );
                 return fail(i, "name", msg);
             }
             if self.segment[..i].iter().any(|o| o.name == s.name) {
                 return fail(i, "name", format!("`{}` is used by an earlier segment", s.name));
             }
             if !(s.duration_s.is_finite() && s.duration_s > 0.0) {
-                return fail(i, "duration_s", format!("must be a finite number of seconds > 0 (got {})", s.duration_s));
+                return fail(
+                    i,
+                    "duration_s",
+                    format!("must be a finite number of seconds > 0 (got {})", s.duration_s),
+                );
             }
             match (s.duty, s.speed) {
                 (Some(_), Some(_)) | (None, None) => {
-                    return fail(i, "duty", "give exactly one of `duty` (constant) and `speed` (hold)".into())
+                    return fail(
+                        i,
+                        "duty",
+                        "give exactly one of `duty` (constant) and `speed` (hold)".into(),
+                    )
                 }
                 (Some(d), None) if !(0.0..=1.0).contains(&d) => {
-                    return fail(i, "duty", format!("must be in [0, 1] (got {d}); the plant has no brake or reverse"))
+                    return fail(
+                        i,
+                        "duty",
+                        format!("must be in [0, 1] (got {d}); the plant has no brake or reverse"),
+                    )
                 }
                 (None, Some(v)) if !(v.is_finite() && v > 0.0 && v <= 5.0) => {
                     return fail(i, "speed", format!("must be in (0, 5] m/s (got {v})"))
@@ -240,10 +259,16 @@ mod tests {
     #[test]
     fn steering_is_base_plus_step_plus_chirp() {
         let pad = include_str!("../../tracks/sysid-pad.csv");
-        let track = Arc::new(Track::from_csv_str("sysid-pad", pad, Track::DEFAULT_SPACING).expect("pad"));
+        let track =
+            Arc::new(Track::from_csv_str("sysid-pad", pad, Track::DEFAULT_SPACING).expect("pad"));
         let mut s = seg("sine", 4.0);
-        (s.steer, s.steer_offset, s.steer_amplitude, s.steer_hz) = (SteerBase::Straight, 0.05, 0.2, 1.0);
-        let mut e = Excitation::new(Programme { speed_gain: 0.5, segment: vec![s] }, VehicleParams::default(), track);
+        (s.steer, s.steer_offset, s.steer_amplitude, s.steer_hz) =
+            (SteerBase::Straight, 0.05, 0.2, 1.0);
+        let mut e = Excitation::new(
+            Programme { speed_gain: 0.5, segment: vec![s] },
+            VehicleParams::default(),
+            track,
+        );
         let x = [10.0, 0.0, 0.0, 2.0, 0.0, 0.0];
         let u = e.step(0.25, &x);
         assert_eq!(u[0], 0.3);

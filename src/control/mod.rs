@@ -17,15 +17,15 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use crate::model::{Input, State, VehicleParams};
+use crate::control::excitation::Excitation;
 use crate::control::nmpc::tuning::NmpcTuning;
 use crate::control::nmpc::{Nmpc, Opponent, SolveReport, SolveStatus};
-use opponents::PlanView;
 use crate::control::planner::{Reference, ReferenceGenerator};
 use crate::control::pure_pursuit::{PurePursuit, PurePursuitTuning};
-use profile::{ControllerConfig, Profile};
-use crate::control::excitation::Excitation;
+use crate::model::{Input, State, VehicleParams};
 use crate::track::{Obstacle, Track};
+use opponents::PlanView;
+use profile::{ControllerConfig, Profile};
 
 /// What a controller sees at tick k.
 #[derive(Debug, Clone, Copy)]
@@ -83,7 +83,16 @@ impl NmpcController {
         let paths = vec![Vec::with_capacity(tuning.n); tuning.max_opponents];
         let nmpc = Nmpc::new(tuning, vehicle, ts).with_track(track.clone());
         let chosen = Vec::new();
-        Self { nmpc, planner, reference: Reference::default(), track, ts, chosen, paths, predictions: (0, 0) }
+        Self {
+            nmpc,
+            planner,
+            reference: Reference::default(),
+            track,
+            ts,
+            chosen,
+            paths,
+            predictions: (0, 0),
+        }
     }
 
     /// How many other cars the last step put in the horizon as moving obstacles.
@@ -135,7 +144,13 @@ impl NmpcController {
             slot.path = path;
         }
         let cars = &cars[..self.chosen.len().min(8)];
-        let solve = match self.nmpc.solve_among(&x, &obs.u_prev, &self.reference, obs.obstacles, cars) {
+        let solve = match self.nmpc.solve_among(
+            &x,
+            &obs.u_prev,
+            &self.reference,
+            obs.obstacles,
+            cars,
+        ) {
             Ok(report) => report,
             Err(e) => {
                 tracing::warn!(t = obs.t, error = %e, "NMPC solve failed; holding the shifted plan");
@@ -171,7 +186,11 @@ impl Controller {
         Controller::Nmpc(Box::new(NmpcController::new(tuning, vehicle, track, ts)))
     }
 
-    pub fn pure_pursuit(tuning: PurePursuitTuning, vehicle: VehicleParams, track: Arc<Track>) -> Self {
+    pub fn pure_pursuit(
+        tuning: PurePursuitTuning,
+        vehicle: VehicleParams,
+        track: Arc<Track>,
+    ) -> Self {
         Controller::PurePursuit(PurePursuit::new(tuning, vehicle, track))
     }
 

@@ -88,7 +88,14 @@ pub fn predict_ctrv(x: &State, ts: f64, n: usize, out: &mut Vec<[f64; 2]>) {
 
 /// The indices into `others` of the cars that matter to a car at `ego` (see the module), the
 /// nearest along the track first, at most `k`, into `out`. `reach_m` is how far ahead counts.
-pub fn select(track: &Track, ego: &State, others: &[State], k: usize, reach_m: f64, out: &mut Vec<usize>) {
+pub fn select(
+    track: &Track,
+    ego: &State,
+    others: &[State],
+    k: usize,
+    reach_m: f64,
+    out: &mut Vec<usize>,
+) {
     out.clear();
     if k == 0 || others.is_empty() {
         return;
@@ -123,7 +130,12 @@ mod tests {
         assert!((p[9][0] - 3.0).abs() < 1e-12 && (p[9][1] - 2.0).abs() < 1e-12);
         // A quarter circle of radius 1 at 1 m/s and 1 rad/s, from heading +x: ends near (1, 1).
         let steps = 1000;
-        predict_ctrv(&[0.0, 0.0, 0.0, 1.0, 0.0, 1.0], std::f64::consts::FRAC_PI_2 / steps as f64, steps, &mut p);
+        predict_ctrv(
+            &[0.0, 0.0, 0.0, 1.0, 0.0, 1.0],
+            std::f64::consts::FRAC_PI_2 / steps as f64,
+            steps,
+            &mut p,
+        );
         let end = p[steps - 1];
         assert!((end[0] - 1.0).abs() < 1e-6 && (end[1] - 1.0).abs() < 1e-6, "{end:?}");
     }

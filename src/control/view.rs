@@ -35,7 +35,8 @@ impl<'a> Others<'a> {
         self.plans.clear();
         for car in field.iter().filter(|c| c.running && c.id != me) {
             self.states.push(car.state);
-            let view = car.plan.map(|(k, positions)| PlanView { age: tick.saturating_sub(k), positions });
+            let view =
+                car.plan.map(|(k, positions)| PlanView { age: tick.saturating_sub(k), positions });
             self.plans.push(view);
         }
     }
@@ -71,7 +72,12 @@ mod tests {
     #[test]
     fn a_car_sees_the_other_running_cars_in_order_with_their_plans_aged() {
         let plan = [[1.0, 2.0], [3.0, 4.0]];
-        let car = |id, x: f64, running, plan| FieldCar { id, state: [x, 0.0, 0.0, 0.0, 0.0, 0.0], running, plan };
+        let car = |id, x: f64, running, plan| FieldCar {
+            id,
+            state: [x, 0.0, 0.0, 0.0, 0.0, 0.0],
+            running,
+            plan,
+        };
         let field = [
             car("a", 1.0, true, Some((6, &plan[..]))),
             car("me", 2.0, true, None),

@@ -186,9 +186,12 @@ fn rank(mut rows: Vec<VariantRow>, by: RankBy) -> Vec<VariantRow> {
         RankBy::Incidents => asc(a.incidents_per_lap, b.incidents_per_lap),
         RankBy::Solve => asc(a.mean_solve_ms, b.mean_solve_ms),
     };
-    let order = [RankBy::BestLap, RankBy::MeanLap, RankBy::Finishes, RankBy::Incidents, RankBy::Solve];
+    let order =
+        [RankBy::BestLap, RankBy::MeanLap, RankBy::Finishes, RankBy::Incidents, RankBy::Solve];
     rows.sort_by(|a, b| {
-        order.iter().fold(key(by, a, b), |o, &k| o.then_with(|| key(k, a, b)))
+        order
+            .iter()
+            .fold(key(by, a, b), |o, &k| o.then_with(|| key(k, a, b)))
             .then_with(|| a.profile.cmp(&b.profile))
     });
     for (i, r) in rows.iter_mut().enumerate() {

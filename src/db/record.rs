@@ -109,13 +109,21 @@ fn status_name(s: RaceStatus) -> &'static str {
     }
 }
 
-fn insert(tx: &Transaction, run: &RunRecord, key: &str, sweep: Option<&str>) -> rusqlite::Result<i64> {
+fn insert(
+    tx: &Transaction,
+    run: &RunRecord,
+    key: &str,
+    sweep: Option<&str>,
+) -> rusqlite::Result<i64> {
     let (s, r) = (&run.setup, &run.results);
     let res = &r.results;
     let now_ms = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_millis() as i64);
-    let over = res.over.and_then(|o| serde_json::to_value(o).ok()).and_then(|v| v.as_str().map(str::to_owned));
+    let over = res
+        .over
+        .and_then(|o| serde_json::to_value(o).ok())
+        .and_then(|v| v.as_str().map(str::to_owned));
     tx.execute(
         "INSERT INTO races (run_dir, race_id, scenario, description, track, clock, seed, ts_s, laps,
              status, over_reason, recovered, time_s, ticks, digest, started_unix_ms,

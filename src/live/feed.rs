@@ -51,7 +51,9 @@ pub fn endpoints(net: &NetArgs) -> String {
 /// `deadline` while the router is not up.
 pub async fn open(race: &RaceId, net: &NetArgs, deadline: Instant) -> Result<Session, LiveError> {
     let config = net.config(Mode::Client)?;
-    net::open_with_retry(config, deadline).await.map_err(|source| LiveError::Open { race: race.clone(), source })
+    net::open_with_retry(config, deadline)
+        .await
+        .map_err(|source| LiveError::Open { race: race.clone(), source })
 }
 
 /// Waits on `session` for race `race`'s info until `deadline`, hands it to `hub`, and
@@ -63,21 +65,34 @@ pub async fn connect(
     deadline: Instant,
     hub: Arc<Hub>,
 ) -> Result<Feed, LiveError> {
-    let no_race = |last: String| LiveError::NoRace { race: race.clone(), endpoints: endpoints(net), last };
+    let no_race =
+        |last: String| LiveError::NoRace { race: race.clone(), endpoints: endpoints(net), last };
 
     let key = keys::info(race);
-    let querier = session.declare_querier(key.clone()).await.map_err(zerr(format!("declaring a querier on {key}")))?;
-    let server = querier.matching_listener().await.map_err(zerr(format!("declaring a matching listener on {key}")))?;
-    let status = querier.matching_status().await.map_err(zerr(format!("reading the matching status of {key}")))?;
+    let querier = session
+        .declare_querier(key.clone())
+        .await
+        .map_err(zerr(format!("declaring a querier on {key}")))?;
+    let server = querier
+        .matching_listener()
+        .await
+        .map_err(zerr(format!("declaring a matching listener on {key}")))?;
+    let status = querier
+        .matching_status()
+        .await
+        .map_err(zerr(format!("reading the matching status of {key}")))?;
     let left = deadline.saturating_duration_since(Instant::now());
     let what = format!("waiting for the server's queryable {key}");
-    net::until_matching(&server, status.matching(), what, left).await.map_err(|e| no_race(e.to_string()))?;
+    net::until_matching(&server, status.matching(), what, left)
+        .await
+        .map_err(|e| no_race(e.to_string()))?;
     // Subscribed before the info is asked for: its reply comes back over the link the
     // declarations went out on, so once the info is here (and on the page), so is every
     // message of the race from then on.
     let subscribers = vec![
         subscribe::<Tick>(&session, keys::tick(race), hub.clone(), |hub, t| hub.tick(t)).await?,
-        subscribe::<Plan>(&session, keys::plan_all(race), hub.clone(), |hub, p| hub.plan(p)).await?,
+        subscribe::<Plan>(&session, keys::plan_all(race), hub.clone(), |hub, p| hub.plan(p))
+            .await?,
         subscribe::<Standings>(&session, keys::standings(race), hub.clone(), standings).await?,
         subscribe::<Event>(&session, keys::events(race), hub.clone(), event).await?,
     ];
@@ -86,9 +101,13 @@ pub async fn connect(
         e => no_race(e.to_string()),
     })?;
     if &info.race != race {
-        return Err(LiveError::Protocol(format!("the server on {key} answered for race {}", info.race)));
+        return Err(LiveError::Protocol(format!(
+            "the server on {key} answered for race {}",
+            info.race
+        )));
     }
-    let page_info = msg::info(&info).map_err(|e| LiveError::Protocol(format!("the race's track does not build: {e}")))?;
+    let page_info = msg::info(&info)
+        .map_err(|e| LiveError::Protocol(format!("the race's track does not build: {e}")))?;
     hub.set_info(page_info, info.cars.iter().map(|c| c.id.clone()).collect());
 
     // Standings of the race so far, for a view started mid-race (or after its end).
@@ -134,7 +153,12 @@ async fn subscribe<T: Message + 'static>(
 }
 
 /// The race info, asked again while replies are lost, until `deadline`.
-async fn race_info(session: &Session, race: &RaceId, key: &str, deadline: Instant) -> Result<RaceInfo, NetError> {
+async fn race_info(
+    session: &Session,
+    race: &RaceId,
+    key: &str,
+    deadline: Instant,
+) -> Result<RaceInfo, NetError> {
     loop {
         let left = deadline.saturating_duration_since(Instant::now());
         let timeout = QUERY_TIMEOUT.min(left).max(Duration::from_millis(100));

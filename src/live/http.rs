@@ -49,19 +49,24 @@ pub async fn serve(listener: TcpListener, hub: Arc<Hub>) {
 }
 
 async fn page() -> Response {
-    let headers = [(header::CONTENT_TYPE, "text/html; charset=utf-8"), (header::CACHE_CONTROL, "no-store")];
+    let headers =
+        [(header::CONTENT_TYPE, "text/html; charset=utf-8"), (header::CACHE_CONTROL, "no-store")];
     (headers, PAGE).into_response()
 }
 
 async fn stream(State(hub): State<Arc<Hub>>) -> Response {
     let Some(viewer) = hub.viewer() else {
-        return (StatusCode::SERVICE_UNAVAILABLE, "too many viewers of this race\n").into_response();
+        return (StatusCode::SERVICE_UNAVAILABLE, "too many viewers of this race\n")
+            .into_response();
     };
     let events = futures_util::stream::unfold(viewer, |mut v: Viewer| async move {
         let m = v.next().await?;
         Some((Ok::<_, Infallible>(Event::default().data(&*m)), v))
     });
-    let mut response = Sse::new(events).keep_alive(KeepAlive::new().interval(KEEP_ALIVE)).into_response();
-    response.headers_mut().insert(header::CACHE_CONTROL, header::HeaderValue::from_static("no-store"));
+    let mut response =
+        Sse::new(events).keep_alive(KeepAlive::new().interval(KEEP_ALIVE)).into_response();
+    response
+        .headers_mut()
+        .insert(header::CACHE_CONTROL, header::HeaderValue::from_static("no-store"));
     response
 }

@@ -252,7 +252,12 @@ mod tests {
     use crate::proto::{CarStatus, CarTick, Version};
 
     fn tick(k: u64) -> Tick {
-        let car = CarTick { id: "a".parse().unwrap(), state: [k as f64, 0.0, 0.0, 1.0, 0.0, 0.0], status: CarStatus::Running, laps: 0 };
+        let car = CarTick {
+            id: "a".parse().unwrap(),
+            state: [k as f64, 0.0, 0.0, 1.0, 0.0, 0.0],
+            status: CarStatus::Running,
+            laps: 0,
+        };
         Tick { v: Version, tick: k, t: k as f64 * 0.033, cars: vec![car] }
     }
 
@@ -260,7 +265,12 @@ mod tests {
     async fn a_late_viewer_gets_the_picture_so_far_then_the_latest_tick_only() {
         let hub = Hub::default();
         hub.set_info(r#"{"type":"info"}"#.into(), vec!["a".parse().unwrap()]);
-        let plan = |car: &str| Plan { v: Version, car: car.parse().unwrap(), tick: 99, positions: vec![[0.0, 0.0]] };
+        let plan = |car: &str| Plan {
+            v: Version,
+            car: car.parse().unwrap(),
+            tick: 99,
+            positions: vec![[0.0, 0.0]],
+        };
         hub.plan(plan("a"));
         hub.plan(plan("intruder"));
         hub.event(r#"{"type":"event"}"#.into());

@@ -116,7 +116,11 @@ impl View {
 
     /// Serves the page while it connects to the race and follows it, until the race is over
     /// (then [`ViewOptions::linger`] longer), the server goes away, or `shutdown` resolves.
-    pub async fn run(self, opts: ViewOptions, shutdown: impl Future<Output = ()>) -> Result<Ending, LiveError> {
+    pub async fn run(
+        self,
+        opts: ViewOptions,
+        shutdown: impl Future<Output = ()>,
+    ) -> Result<Ending, LiveError> {
         self.watch(None, opts, shutdown).await
     }
 

@@ -16,9 +16,9 @@ use std::collections::HashMap;
 use serde::Serialize;
 use serde_json::{json, Value};
 
-use crate::sim::Body;
 use crate::proto::{CarId, CarStatus, ClockMode, Event, Plan, RaceInfo, Standings, Tick};
 use crate::sim::laps::StartLine;
+use crate::sim::Body;
 use crate::track::{Obstacle, Track, TrackError};
 
 /// A plan older than this many ticks is not drawn: its agent stopped publishing plans.
@@ -70,7 +70,12 @@ pub fn info(info: &RaceInfo) -> Result<String, TrackError> {
     let end = |w: f64| mm2([line.origin[0] + w * normal[0], line.origin[1] + w * normal[1]]);
     let mut bounds = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
     let mut grow = |x: f64, y: f64, r: f64| {
-        bounds = [bounds[0].min(x - r), bounds[1].min(y - r), bounds[2].max(x + r), bounds[3].max(y + r)];
+        bounds = [
+            bounds[0].min(x - r),
+            bounds[1].min(y - r),
+            bounds[2].max(x + r),
+            bounds[3].max(y + r),
+        ];
     };
     for p in edges.left.iter().chain(&edges.right) {
         grow(p[0], p[1], 0.0);
@@ -121,13 +126,17 @@ pub fn tick(tick: &Tick, plans: &HashMap<CarId, Plan>) -> String {
         .collect();
     let plans: serde_json::Map<String, Value> = plans
         .iter()
-        .filter(|(_, p)| p.tick + PLAN_STALE_TICKS >= tick.tick && p.tick <= tick.tick + PLAN_STALE_TICKS)
+        .filter(|(_, p)| {
+            p.tick + PLAN_STALE_TICKS >= tick.tick && p.tick <= tick.tick + PLAN_STALE_TICKS
+        })
         .map(|(car, p)| {
             let pts: Vec<[f64; 2]> = p.positions.iter().copied().map(mm2).collect();
             (car.to_string(), json!(pts))
         })
         .collect();
-    to_string(&json!({ "type": "tick", "tick": tick.tick, "t": mm(tick.t), "cars": cars, "plans": plans }))
+    to_string(
+        &json!({ "type": "tick", "tick": tick.tick, "t": mm(tick.t), "cars": cars, "plans": plans }),
+    )
 }
 
 /// The `standings` message: the server's leaderboard, passed on.
@@ -173,7 +182,8 @@ mod tests {
     use crate::proto::{CarSlot, CarTick, TrackInfo, Version};
 
     fn race_info() -> RaceInfo {
-        let csv = crate::scenario::embedded::read(std::path::Path::new("tracks/paper-track1.csv")).unwrap();
+        let csv = crate::scenario::embedded::read(std::path::Path::new("tracks/paper-track1.csv"))
+            .unwrap();
         RaceInfo {
             v: Version,
             race: "r".parse().unwrap(),
@@ -183,7 +193,11 @@ mod tests {
             ts: 0.033,
             time_limit_s: 120.0,
             clock: ClockMode::Lockstep,
-            cars: vec![CarSlot { id: "a".parse().unwrap(), profile: "nmpc-paper".into(), taken: true }],
+            cars: vec![CarSlot {
+                id: "a".parse().unwrap(),
+                profile: "nmpc-paper".into(),
+                taken: true,
+            }],
             plans: false,
         }
     }
@@ -208,9 +222,19 @@ mod tests {
             v: Version,
             tick: 100,
             t: 3.3,
-            cars: vec![CarTick { id: "a".parse().unwrap(), state, status: CarStatus::Running, laps: 1 }],
+            cars: vec![CarTick {
+                id: "a".parse().unwrap(),
+                state,
+                status: CarStatus::Running,
+                laps: 1,
+            }],
         };
-        let plan = |car: &str, tick| Plan { v: Version, car: car.parse().unwrap(), tick, positions: vec![[0.0, 0.0], [1.0, 1.0]] };
+        let plan = |car: &str, tick| Plan {
+            v: Version,
+            car: car.parse().unwrap(),
+            tick,
+            positions: vec![[0.0, 0.0], [1.0, 1.0]],
+        };
         let plans: HashMap<CarId, Plan> =
             [("a".parse().unwrap(), plan("a", 99)), ("b".parse().unwrap(), plan("b", 10))].into();
         let v: Value = serde_json::from_str(&tick(&t, &plans)).unwrap();
@@ -224,9 +248,16 @@ mod tests {
     #[test]
     fn the_end_is_read_from_events_and_standings() {
         let e = |kind: &str, data| Event { v: Version, kind: kind.into(), t: 1.0, data };
-        assert_eq!(race_over_reason(&e("race_over", json!({"reason": "time_limit"}))).as_deref(), Some("time_limit"));
+        assert_eq!(
+            race_over_reason(&e("race_over", json!({"reason": "time_limit"}))).as_deref(),
+            Some("time_limit")
+        );
         assert_eq!(race_over_reason(&e("lap_completed", json!({}))), None);
-        let s = |over| Standings { v: Version, t: 1.0, data: json!({ "over": over, "leaderboard": [] }) };
+        let s = |over| Standings {
+            v: Version,
+            t: 1.0,
+            data: json!({ "over": over, "leaderboard": [] }),
+        };
         assert_eq!(standings_over(&s(json!("time_limit"))).as_deref(), Some("time_limit"));
         assert_eq!(standings_over(&s(Value::Null)), None);
     }

@@ -41,10 +41,15 @@ impl Piecewise {
     pub fn new(f: impl Fn(f64) -> f64, h: f64, m: u32) -> Self {
         assert!(h > 0.0 && h.is_finite(), "a piecewise curve needs a piece width > 0");
         let m = i64::from(m);
-        let pieces: Vec<[f64; COEFFS]> = (-m..=m).map(|i| interpolate(&f, i as f64 * h, 0.5 * h)).collect();
+        let pieces: Vec<[f64; COEFFS]> =
+            (-m..=m).map(|i| interpolate(&f, i as f64 * h, 0.5 * h)).collect();
         let slopes = pieces
             .iter()
-            .map(|c| std::array::from_fn(|k| if k + 1 < COEFFS { (k + 1) as f64 * c[k + 1] } else { 0.0 }))
+            .map(|c| {
+                std::array::from_fn(
+                    |k| if k + 1 < COEFFS { (k + 1) as f64 * c[k + 1] } else { 0.0 },
+                )
+            })
             .collect();
         Self { h, inv_h: 1.0 / h, m, limit: (m as f64 + 0.5) * h, pieces, slopes }
     }
@@ -115,7 +120,8 @@ fn interpolate(f: &impl Fn(f64) -> f64, centre: f64, r: f64) -> [f64; COEFFS] {
     let values: [f64; COEFFS] = std::array::from_fn(|j| f(centre + r * theta(j).cos()) - f0);
     // Chebyshev coefficients a_k of the interpolant in s = w / r.
     let mut a: [f64; COEFFS] = std::array::from_fn(|k| {
-        let sum: f64 = values.iter().enumerate().map(|(j, v)| v * (k as f64 * theta(j)).cos()).sum();
+        let sum: f64 =
+            values.iter().enumerate().map(|(j, v)| v * (k as f64 * theta(j)).cos()).sum();
         sum * if k == 0 { 1.0 } else { 2.0 } / n
     });
     a[0] += f0;
@@ -243,7 +249,15 @@ mod tests {
     #[test]
     fn the_curves_agree_with_their_formulas_to_a_few_ulps() {
         // The paper's tyres, and a car with the usual shape factors of full-size tyres.
-        let other = VehicleParams { bf: 4.0, cf: 1.4, df: 60.0, br: 6.5, cr: 1.6, dr: 80.0, ..Default::default() };
+        let other = VehicleParams {
+            bf: 4.0,
+            cf: 1.4,
+            df: 60.0,
+            br: 6.5,
+            cr: 1.6,
+            dr: 80.0,
+            ..Default::default()
+        };
         for p in [VehicleParams::default(), other] {
             check_curves(&p);
         }
@@ -261,7 +275,11 @@ mod tests {
             assert!(e <= 8.0 * eps, "{name} tyre: {e:e}");
             let slope = |a: f64| {
                 let (f, r) = c.slopes(a, a);
-                if name == "front" { f } else { r }
+                if name == "front" {
+                    f
+                } else {
+                    r
+                }
             };
             let exact_slope = |a: f64| {
                 let ba = b * a;

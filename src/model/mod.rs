@@ -172,19 +172,7 @@ pub fn forces(p: &VehicleParams, x: &State, u: &Input, vx_floor: f64) -> Forces 
     let fx = (p.cm1 - p.cm2 * vx) * d - p.cm3 - p.cm4 * vx * vx.abs();
     let (sphi, cphi) = x[PHI].sin_cos();
     let (sd, cd) = small_sin_cos(delta);
-    Forces {
-        sphi,
-        cphi,
-        sd,
-        cd,
-        alpha_f,
-        alpha_r,
-        ffy,
-        fry,
-        fx,
-        dffy_dalpha,
-        dfry_dalpha,
-    }
+    Forces { sphi, cphi, sd, cd, alpha_f, alpha_r, ffy, fry, fx, dffy_dalpha, dfry_dalpha }
 }
 
 /// Partial derivatives of the slip angles (eq. 2) and the drive force (eq. 3).
@@ -334,14 +322,24 @@ pub type JacX = [[f64; NX]; NX];
 pub type JacU = [[f64; NU]; NX];
 
 /// `f_c(x, u)` with its Jacobians `A = df/dx` (row-major 6×6) and `B = df/du` (6×2).
-pub fn dynamics_jacobians(p: &VehicleParams, x: &State, u: &Input, vx_floor: f64) -> (State, JacX, JacU) {
+pub fn dynamics_jacobians(
+    p: &VehicleParams,
+    x: &State,
+    u: &Input,
+    vx_floor: f64,
+) -> (State, JacX, JacU) {
     let (xdot, a, b, _) = linearise(p, x, u, vx_floor);
     (xdot, a, b)
 }
 
 /// `f_c`, its Jacobians and the tyre and drive forces they came from (the NMPC's slip term
 /// needs the slip angles and their derivatives at the same point).
-pub fn linearise(p: &VehicleParams, x: &State, u: &Input, vx_floor: f64) -> (State, JacX, JacU, Forces) {
+pub fn linearise(
+    p: &VehicleParams,
+    x: &State,
+    u: &Input,
+    vx_floor: f64,
+) -> (State, JacX, JacU, Forces) {
     let f = forces(p, x, u, vx_floor);
     let (a, b) = jacobians(p, x, &f, &slip_partials(p, x, u, vx_floor));
     (rhs(p, x, &f), a, b, f)
@@ -357,7 +355,13 @@ pub fn jacobians(p: &VehicleParams, x: &State, f: &Forces, d: &SlipPartials) -> 
 /// `k A` and `k B` of [`jacobians`]: with `k = Ts` the Euler step's, without a pass over the
 /// 48 entries afterwards.
 #[inline(always)]
-fn jacobians_scaled(p: &VehicleParams, x: &State, f: &Forces, d: &SlipPartials, k: f64) -> (JacX, JacU) {
+fn jacobians_scaled(
+    p: &VehicleParams,
+    x: &State,
+    f: &Forces,
+    d: &SlipPartials,
+    k: f64,
+) -> (JacX, JacU) {
     let (sphi, cphi, sd, cd) = (f.sphi, f.cphi, f.sd, f.cd);
     let (vx, vy, om) = (x[VX], x[VY], x[OMEGA]);
 

@@ -38,7 +38,15 @@ impl Prediction {
     /// Rolls `x0` out through the inputs `u` (`[d, δ]` per stage, each clamped to
     /// `[lo, hi]`): `xs[k + 1]` and `forces[k]` for stage k, `xs[0] = x0`. The heading's sine
     /// and cosine are carried from stage to stage (see [`Prediction::rollout_heading`]).
-    pub fn rollout(&self, x0: &State, u: &[f64], lo: &Input, hi: &Input, xs: &mut [State], forces: &mut [Forces]) {
+    pub fn rollout(
+        &self,
+        x0: &State,
+        u: &[f64],
+        lo: &Input,
+        hi: &Input,
+        xs: &mut [State],
+        forces: &mut [Forces],
+    ) {
         fused(self.fma, || self.rollout_stages(x0, u, lo, hi, xs, forces));
     }
 
@@ -66,7 +74,11 @@ impl Prediction {
         forces: &[Forces],
         (a, b, partials): (&mut [JacX], &mut [JacU], &mut [SlipPartials]),
     ) {
-        let stages = u.chunks_exact(NU).zip(xs).zip(forces).zip(a.iter_mut().zip(b.iter_mut()).zip(partials));
+        let stages = u
+            .chunks_exact(NU)
+            .zip(xs)
+            .zip(forces)
+            .zip(a.iter_mut().zip(b.iter_mut()).zip(partials));
         for (((uk, x), f), ((a, b), d)) in stages {
             let uk = [uk[0].clamp(lo[0], hi[0]), uk[1].clamp(lo[1], hi[1])];
             (*a, *b, *d) = self.jacobians_at(x, &uk, f);
@@ -74,7 +86,15 @@ impl Prediction {
     }
 
     #[inline(always)]
-    pub(super) fn rollout_stages(&self, x0: &State, u: &[f64], lo: &Input, hi: &Input, xs: &mut [State], forces: &mut [Forces]) {
+    pub(super) fn rollout_stages(
+        &self,
+        x0: &State,
+        u: &[f64],
+        lo: &Input,
+        hi: &Input,
+        xs: &mut [State],
+        forces: &mut [Forces],
+    ) {
         let mut x = *x0;
         let mut heading = x[PHI].sin_cos();
         xs[0] = x;
@@ -155,7 +175,12 @@ impl Prediction {
     /// [`Prediction::step_forces`] given the heading's `(sin, cos)`; also returns those of the
     /// next heading `phi + Ts omega`, by rotating through the small angle `Ts omega`.
     #[inline(always)]
-    pub fn rollout_heading(&self, x: &State, u: &Input, heading: (f64, f64)) -> (State, Forces, (f64, f64)) {
+    pub fn rollout_heading(
+        &self,
+        x: &State,
+        u: &Input,
+        heading: (f64, f64),
+    ) -> (State, Forces, (f64, f64)) {
         let f = self.forces(x, u, heading);
         let xdot = rhs_with::<true>(&self.params, x, &f);
         let (sw, cw) = small_sin_cos_with::<true>(self.ts * x[OMEGA]);

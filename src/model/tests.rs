@@ -83,12 +83,15 @@ fn the_fused_rollout_gives_the_bits_of_the_portable_one() {
     // code without them calls libm's fma. Both round once, so the bits must agree.
     let pred = Prediction::new(VehicleParams::default(), 0.033);
     let n = 60;
-    let u: Vec<f64> = (0..n).flat_map(|k| [0.6 + 0.3 * (k as f64 * 0.3).cos(), 0.4 * (k as f64 * 0.2).sin()]).collect();
+    let u: Vec<f64> = (0..n)
+        .flat_map(|k| [0.6 + 0.3 * (k as f64 * 0.3).cos(), 0.4 * (k as f64 * 0.2).sin()])
+        .collect();
     let (lo, hi) = ([-1.0, -1.0], [2.0, 1.0]);
     let x0 = [1.0, -2.0, 0.3, 2.5, 0.1, 0.4];
     let run = |fused: bool| {
         let (mut xs, mut f) = (vec![[0.0; NX]; n + 1], vec![Forces::default(); n]);
-        let (mut a, mut b, mut d) = (vec![[[0.0; NX]; NX]; n], vec![[[0.0; NU]; NX]; n], vec![SlipPartials::default(); n]);
+        let (mut a, mut b, mut d) =
+            (vec![[[0.0; NX]; NX]; n], vec![[[0.0; NU]; NX]; n], vec![SlipPartials::default(); n]);
         if fused {
             pred.rollout(&x0, &u, &lo, &hi, &mut xs, &mut f);
             pred.jacobians_along(&xs, &u, &lo, &hi, &f, (&mut a, &mut b, &mut d));

@@ -491,8 +491,13 @@ pub async fn wait_for_subscribers(
         .matching_status()
         .await
         .map_err(zerr(format!("reading the matching status of {key}")))?;
-    until_matching(&listener, status.matching(), format!("waiting for a subscriber on {key}"), timeout)
-        .await
+    until_matching(
+        &listener,
+        status.matching(),
+        format!("waiting for a subscriber on {key}"),
+        timeout,
+    )
+    .await
 }
 
 /// Waits on a matching listener (declared before `matching_now` was read, so no transition is

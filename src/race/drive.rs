@@ -9,9 +9,9 @@ use std::sync::Arc;
 use serde::Serialize;
 
 use crate::control::{Controller, Observation};
-use crate::scenario::{CarEntry, Scenario};
 use crate::model::{Input, Plant, State, OMEGA, PHI, PX, PY, VX, VY};
-use crate::sim::{Body, CarSpec, RaceStatus, RaceRules, RetireReason, World};
+use crate::scenario::{CarEntry, Scenario};
+use crate::sim::{Body, CarSpec, RaceRules, RaceStatus, RetireReason, World};
 use crate::stats::{Digest, Summary};
 use crate::track::{Obstacle, Track};
 
@@ -115,15 +115,23 @@ pub fn drive_car(
         ..RaceRules::default()
     };
     let spec = CarSpec { id: "car".into(), profile: controller.variant().into() };
-    let mut world = match World::new(track.clone(), obstacles.to_vec(), cfg.plant, rules, vec![spec]) {
-        Ok(w) => w,
-        Err(e) => panic!("a validated scenario builds a world: {e}"),
-    };
+    let mut world =
+        match World::new(track.clone(), obstacles.to_vec(), cfg.plant, rules, vec![spec]) {
+            Ok(w) => w,
+            Err(e) => panic!("a validated scenario builds a world: {e}"),
+        };
     // The standing start of the paper: on the line, not on a grid slot behind it. The car
     // stands 1 cm behind it, so that the world sees it cross at once and takes that as the
     // reference crossing; lap 1 is then timed from the start signal (below).
     let (s, c) = x0[PHI].sin_cos();
-    let x0 = [x0[PX] - START_BEHIND_M * c, x0[PY] - START_BEHIND_M * s, x0[PHI], x0[VX], x0[VY], x0[OMEGA]];
+    let x0 = [
+        x0[PX] - START_BEHIND_M * c,
+        x0[PY] - START_BEHIND_M * s,
+        x0[PHI],
+        x0[VX],
+        x0[VY],
+        x0[OMEGA],
+    ];
     world.place(0, x0);
     let mut x = x0;
     let mut u_prev: Input = [0.0, 0.0];
@@ -183,7 +191,8 @@ pub fn drive_car(
         // Obstacles: contacts are counted when they start.
         for (i, o) in obstacles.iter().enumerate() {
             let c = cfg.body.clearance(x[PX], x[PY], x[PHI], o);
-            run.min_obstacle_clearance_m = Some(run.min_obstacle_clearance_m.map_or(c, |m| m.min(c)));
+            run.min_obstacle_clearance_m =
+                Some(run.min_obstacle_clearance_m.map_or(c, |m| m.min(c)));
             if c < 0.0 && !in_contact[i] {
                 run.obstacle_contacts += 1;
             }
@@ -253,7 +262,13 @@ pub fn controller_for(car: &CarEntry, scenario: &Scenario) -> Controller {
 pub fn drive_config(scenario: &Scenario) -> DriveConfig {
     let mut plant = Plant::new(scenario.plant.vehicle);
     plant.substep = scenario.plant.substep_s;
-    DriveConfig { ts: scenario.ts, laps: scenario.laps, time_limit_s: scenario.time_limit_s, plant, body: Body::default() }
+    DriveConfig {
+        ts: scenario.ts,
+        laps: scenario.laps,
+        time_limit_s: scenario.time_limit_s,
+        plant,
+        body: Body::default(),
+    }
 }
 
 /// One car's summary as `pitwall drive` prints it.
@@ -292,7 +307,14 @@ pub fn run_scenario(
     for car in scenario.cars.iter().filter(|c| only.is_empty() || only.contains(&c.id)) {
         let mut controller = controller_for(car, scenario);
         let mut rows = telemetry.as_ref().map(|_| Vec::new());
-        let run = drive_car(&scenario.track, &scenario.obstacles, &cfg, &mut controller, x0, rows.as_mut());
+        let run = drive_car(
+            &scenario.track,
+            &scenario.obstacles,
+            &cfg,
+            &mut controller,
+            x0,
+            rows.as_mut(),
+        );
         if let (Some(t), Some(rows)) = (telemetry.as_deref_mut(), rows) {
             t.push((car.id.clone(), rows));
         }

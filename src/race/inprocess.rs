@@ -11,12 +11,12 @@ use std::path::Path;
 
 use serde::Serialize;
 
+use super::drive::controller_for;
 use super::results::RaceResults;
 use super::session::{CarCommand, Session};
 use super::RaceError;
 use crate::control::view::{step_car, FieldCar};
 use crate::control::Controller;
-use super::drive::controller_for;
 use crate::scenario::{Clock, Scenario};
 use crate::sim::RaceStatus;
 
@@ -55,18 +55,17 @@ pub fn run_in_process(
         return Err(RaceError::RealtimeInProcess);
     }
     let mut session = Session::new(scenario, race_id, out_dir)?;
-    let mut controllers: Vec<Controller> = scenario
-        .cars
-        .iter()
-        .map(|car| controller_for(car, scenario))
-        .collect();
+    let mut controllers: Vec<Controller> =
+        scenario.cars.iter().map(|car| controller_for(car, scenario)).collect();
     let mut commands = vec![CarCommand::default(); controllers.len()];
     let mut next_report = PROGRESS_EVERY_S;
     // Each car's plan of its last step and that step's tick, as its agent would publish it:
     // at tick k every car sees the others' plans of tick k − 1, as networked agents do.
     // Kept only when some car looks at them.
     let mut plans: Vec<Option<(u64, Vec<[f64; 2]>)>> = vec![None; controllers.len()];
-    let aware = controllers.iter().any(|c| matches!(c, Controller::Nmpc(n) if n.nmpc.tuning().max_opponents > 0));
+    let aware = controllers
+        .iter()
+        .any(|c| matches!(c, Controller::Nmpc(n) if n.nmpc.tuning().max_opponents > 0));
     let mut tick = 0u64;
     while !session.is_over() {
         let snapshot = session.observations();
@@ -81,7 +80,9 @@ pub fn run_in_process(
                 plan: plan.as_ref().map(|(k, p)| (*k, p.as_slice())),
             })
             .collect();
-        for ((car, controller), command) in snapshot.cars.iter().zip(&mut controllers).zip(&mut commands) {
+        for ((car, controller), command) in
+            snapshot.cars.iter().zip(&mut controllers).zip(&mut commands)
+        {
             *command = CarCommand::default();
             if car.status != RaceStatus::Running {
                 continue;
@@ -93,7 +94,9 @@ pub fn run_in_process(
             command.status = Some(c.status().name().to_owned());
         }
         // Published after every car's step: none of this tick's plans is seen at this tick.
-        for (((car, controller), plan), command) in snapshot.cars.iter().zip(&controllers).zip(&mut plans).zip(&commands) {
+        for (((car, controller), plan), command) in
+            snapshot.cars.iter().zip(&controllers).zip(&mut plans).zip(&commands)
+        {
             if aware && car.status == RaceStatus::Running && command.input.is_some() {
                 if let Some(p) = controller.plan() {
                     *plan = Some((tick, p));

@@ -28,7 +28,7 @@ use std::path::{Path, PathBuf};
 
 use super::RaceError;
 use crate::model::{Input, State};
-use crate::sim::{RaceStatus, RaceEvent};
+use crate::sim::{RaceEvent, RaceStatus};
 
 /// Telemetry reaches the disk at least this often (ticks): about a second at 30 Hz.
 pub const FLUSH_EVERY_TICKS: u64 = 30;

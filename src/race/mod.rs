@@ -50,20 +50,20 @@ pub mod results;
 pub mod run_dir;
 pub mod session;
 pub mod setup;
-mod trace;
 #[cfg(test)]
 mod tests;
+mod trace;
 
 use std::path::PathBuf;
 
 pub use inprocess::{run_in_process, Progress};
 pub use log::TELEMETRY_HEADER;
-pub use results::{CarInfo, RaceResults};
 pub use read::{read_run, Dropped, ReadError, RunRecord};
-pub use trace::CarTrace;
+pub use results::{CarInfo, RaceResults};
 pub use run_dir::{default_race_id, run_folder};
 pub use session::{CarCommand, CarView, Session, Snapshot};
 pub use setup::{EntrySetup, RaceSetup};
+pub use trace::CarTrace;
 
 /// Why a race could not start, go on or be written down. The `Display` text is complete on one
 /// line, as the CLI prints it.

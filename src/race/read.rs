@@ -21,7 +21,7 @@ use super::setup::RaceSetup;
 use super::trace::CarTrace;
 use super::TELEMETRY_HEADER;
 use crate::model::{Input, State, PX, PY};
-use crate::sim::{RaceStatus, RaceEvent};
+use crate::sim::{RaceEvent, RaceStatus};
 use crate::track::Track;
 
 /// A run folder, read.
@@ -113,8 +113,8 @@ pub fn read_run(dir: &Path) -> Result<RunRecord, ReadError> {
         Err(error) => return Err(ReadError::Io { path, error }),
     };
     let recovered = written.is_none();
-    let results = written
-        .unwrap_or_else(|| super::recover::rebuild(&setup, &track, &events, &cars));
+    let results =
+        written.unwrap_or_else(|| super::recover::rebuild(&setup, &track, &events, &cars));
     Ok(RunRecord { dir: dir.to_owned(), setup, track, results, recovered, events, cars, dropped })
 }
 
@@ -189,7 +189,9 @@ fn telemetry(
         let c = &mut cars[i];
         let p = track.project([row.x[PX], row.x[PY]], hints[i].map(|(k, _)| k));
         let progress = match hints[i] {
-            Some((_, s)) => c.progress_m.last().copied().unwrap_or(0.0) + track.progress_delta(s, p.s),
+            Some((_, s)) => {
+                c.progress_m.last().copied().unwrap_or(0.0) + track.progress_delta(s, p.s)
+            }
             None => 0.0,
         };
         hints[i] = Some((p.index, p.s));
@@ -272,7 +274,9 @@ mod tests {
 
     fn parse_all(text: &str) -> (Vec<u32>, Vec<Dropped>) {
         let mut dropped = Vec::new();
-        let v = lines(text, "events.jsonl", &mut dropped, |l| l.parse::<u32>().map_err(|e| e.to_string()));
+        let v = lines(text, "events.jsonl", &mut dropped, |l| {
+            l.parse::<u32>().map_err(|e| e.to_string())
+        });
         (v, dropped)
     }
 

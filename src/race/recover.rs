@@ -11,12 +11,12 @@
 
 use std::collections::BTreeMap;
 
-use super::trace::CarTrace;
 use super::results::RaceResults;
 use super::setup::RaceSetup;
+use super::trace::CarTrace;
 use crate::model::{VX, VY};
 use crate::sim::{
-    rank, RaceStatus, RaceEvent, EventKind, Incident, IncidentKind, Results, SolveMs, Standing,
+    rank, EventKind, Incident, IncidentKind, RaceEvent, RaceStatus, Results, SolveMs, Standing,
 };
 use crate::stats::Summary;
 use crate::track::Track;
@@ -38,7 +38,9 @@ pub(super) fn rebuild(
         .cars
         .iter()
         .zip(cars)
-        .map(|(entry, trace)| standing(&entry.info.car, &entry.info.profile, events, trace, &incidents, time_s))
+        .map(|(entry, trace)| {
+            standing(&entry.info.car, &entry.info.profile, events, trace, &incidents, time_s)
+        })
         .collect();
     rank(&mut board);
     RaceResults {
@@ -121,7 +123,12 @@ fn standing(
 }
 
 /// The incidents of the log, in the order they began, completed by their end events.
-fn incidents(setup: &RaceSetup, track: &Track, events: &[RaceEvent], cars: &[CarTrace]) -> Vec<Incident> {
+fn incidents(
+    setup: &RaceSetup,
+    track: &Track,
+    events: &[RaceEvent],
+    cars: &[CarTrace],
+) -> Vec<Incident> {
     let mut by_index: BTreeMap<usize, Incident> = BTreeMap::new();
     for e in events {
         match &e.kind {
@@ -173,5 +180,6 @@ fn incidents(setup: &RaceSetup, track: &Track, events: &[RaceEvent], cars: &[Car
 
 fn nearest_obstacle(setup: &RaceSetup, x: f64, y: f64) -> Option<usize> {
     let gap = |o: &crate::track::Obstacle| (o.x - x).hypot(o.y - y) - o.radius;
-    (0..setup.obstacles.len()).min_by(|&a, &b| gap(&setup.obstacles[a]).total_cmp(&gap(&setup.obstacles[b])))
+    (0..setup.obstacles.len())
+        .min_by(|&a, &b| gap(&setup.obstacles[a]).total_cmp(&gap(&setup.obstacles[b])))
 }

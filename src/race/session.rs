@@ -18,7 +18,7 @@ use super::setup::{track_csv, RaceSetup};
 use super::RaceError;
 use crate::model::{Input, Plant, State};
 use crate::scenario::{Clock, Scenario};
-use crate::sim::{CarSpec, RaceStatus, RaceEvent, EventKind, RetireReason, SensorNoise, World};
+use crate::sim::{CarSpec, EventKind, RaceEvent, RaceStatus, RetireReason, SensorNoise, World};
 
 /// What arrived for one car before a tick.
 ///
@@ -129,16 +129,17 @@ impl Session {
         let cars = (0..world.num_cars())
             .map(|i| {
                 let state = world.observation(i).unwrap_or_default();
-                let measured = scenario.sensors.measure(scenario.seed, world.tick_index(), i, &state);
+                let measured =
+                    scenario.sensors.measure(scenario.seed, world.tick_index(), i, &state);
                 CarView {
-                id: scenario.cars[i].id.clone(),
-                state,
-                measured,
-                input: [0.0, 0.0],
-                status: RaceStatus::Running,
-                reason: None,
-                laps: 0,
-            }
+                    id: scenario.cars[i].id.clone(),
+                    state,
+                    measured,
+                    input: [0.0, 0.0],
+                    status: RaceStatus::Running,
+                    reason: None,
+                    laps: 0,
+                }
             })
             .collect();
         Ok(Session {

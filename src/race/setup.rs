@@ -117,11 +117,12 @@ pub fn track_csv(scenario: &Scenario) -> String {
     // The same lookup as the server's `info` (disk, then the embedded copy); `race` does not
     // depend on `server`, so it is repeated here.
     let path = &scenario.track_path;
-    let text = std::fs::read_to_string(path)
-        .or_else(|_| crate::scenario::embedded::read(Path::new(path)));
+    let text =
+        std::fs::read_to_string(path).or_else(|_| crate::scenario::embedded::read(Path::new(path)));
     match text {
-        Ok(t) if Track::from_csv_str(scenario.track.name(), &t, scenario.track.spacing())
-            .is_ok_and(|r| r.len() == scenario.track.len()) =>
+        Ok(t)
+            if Track::from_csv_str(scenario.track.name(), &t, scenario.track.spacing())
+                .is_ok_and(|r| r.len() == scenario.track.len()) =>
         {
             t
         }

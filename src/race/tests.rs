@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use super::run_dir::{check_race_id, run_folder_in};
 use super::*;
 use crate::scenario::{parse_scenario, Scenario};
-use crate::sim::{RaceStatus, EventKind, RetireReason};
+use crate::sim::{EventKind, RaceStatus, RetireReason};
 
 /// A closed circle of radius 5 m, 2 m each side, in the F1TENTH format.
 fn circle() -> String {

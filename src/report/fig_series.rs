@@ -22,7 +22,11 @@ pub(super) const SERIES_SIZE: (u32, u32) = (860, 340);
 fn ticks(v: f64, decimals: usize) -> String {
     let s = format!("{v:.decimals$}");
     let zero = s.trim_start_matches('-').chars().all(|c| c == '0' || c == '.');
-    if zero { s.trim_start_matches('-').to_owned() } else { s }
+    if zero {
+        s.trim_start_matches('-').to_owned()
+    } else {
+        s
+    }
 }
 
 /// Decimals for about ten ticks over `r`, as plotters places them (1, 2 or 5 × 10^k apart).
@@ -78,12 +82,14 @@ pub(super) fn inputs_svg(run: &RunRecord, i: usize) -> String {
                 .x_label_area_size(if panel == 1 { 42 } else { 22 })
                 .y_label_area_size(62)
                 .build_cartesian_2d(x.clone(), y)?;
-            let (x_desc, y_desc) = if ch == 0 { (None, "d (duty, 1)") } else { (Some("time (s)"), "δ (rad)") };
+            let (x_desc, y_desc) =
+                if ch == 0 { (None, "d (duty, 1)") } else { (Some("time (s)"), "δ (rad)") };
             mesh(&mut chart, x_desc, y_desc)?;
             for (b, label) in &bounds {
                 let line = vec![(x.start, *b), (x.end, *b)];
                 chart.draw_series(DashedLineSeries::new(line, 6, 4, BOUND.stroke_width(1)))?;
-                let font = TextStyle::from((FONT, 13).into_font()).pos(Pos::new(HPos::Left, VPos::Center));
+                let font =
+                    TextStyle::from((FONT, 13).into_font()).pos(Pos::new(HPos::Left, VPos::Center));
                 // Backend pixels are the root's coordinates, not the panel's.
                 let at = chart.backend_coord(&(x.end, *b));
                 root.draw(&Text::new(label.to_string(), (at.0 + 4, at.1), font))?;
@@ -115,7 +121,13 @@ pub(super) fn laps_svg(run: &RunRecord) -> String {
             .x_desc("lap")
             .y_desc("lap time (s)")
             .x_labels(laps.min(20) + 1)
-            .x_label_formatter(&|v| if v.fract().abs() < 1e-9 { format!("{v:.0}") } else { String::new() })
+            .x_label_formatter(&|v| {
+                if v.fract().abs() < 1e-9 {
+                    format!("{v:.0}")
+                } else {
+                    String::new()
+                }
+            })
             .max_light_lines(0)
             .bold_line_style(RGBColor(225, 225, 225))
             .label_style((FONT, 13))
@@ -129,7 +141,9 @@ pub(super) fn laps_svg(run: &RunRecord) -> String {
             chart
                 .draw_series(LineSeries::new(pts.clone(), colour.stroke_width(2)))?
                 .label(e.info.car.clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+                });
             chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 4, colour.filled())))?;
         }
         legend(&mut chart)
@@ -198,7 +212,8 @@ pub(super) fn gaps_svg(run: &RunRecord) -> String {
         })
         .collect();
     let t_end = run.cars.iter().flat_map(|c| c.t.last().copied()).fold(1.0, f64::max);
-    let y: Range<f64> = span(lines.iter().flat_map(|(_, l)| l.iter().map(|p| p.1)).chain([0.0]), 0.08);
+    let y: Range<f64> =
+        span(lines.iter().flat_map(|(_, l)| l.iter().map(|p| p.1)).chain([0.0]), 0.08);
     svg(SERIES_SIZE, |root: &Area| {
         let mut chart = ChartBuilder::on(root)
             .margin(10)
@@ -207,15 +222,23 @@ pub(super) fn gaps_svg(run: &RunRecord) -> String {
             .y_label_area_size(62)
             .build_cartesian_2d(0.0..t_end, y)?;
         mesh(&mut chart, Some("race time (s)"), &format!("gap to {} (s)", winner.car))?;
-        chart.draw_series([PathElement::new(vec![(0.0, 0.0), (t_end, 0.0)], car_colour(w).stroke_width(1))])?
+        chart
+            .draw_series([PathElement::new(
+                vec![(0.0, 0.0), (t_end, 0.0)],
+                car_colour(w).stroke_width(1),
+            )])?
             .label(format!("{} (leader)", winner.car))
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], car_colour(w).stroke_width(2)));
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], car_colour(w).stroke_width(2))
+            });
         for (i, pts) in lines {
             let colour = car_colour(i);
             chart
                 .draw_series(LineSeries::new(pts, colour.stroke_width(2)))?
                 .label(run.cars[i].car.clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+                });
         }
         chart
             .configure_series_labels()

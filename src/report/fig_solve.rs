@@ -30,7 +30,11 @@ pub(super) struct SolveRow {
 
 pub(super) fn solve_row(c: &CarTrace, ts_ms: f64) -> SolveRow {
     let v = c.solve_times();
-    SolveRow { steps: v.len(), summary: Summary::of(&v), over_ts: v.iter().filter(|&&x| x > ts_ms).count() }
+    SolveRow {
+        steps: v.len(),
+        summary: Summary::of(&v),
+        over_ts: v.iter().filter(|&&x| x > ts_ms).count(),
+    }
 }
 
 /// Fig. 6 for car `i`.
@@ -77,12 +81,24 @@ pub(super) fn histogram_svg(run: &RunRecord, i: usize) -> String {
         }))?;
         let font = TextStyle::from((FONT, 13).into_font()).pos(Pos::new(HPos::Right, VPos::Top));
         let y_top = top.max(1.0);
-        chart.draw_series([PathElement::new(vec![(ts_ms, 0.0), (ts_ms, y_top)], TS_RED.stroke_width(3))])?;
-        chart.draw_series([Text::new(format!("Ts = {} ms ", trim(ts_ms)), (ts_ms, y_top * 0.97), font.color(&TS_RED))])?;
-        let dashed = DashedLineSeries::new(vec![(mean, 0.0), (mean, y_top)], 5, 4, BLACK.stroke_width(1));
+        chart.draw_series([PathElement::new(
+            vec![(ts_ms, 0.0), (ts_ms, y_top)],
+            TS_RED.stroke_width(3),
+        )])?;
+        chart.draw_series([Text::new(
+            format!("Ts = {} ms ", trim(ts_ms)),
+            (ts_ms, y_top * 0.97),
+            font.color(&TS_RED),
+        )])?;
+        let dashed =
+            DashedLineSeries::new(vec![(mean, 0.0), (mean, y_top)], 5, 4, BLACK.stroke_width(1));
         chart.draw_series(dashed)?;
         let font = TextStyle::from((FONT, 13).into_font()).pos(Pos::new(HPos::Left, VPos::Top));
-        chart.draw_series([Text::new(format!(" mean {} ms", sig3(mean)), (mean, y_top * 0.97), font)])?;
+        chart.draw_series([Text::new(
+            format!(" mean {} ms", sig3(mean)),
+            (mean, y_top * 0.97),
+            font,
+        )])?;
         Ok(())
     })
 }

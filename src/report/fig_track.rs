@@ -16,8 +16,8 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::plot::{
-    car_colour, draw_track, equal_aspect, span, speed_colour, svg, track_box, Area, Drawn,
-    FONT, TS_RED,
+    car_colour, draw_track, equal_aspect, span, speed_colour, svg, track_box, Area, Drawn, FONT,
+    TS_RED,
 };
 use crate::model::{PX, PY, VX, VY};
 use crate::race::RunRecord;
@@ -165,8 +165,12 @@ pub(super) fn incident_svg(run: &RunRecord, inc: &Incident) -> String {
         chart.draw_series([Circle::new((inc.x, inc.y), 9, TS_RED.stroke_width(2))])?;
         // Scale bar: 2 m at the bottom left.
         let (x0, y0) = (x.start + 0.5, y.start + 0.5);
-        chart.draw_series([PathElement::new(vec![(x0, y0), (x0 + 2.0, y0)], BLACK.stroke_width(3))])?;
-        let font = TextStyle::from((FONT, 12).into_font()).pos(Pos::new(HPos::Center, VPos::Bottom));
+        chart.draw_series([PathElement::new(
+            vec![(x0, y0), (x0 + 2.0, y0)],
+            BLACK.stroke_width(3),
+        )])?;
+        let font =
+            TextStyle::from((FONT, 12).into_font()).pos(Pos::new(HPos::Center, VPos::Bottom));
         chart.draw_series([Text::new("2 m", (x0 + 1.0, y0 + 0.2), font)])?;
         Ok(())
     })

@@ -39,7 +39,10 @@ pub fn html(run: &RunRecord) -> String {
             data.step, data.frames, data.dt
         )
     } else {
-        format!(" Every tick of the telemetry ({} frames); positions are interpolated between them.", data.frames)
+        format!(
+            " Every tick of the telemetry ({} frames); positions are interpolated between them.",
+            data.frames
+        )
     };
     section(&mut out, "replay", "Replay", "");
     let _ = writeln!(
@@ -72,7 +75,14 @@ pub fn html(run: &RunRecord) -> String {
     );
     let vmax = speed_scale(run);
     for (i, e) in s.cars.iter().enumerate() {
-        figure(&mut out, "trajectory", &e.info.car, i, &trajectory_svg(run, i, vmax), "trajectory coloured by speed");
+        figure(
+            &mut out,
+            "trajectory",
+            &e.info.car,
+            i,
+            &trajectory_svg(run, i, vmax),
+            "trajectory coloured by speed",
+        );
     }
     out.push_str("</section>\n");
 
@@ -84,7 +94,14 @@ pub fn html(run: &RunRecord) -> String {
          against the bounds its controller keeps (dashed: d̲, d̄, δ̲, δ̄).",
     );
     for (i, e) in s.cars.iter().enumerate() {
-        figure(&mut out, "inputs", &e.info.car, i, &inputs_svg(run, i), "inputs d and δ against their bounds");
+        figure(
+            &mut out,
+            "inputs",
+            &e.info.car,
+            i,
+            &inputs_svg(run, i),
+            "inputs d and δ against their bounds",
+        );
     }
     out.push_str("</section>\n");
 
@@ -97,7 +114,14 @@ pub fn html(run: &RunRecord) -> String {
     );
     out.push_str("<div class=\"grid\">");
     for (i, e) in s.cars.iter().enumerate() {
-        figure(&mut out, "solve-histogram", &e.info.car, i, &histogram_svg(run, i), "solve time per step");
+        figure(
+            &mut out,
+            "solve-histogram",
+            &e.info.car,
+            i,
+            &histogram_svg(run, i),
+            "solve time per step",
+        );
     }
     out.push_str("</div><h3>Average solve time per car (cf. Table III)</h3>\n");
     out.push_str(&tables::solve_table(run));

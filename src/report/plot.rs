@@ -111,7 +111,11 @@ pub(super) fn span(values: impl Iterator<Item = f64>, pad: f64) -> Range<f64> {
 
 /// Ranges around `x` × `y` with equal metres per pixel on both axes, for a plotting area of
 /// `px` pixels: the shorter side is widened about its centre.
-pub(super) fn equal_aspect(x: Range<f64>, y: Range<f64>, px: (u32, u32)) -> (Range<f64>, Range<f64>) {
+pub(super) fn equal_aspect(
+    x: Range<f64>,
+    y: Range<f64>,
+    px: (u32, u32),
+) -> (Range<f64>, Range<f64>) {
     let (w, h) = (f64::from(px.0.max(1)), f64::from(px.1.max(1)));
     let scale = ((x.end - x.start) / w).max((y.end - y.start) / h);
     let grow = |r: Range<f64>, n: f64| {
@@ -153,8 +157,10 @@ fn area(poly: &[[f64; 2]]) -> f64 {
 /// convex, so one pass per side suffices; edges along the window are harmless to a fill).
 pub(super) fn clip_polygon(poly: &[(f64, f64)], x: &Range<f64>, y: &Range<f64>) -> Vec<(f64, f64)> {
     type Side = (fn(&(f64, f64), f64) -> bool, fn(&(f64, f64), &(f64, f64), f64) -> (f64, f64));
-    let at_x = |a: &(f64, f64), b: &(f64, f64), v: f64| (v, a.1 + (b.1 - a.1) * (v - a.0) / (b.0 - a.0));
-    let at_y = |a: &(f64, f64), b: &(f64, f64), v: f64| (a.0 + (b.0 - a.0) * (v - a.1) / (b.1 - a.1), v);
+    let at_x =
+        |a: &(f64, f64), b: &(f64, f64), v: f64| (v, a.1 + (b.1 - a.1) * (v - a.0) / (b.0 - a.0));
+    let at_y =
+        |a: &(f64, f64), b: &(f64, f64), v: f64| (a.0 + (b.0 - a.0) * (v - a.1) / (b.1 - a.1), v);
     let sides: [(Side, f64); 4] = [
         ((|p, v| p.0 >= v, at_x), x.start),
         ((|p, v| p.0 <= v, at_x), x.end),
@@ -220,8 +226,11 @@ pub(super) fn draw_track(
     window: Option<(Range<f64>, Range<f64>)>,
 ) -> Drawn {
     let b = track.boundaries_ref();
-    let (outer, inner) =
-        if area(&b.left).abs() > area(&b.right).abs() { (&b.left, &b.right) } else { (&b.right, &b.left) };
+    let (outer, inner) = if area(&b.left).abs() > area(&b.right).abs() {
+        (&b.left, &b.right)
+    } else {
+        (&b.right, &b.left)
+    };
     let pts = |p: &Vec<[f64; 2]>| p.iter().map(|q| (q[0], q[1])).collect::<Vec<_>>();
     let fill = |p: Vec<(f64, f64)>| match &window {
         Some((x, y)) => clip_polygon(&p, x, y),
@@ -231,7 +240,9 @@ pub(super) fn draw_track(
     chart.draw_series([Polygon::new(fill(pts(inner)), WHITE.filled())])?;
     for edge in [outer, inner] {
         let runs = runs_in(&pts(edge), window.as_ref());
-        chart.draw_series(runs.into_iter().map(|r| PathElement::new(r, TRACK_EDGE.stroke_width(1))))?;
+        chart.draw_series(
+            runs.into_iter().map(|r| PathElement::new(r, TRACK_EDGE.stroke_width(1))),
+        )?;
     }
     let (p, h) = (track.point(0), track.heading(0));
     let n = (-h.sin(), h.cos());
@@ -241,7 +252,8 @@ pub(super) fn draw_track(
         BLACK.stroke_width(3),
     )])?;
     for o in obstacles {
-        chart.draw_series([Polygon::new(circle(o.x, o.y, o.radius), OBSTACLE.mix(0.85).filled())])?;
+        chart
+            .draw_series([Polygon::new(circle(o.x, o.y, o.radius), OBSTACLE.mix(0.85).filled())])?;
         if let Some(g) = gamma {
             let mut ring = circle(o.x, o.y, o.radius + g);
             ring.push(ring[0]);
@@ -299,6 +311,9 @@ mod tests {
 
     #[test]
     fn escaping_covers_markup_and_quotes() {
-        assert_eq!(escape("<a href=\"x\">'&'</a>"), "&lt;a href=&quot;x&quot;&gt;&#39;&amp;&#39;&lt;/a&gt;");
+        assert_eq!(
+            escape("<a href=\"x\">'&'</a>"),
+            "&lt;a href=&quot;x&quot;&gt;&#39;&amp;&#39;&lt;/a&gt;"
+        );
     }
 }

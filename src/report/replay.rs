@@ -15,7 +15,7 @@ use serde::Serialize;
 use super::plot::{car_colour, hex};
 use crate::model::{PHI, PX, PY, VX, VY};
 use crate::race::RunRecord;
-use crate::sim::{RaceStatus, EventKind};
+use crate::sim::{EventKind, RaceStatus};
 
 /// Most frames the replay carries.
 pub const MAX_FRAMES: usize = 2400;
@@ -91,7 +91,9 @@ pub(super) fn replay(run: &RunRecord) -> Replay {
                     .events
                     .iter()
                     .filter_map(|e| match &e.kind {
-                        EventKind::LapCompleted { car, .. } if *car == c.car => Some(round(e.t_s, 1000.0)),
+                        EventKind::LapCompleted { car, .. } if *car == c.car => {
+                            Some(round(e.t_s, 1000.0))
+                        }
                         _ => None,
                     })
                     .collect(),

@@ -95,7 +95,11 @@ pub(super) fn solve_table(run: &RunRecord) -> String {
             .iter()
             .map(|(k, n)| format!("{} {:.1}%", escape(k), 100.0 * *n as f64 / total.max(1) as f64))
             .collect();
-        let controller = e.info.preset.as_ref().map_or(e.info.controller.clone(), |p| format!("{} ({p})", e.info.controller));
+        let controller = e
+            .info
+            .preset
+            .as_ref()
+            .map_or(e.info.controller.clone(), |p| format!("{} ({p})", e.info.controller));
         let s = r.summary;
         let _ = writeln!(
             out,
@@ -164,8 +168,11 @@ pub(super) fn incidents(run: &RunRecord) -> String {
          <th>Rel. speed (m/s)</th><th>Map</th></tr></thead><tbody>\n",
     );
     for (k, inc) in list.iter().enumerate() {
-        let mut cars: Vec<String> =
-            inc.cars.iter().map(|c| format!("{}{}", swatch(car_index(run, c)), escape(c))).collect();
+        let mut cars: Vec<String> = inc
+            .cars
+            .iter()
+            .map(|c| format!("{}{}", swatch(car_index(run, c)), escape(c)))
+            .collect();
         if let Some(o) = inc.obstacle {
             cars.push(format!("obstacle {o}"));
         }
@@ -209,7 +216,11 @@ pub(super) fn entries(run: &RunRecord) -> String {
     );
     for (i, e) in run.setup.cars.iter().enumerate() {
         let json = serde_json::to_string_pretty(&e.tuning).unwrap_or_default();
-        let controller = e.info.preset.as_ref().map_or(e.info.controller.clone(), |p| format!("{} ({p})", e.info.controller));
+        let controller = e
+            .info
+            .preset
+            .as_ref()
+            .map_or(e.info.controller.clone(), |p| format!("{} ({p})", e.info.controller));
         let _ = writeln!(
             out,
             "<tr><td>{}{}</td><td>{}</td><td>{}</td><td>[{}, {}]</td><td>[{:.4}, {:.4}]</td><td>{}</td>\

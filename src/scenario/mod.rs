@@ -27,8 +27,8 @@ use std::io;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-pub use error::{ConfigError, Location};
 pub use crate::control::profile::{ControllerConfig, Profile};
+pub use error::{ConfigError, Location};
 pub use profile::{file_stem, load_profile, parse_profile};
 pub use raw::Clock;
 pub use rules::{Credential, RulesConfig, DEFAULT_CONTACT_THRESHOLD_M};

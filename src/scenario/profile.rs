@@ -2,7 +2,6 @@
 
 use std::path::Path;
 
-
 use super::error::{ConfigError, Doc};
 use super::locate::{keys, PathSeg};
 use super::raw::{ControllerKind, RawProfile};

@@ -4,14 +4,13 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::model::VehicleParams;
-use crate::control::nmpc::tuning::TuningOverrides;
-use crate::control::pure_pursuit::PurePursuitTuning;
-use crate::sim::{RaceRules, SensorNoise};
 use crate::control::excitation::Programme;
+use crate::control::nmpc::tuning::TuningOverrides;
 pub use crate::control::profile::ControllerKind;
+use crate::control::pure_pursuit::PurePursuitTuning;
+use crate::model::VehicleParams;
+use crate::sim::{RaceRules, SensorNoise};
 use crate::track::Obstacle;
-
 
 /// How the server's clock runs.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]

@@ -7,7 +7,6 @@
 
 use std::fmt;
 
-
 use super::error::{ConfigError, Doc};
 use super::locate::keys;
 use super::raw::{ContactMode, RawRules};
@@ -82,9 +81,13 @@ pub(super) fn rules(doc: &Doc<'_>, raw: &RawRules) -> Result<RulesConfig, Config
             return Err(doc.invalid(&keys!["rules", key], msg));
         }
     }
-    for (key, v) in [("rear_end_penalty_s", raw.rear_end_penalty_s), ("blocking_penalty_s", raw.blocking_penalty_s)] {
+    for (key, v) in [
+        ("rear_end_penalty_s", raw.rear_end_penalty_s),
+        ("blocking_penalty_s", raw.blocking_penalty_s),
+    ] {
         if !(v.is_finite() && v >= 0.0) {
-            let msg = format!("must be a finite number of seconds >= 0 (got {v}); 0 gives no penalty");
+            let msg =
+                format!("must be a finite number of seconds >= 0 (got {v}); 0 gives no penalty");
             return Err(doc.invalid(&keys!["rules", key], msg));
         }
     }

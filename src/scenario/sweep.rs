@@ -23,7 +23,9 @@ use std::path::{Path, PathBuf};
 
 use toml_edit::{DocumentMut, Item, Table, Value};
 
-use crate::scenario::{file_stem, load_scenario, parse_profile, CarEntry, ConfigError, ControllerConfig, Scenario};
+use crate::scenario::{
+    file_stem, load_scenario, parse_profile, CarEntry, ConfigError, ControllerConfig, Scenario,
+};
 
 /// A variant: its label (also its car id) and the car as it races.
 #[derive(Debug, Clone)]
@@ -57,12 +59,15 @@ pub const MAX_VARIANTS: usize = 1000;
 
 /// Reads a sweep file, its scenario, and builds every variant.
 pub fn load_sweep(path: &Path) -> Result<Sweep, SweepError> {
-    let text = std::fs::read_to_string(path).map_err(|error| SweepError::Read { path: path.to_owned(), error })?;
+    let text = std::fs::read_to_string(path)
+        .map_err(|error| SweepError::Read { path: path.to_owned(), error })?;
     let bad = |message: String| SweepError::Invalid { path: path.to_owned(), message };
     let doc: DocumentMut = text.parse().map_err(|e: toml_edit::TomlError| bad(e.to_string()))?;
     for (key, _) in doc.iter() {
         if !["name", "scenario", "car", "grid", "variant"].contains(&key) {
-            return Err(bad(format!("unknown key `{key}` (expected name, scenario, car, grid or variant)")));
+            return Err(bad(format!(
+                "unknown key `{key}` (expected name, scenario, car, grid or variant)"
+            )));
         }
     }
     let string = |key: &str| doc.get(key).and_then(Item::as_str).map(str::to_owned);
@@ -70,9 +75,11 @@ pub fn load_sweep(path: &Path) -> Result<Sweep, SweepError> {
     if name.is_empty() || !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') {
         return Err(bad(format!("name {name:?}: use letters, digits, `-` and `_`")));
     }
-    let scenario_rel = string("scenario").ok_or_else(|| bad("`scenario` (a scenario file) is required".into()))?;
+    let scenario_rel =
+        string("scenario").ok_or_else(|| bad("`scenario` (a scenario file) is required".into()))?;
     let base = load_scenario(&path.parent().unwrap_or(Path::new("")).join(scenario_rel))?;
-    let car_id = string("car").ok_or_else(|| bad("`car` (the car whose tuning varies) is required".into()))?;
+    let car_id = string("car")
+        .ok_or_else(|| bad("`car` (the car whose tuning varies) is required".into()))?;
     let car = base
         .cars
         .iter()
@@ -88,7 +95,10 @@ pub fn load_sweep(path: &Path) -> Result<Sweep, SweepError> {
         _ => return Err(bad("give exactly one of [grid] and [[variant]]".into())),
     };
     if sets.is_empty() || sets.len() > MAX_VARIANTS {
-        return Err(bad(format!("{} variants: between 1 and {MAX_VARIANTS} are allowed", sets.len())));
+        return Err(bad(format!(
+            "{} variants: between 1 and {MAX_VARIANTS} are allowed",
+            sets.len()
+        )));
     }
     let profile_text = read_profile(&car)?;
     let variants = sets
@@ -109,7 +119,8 @@ type Set = Vec<(String, Value)>;
 fn grid_sets(grid: &Table) -> Result<Vec<Set>, String> {
     let mut sets: Vec<Set> = vec![Vec::new()];
     for (key, item) in grid.iter() {
-        let values = item.as_array().ok_or_else(|| format!("grid.{key}: expected an array of values"))?;
+        let values =
+            item.as_array().ok_or_else(|| format!("grid.{key}: expected an array of values"))?;
         if values.is_empty() {
             return Err(format!("grid.{key}: the array is empty"));
         }
@@ -130,10 +141,13 @@ fn grid_sets(grid: &Table) -> Result<Vec<Set>, String> {
 }
 
 fn list_sets(list: &Item) -> Result<Vec<Set>, String> {
-    let tables = list.as_array_of_tables().ok_or("`variant` must be an array of tables: [[variant]]")?;
+    let tables =
+        list.as_array_of_tables().ok_or("`variant` must be an array of tables: [[variant]]")?;
     Ok(tables
         .iter()
-        .map(|t| t.iter().filter_map(|(k, v)| Some((k.to_owned(), v.as_value()?.clone()))).collect())
+        .map(|t| {
+            t.iter().filter_map(|(k, v)| Some((k.to_owned(), v.as_value()?.clone()))).collect()
+        })
         .collect())
 }
 
@@ -143,9 +157,17 @@ fn read_profile(car: &CarEntry) -> Result<String, SweepError> {
         .map_err(|error| SweepError::Read { path: car.profile_path.clone(), error })
 }
 
-fn variant(path: &Path, base: &Scenario, car: &CarEntry, text: &str, i: usize, set: Set) -> Result<Variant, SweepError> {
+fn variant(
+    path: &Path,
+    base: &Scenario,
+    car: &CarEntry,
+    text: &str,
+    i: usize,
+    set: Set,
+) -> Result<Variant, SweepError> {
     let bad = |message: String| SweepError::Invalid { path: path.to_owned(), message };
-    let mut doc: DocumentMut = text.parse().map_err(|e: toml_edit::TomlError| bad(e.to_string()))?;
+    let mut doc: DocumentMut =
+        text.parse().map_err(|e: toml_edit::TomlError| bad(e.to_string()))?;
     if !doc.contains_table("nmpc") {
         doc["nmpc"] = Item::Table(Table::new());
     }
@@ -156,11 +178,16 @@ fn variant(path: &Path, base: &Scenario, car: &CarEntry, text: &str, i: usize, s
     }
     let suffix: Vec<String> = shown.iter().map(|(k, v)| format!("{k}={v}")).collect();
     doc["name"] = toml_edit::value(format!("{} {}", car.profile.name, suffix.join(" ")));
-    let where_ = format!("{} (variant {} of {})", car.profile_path.display(), i + 1, path.display());
+    let where_ =
+        format!("{} (variant {} of {})", car.profile_path.display(), i + 1, path.display());
     let profile = parse_profile(Path::new(&where_), &doc.to_string())?;
     if let ControllerConfig::Nmpc(t) = &profile.controller {
         t.validate(base.ts).map_err(|(f, m)| bad(format!("variant {}: nmpc.{f}: {m}", i + 1)))?;
     }
     let label = format!("v{:02}", i + 1);
-    Ok(Variant { label: label.clone(), overrides: shown, car: CarEntry { id: label, profile, ..car.clone() } })
+    Ok(Variant {
+        label: label.clone(),
+        overrides: shown,
+        car: CarEntry { id: label, profile, ..car.clone() },
+    })
 }

@@ -164,7 +164,12 @@ fn a_progress_weight_without_the_progress_cost_names_its_line() {
     let path = std::path::Path::new("agents/broken.toml");
     let text = "controller = \"nmpc\"\n[nmpc]\npreset = \"strict\"\nq_l = 5.0\n";
     let e = parse_profile(path, text).unwrap_err().to_string();
-    assert!(e.contains("agents/broken.toml:4:") && e.contains("nmpc.q_l") && e.contains("cost = \"progress\""), "{e}");
+    assert!(
+        e.contains("agents/broken.toml:4:")
+            && e.contains("nmpc.q_l")
+            && e.contains("cost = \"progress\""),
+        "{e}"
+    );
     let bad = "controller = \"nmpc\"\n[nmpc]\ncost = \"progress\"\nv_theta_max = -1.0\n";
     let e = parse_profile(path, bad).unwrap_err().to_string();
     assert!(e.contains("agents/broken.toml:4:") && e.contains("nmpc.v_theta_max"), "{e}");

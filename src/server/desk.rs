@@ -90,10 +90,7 @@ pub type Dropped = (&'static str, String);
 
 impl Desk {
     pub fn new(clock: Clock, cars: usize) -> Self {
-        Self {
-            clock,
-            slots: (0..cars).map(|_| Slot::default()).collect(),
-        }
+        Self { clock, slots: (0..cars).map(|_| Slot::default()).collect() }
     }
 
     pub fn counts(&self, i: usize) -> WireCounts {
@@ -108,7 +105,10 @@ impl Desk {
     /// Counts a payload of `len` bytes on car `i`'s key that was too large to read.
     pub fn too_large(&mut self, i: usize, key_car: &CarId, len: usize) -> Dropped {
         self.slots[i].counts.oversize += 1;
-        let why = format!("car {key_car}: a {len}-byte payload, more than the {} a command may have", Command::MAX_BYTES);
+        let why = format!(
+            "car {key_car}: a {len}-byte payload, more than the {} a command may have",
+            Command::MAX_BYTES
+        );
         ("oversize", why)
     }
 
@@ -145,10 +145,7 @@ impl Desk {
         }
         if !roster.proves(i, &cmd.proof) {
             c.bad_proof += 1;
-            return Err((
-                "bad_proof",
-                format!("car {key_car}: the proof is not the session key"),
-            ));
+            return Err(("bad_proof", format!("car {key_car}: the proof is not the session key")));
         }
         if let Err(e) = cmd.validate() {
             c.out_of_range += 1;
@@ -207,10 +204,7 @@ impl Desk {
                     late: p.tick < k,
                 }
             }
-            None => CarCommand {
-                missed: count_miss,
-                ..CarCommand::default()
-            },
+            None => CarCommand { missed: count_miss, ..CarCommand::default() },
         }
     }
 }
@@ -239,9 +233,7 @@ mod tests {
             credential: String::new(),
             agent: "t".into(),
         };
-        let key = roster
-            .join(&car, &ask, super::super::roster::Phase::Racing, true)
-            .unwrap();
+        let key = roster.join(&car, &ask, super::super::roster::Phase::Racing, true).unwrap();
         (Desk::new(clock, 1), roster, car, key)
     }
 
@@ -282,25 +274,15 @@ mod tests {
         }
         let c = desk.counts(0);
         assert_eq!(
-            (
-                c.malformed,
-                c.wrong_version,
-                c.bad_proof,
-                c.out_of_range,
-                c.wrong_tick
-            ),
+            (c.malformed, c.wrong_version, c.bad_proof, c.out_of_range, c.wrong_tick),
             (4, 1, 1, 1, 1)
         );
         assert!(!desk.has(0, 0));
         assert!(desk.take(0, 0, true).missed);
-        desk.receive(0, &car, &cmd(&car, 0, &key, 0.5), &roster, 0)
-            .unwrap();
+        desk.receive(0, &car, &cmd(&car, 0, &key, 0.5), &roster, 0).unwrap();
         assert!(desk.has(0, 0));
         let got = desk.take(0, 0, true);
-        assert_eq!(
-            (got.input, got.missed, got.late),
-            (Some([0.5, 0.1]), false, false)
-        );
+        assert_eq!((got.input, got.missed, got.late), (Some([0.5, 0.1]), false, false));
         assert_eq!(got.status.as_deref(), Some("converged"));
     }
 
@@ -322,7 +304,13 @@ mod tests {
         let (a1, a2) = (a.clone(), a.clone());
         prop_oneof![
             proptest::collection::vec(any::<u8>(), 0..300),
-            (any::<u64>(), any::<f64>(), any::<proptest::sample::Index>(), any::<u8>(), any::<bool>())
+            (
+                any::<u64>(),
+                any::<f64>(),
+                any::<proptest::sample::Index>(),
+                any::<u8>(),
+                any::<bool>()
+            )
                 .prop_map(move |(tick, d, at, byte, cut)| {
                     let mut b = cmd(&a1, tick % 4, "guess", d);
                     let i = at.index(b.len());
@@ -333,13 +321,12 @@ mod tests {
                     }
                     b
                 }),
-            (0u64..4, any::<f64>(), any::<f64>())
-                .prop_map(move |(tick, d, delta)| {
-                    let mut b = cmd(&a2, tick, &key, d);
-                    let text = String::from_utf8(b.clone()).unwrap();
-                    b = text.replacen("0.1]", &format!("{delta:e}]"), 1).into_bytes();
-                    b
-                }),
+            (0u64..4, any::<f64>(), any::<f64>()).prop_map(move |(tick, d, delta)| {
+                let mut b = cmd(&a2, tick, &key, d);
+                let text = String::from_utf8(b.clone()).unwrap();
+                b = text.replacen("0.1]", &format!("{delta:e}]"), 1).into_bytes();
+                b
+            }),
         ]
     }
 
@@ -383,25 +370,19 @@ mod tests {
     fn realtime_applies_a_late_command_at_the_next_tick_and_refuses_stale_ones() {
         let (mut desk, roster, car, key) = setup(Clock::Realtime);
         assert!(desk.take(0, 0, true).missed);
-        desk.receive(0, &car, &cmd(&car, 0, &key, 0.5), &roster, 1)
-            .unwrap();
+        desk.receive(0, &car, &cmd(&car, 0, &key, 0.5), &roster, 1).unwrap();
         let got = desk.take(0, 1, true);
         assert!(got.late && !got.missed && got.input.is_some());
         // Tick 0 was applied: another answer to it is stale; a future tick is refused too.
         assert_eq!(
-            desk.receive(0, &car, &cmd(&car, 0, &key, 0.4), &roster, 2)
-                .unwrap_err()
-                .0,
+            desk.receive(0, &car, &cmd(&car, 0, &key, 0.4), &roster, 2).unwrap_err().0,
             "wrong_tick"
         );
         assert_eq!(
-            desk.receive(0, &car, &cmd(&car, 3, &key, 0.4), &roster, 2)
-                .unwrap_err()
-                .0,
+            desk.receive(0, &car, &cmd(&car, 3, &key, 0.4), &roster, 2).unwrap_err().0,
             "wrong_tick"
         );
-        desk.receive(0, &car, &cmd(&car, 2, &key, 0.4), &roster, 2)
-            .unwrap();
+        desk.receive(0, &car, &cmd(&car, 2, &key, 0.4), &roster, 2).unwrap();
         let got = desk.take(0, 2, true);
         assert!(!got.late && !got.missed);
         assert!(!desk.take(0, 3, false).missed);

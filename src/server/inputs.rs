@@ -46,16 +46,7 @@ impl Referee<'_> {
                         JoinOutcome::Refused { reason }
                     }
                 };
-                self.wire
-                    .reply(
-                        &query,
-                        &JoinReply {
-                            v: Version,
-                            car,
-                            outcome,
-                        },
-                    )
-                    .await;
+                self.wire.reply(&query, &JoinReply { v: Version, car, outcome }).await;
             }
         }
     }

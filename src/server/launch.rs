@@ -73,9 +73,15 @@ pub fn agent_groups(cars: usize, processes: Option<NonZeroUsize>) -> Vec<Range<u
 /// The arguments of one `pitwall agent` process of race `race` that drives `cars`, connecting
 /// to `endpoint` (Zenoh's other flags go after them).
 pub fn agent_args(race: &str, endpoint: &str, cars: &[CarEntry]) -> Vec<OsString> {
-    let mut args: Vec<OsString> = ["agent", "--race", race, "--connect", endpoint].map(OsString::from).into();
+    let mut args: Vec<OsString> =
+        ["agent", "--race", race, "--connect", endpoint].map(OsString::from).into();
     for car in cars {
-        args.extend(["--car".into(), car.id.clone().into(), "--profile".into(), car.profile_path.clone().into()]);
+        args.extend([
+            "--car".into(),
+            car.id.clone().into(),
+            "--profile".into(),
+            car.profile_path.clone().into(),
+        ]);
     }
     args
 }
@@ -95,10 +101,7 @@ pub enum LaunchError {
     #[error("interrupted; the server was stopped")]
     Interrupted,
     #[error("writing the built-in scenario's files to {}: {error}", path.display())]
-    Materialize {
-        path: PathBuf,
-        error: std::io::Error,
-    },
+    Materialize { path: PathBuf, error: std::io::Error },
 }
 
 /// The children of one race; killed when dropped, whatever state they are in.
@@ -152,10 +155,9 @@ pub async fn launch(
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .kill_on_drop(true);
-    let mut server = server.spawn().map_err(|error| LaunchError::Spawn {
-        what: "the race server".into(),
-        error,
-    })?;
+    let mut server = server
+        .spawn()
+        .map_err(|error| LaunchError::Spawn { what: "the race server".into(), error })?;
     // The server's lines go through unchanged (its progress), but for its closing "run folder:"
     // line, which the launcher prints itself after the leaderboard; its ready line starts the
     // agents.
@@ -177,10 +179,7 @@ pub async fn launch(
             }
         });
     }
-    let mut children = Children {
-        server,
-        agents: Vec::new(),
-    };
+    let mut children = Children { server, agents: Vec::new() };
     let mut shutdown = std::pin::pin!(shutdown);
     tokio::select! {
         r = ready_rx => if r.is_err() {
@@ -240,16 +239,10 @@ pub async fn launch(
         _ = &mut shutdown => None,
     };
     let status = match status {
-        Some(s) => s.map_err(|error| LaunchError::Wait {
-            what: "the server".into(),
-            error,
-        })?,
+        Some(s) => s.map_err(|error| LaunchError::Wait { what: "the server".into(), error })?,
         None => {
             // The server got the same ctrl-c and is writing its aborted run folder.
-            if tokio::time::timeout(EXIT_WITHIN, children.server.wait())
-                .await
-                .is_err()
-            {
+            if tokio::time::timeout(EXIT_WITHIN, children.server.wait()).await.is_err() {
                 let _ = children.server.kill().await;
             }
             children.reap_agents().await;
@@ -269,10 +262,7 @@ pub async fn launch(
 pub fn materialize_builtin(scenario: &Scenario, dir: &Path) -> Result<PathBuf, LaunchError> {
     let write = |rel: &Path, text: &str| -> Result<PathBuf, LaunchError> {
         let path = dir.join(rel);
-        let fail = |error| LaunchError::Materialize {
-            path: path.clone(),
-            error,
-        };
+        let fail = |error| LaunchError::Materialize { path: path.clone(), error };
         if let Some(parent) = path.parent() {
             std::fs::create_dir_all(parent).map_err(fail)?;
         }
@@ -280,10 +270,8 @@ pub fn materialize_builtin(scenario: &Scenario, dir: &Path) -> Result<PathBuf, L
         Ok(path)
     };
     let embedded = |rel: &Path| {
-        crate::scenario::embedded::read(rel).map_err(|error| LaunchError::Materialize {
-            path: rel.to_owned(),
-            error,
-        })
+        crate::scenario::embedded::read(rel)
+            .map_err(|error| LaunchError::Materialize { path: rel.to_owned(), error })
     };
     // The scenario first: the other paths go through its folder (`scenarios/../tracks`).
     let path = write(&scenario.path, &scenario.source)?;

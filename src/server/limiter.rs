@@ -23,10 +23,7 @@ pub struct Limiter {
 
 impl Limiter {
     pub fn new(cars: usize, every: Duration) -> Self {
-        Self {
-            every,
-            slots: vec![Slot::default(); cars],
-        }
+        Self { every, slots: vec![Slot::default(); cars] }
     }
 
     /// Car `i` has `n` more things to warn about at `now`: `Some(suppressed)` if a line may be

@@ -51,8 +51,8 @@ use std::time::Duration;
 use serde::Serialize;
 
 pub use desk::WireCounts;
-pub use wire::{PER_CAR_QUEUE, QUERY_QUEUE};
 pub use publish::track_csv;
+pub use wire::{PER_CAR_QUEUE, QUERY_QUEUE};
 
 use crate::net::{Mode, NetArgs, NetError, FAST_LEASE_MS};
 use crate::proto::{KeyError, RaceId};
@@ -134,25 +134,16 @@ pub enum ServerError {
     #[error("a car id of the scenario is not a wire id: {0}")]
     Key(#[from] KeyError),
     #[error("reading the track {} to send it to the agents: {error}", path.display())]
-    TrackText {
-        path: PathBuf,
-        error: std::io::Error,
-    },
+    TrackText { path: PathBuf, error: std::io::Error },
     #[error(
         "the track file {} no longer builds the track the scenario loaded (changed since?)",
         path.display()
     )]
     TrackChanged { path: PathBuf },
     #[error("could not listen on {endpoints}: {error}")]
-    Listen {
-        endpoints: String,
-        error: zenoh::Error,
-    },
+    Listen { endpoints: String, error: zenoh::Error },
     #[error("writing {}: {error}", path.display())]
-    Write {
-        path: PathBuf,
-        error: std::io::Error,
-    },
+    Write { path: PathBuf, error: std::io::Error },
 }
 
 /// `wire.json`: what the network brought that the race did not use.
@@ -180,17 +171,13 @@ pub async fn run(
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<RaceResults, ServerError> {
     let race = opts.race_id.clone();
-    let csv = track_csv(scenario).map_err(|error| ServerError::TrackText {
-        path: scenario.track_path.clone(),
-        error,
-    })?;
+    let csv = track_csv(scenario)
+        .map_err(|error| ServerError::TrackText { path: scenario.track_path.clone(), error })?;
     let rebuilt = Track::from_csv_str(scenario.track.name(), &csv, Track::DEFAULT_SPACING);
-    if rebuilt.map_or(true, |t| {
-        t.len() != scenario.track.len() || t.length() != scenario.track.length()
-    }) {
-        return Err(ServerError::TrackChanged {
-            path: scenario.track_path.clone(),
-        });
+    if rebuilt
+        .map_or(true, |t| t.len() != scenario.track.len() || t.length() != scenario.track.length())
+    {
+        return Err(ServerError::TrackChanged { path: scenario.track_path.clone() });
     }
     let roster = Roster::of(race.clone(), scenario)?;
     let ids = (0..roster.len()).map(|i| roster.car(i).clone()).collect();
@@ -205,12 +192,9 @@ pub async fn run(
         );
     }
     let config = opts.net.config(Mode::Router)?;
-    let endpoints = config
-        .get_json("listen/endpoints")
-        .unwrap_or_else(|_| "?".into());
-    let zenoh = zenoh::open(config)
-        .await
-        .map_err(|error| ServerError::Listen { endpoints, error })?;
+    let endpoints = config.get_json("listen/endpoints").unwrap_or_else(|_| "?".into());
+    let zenoh =
+        zenoh::open(config).await.map_err(|error| ServerError::Listen { endpoints, error })?;
     let (wire, inputs, presence) = Wire::declare(zenoh, &race, ids).await?;
     tracing::info!(race = %race, "server up");
     if let Some(ready) = opts.on_ready.take() {
@@ -240,13 +224,7 @@ pub async fn run(
     if flow == Flow::Over {
         referee.leave(LEAVE_WITHIN).await;
     }
-    let Referee {
-        session,
-        wire,
-        desk,
-        ids,
-        ..
-    } = referee;
+    let Referee { session, wire, desk, ids, .. } = referee;
     let report = WireReport {
         cars: ids
             .iter()

@@ -37,10 +37,7 @@ pub fn race_info(race: &RaceId, scenario: &Scenario, csv: &str, roster: &Roster)
     RaceInfo {
         v: Version,
         race: race.clone(),
-        track: TrackInfo {
-            name: scenario.track.name().to_owned(),
-            csv: csv.to_owned(),
-        },
+        track: TrackInfo { name: scenario.track.name().to_owned(), csv: csv.to_owned() },
         obstacles: scenario.obstacles.clone(),
         laps: scenario.laps,
         ts: scenario.ts,
@@ -79,12 +76,7 @@ pub fn tick(snapshot: &Snapshot, ids: &[CarId]) -> Tick {
             laps: c.laps,
         })
         .collect();
-    Tick {
-        v: Version,
-        tick: snapshot.tick,
-        t: snapshot.t_s,
-        cars,
-    }
+    Tick { v: Version, tick: snapshot.tick, t: snapshot.t_s, cars }
 }
 
 /// A world event on the wire: its `event` tag as the kind, its time, the other fields as data.
@@ -100,12 +92,7 @@ pub fn event(e: &RaceEvent) -> proto::Event {
         }
         None => "unknown".to_owned(),
     };
-    proto::Event {
-        v: Version,
-        kind,
-        t: e.t_s,
-        data,
-    }
+    proto::Event { v: Version, kind, t: e.t_s, data }
 }
 
 /// The kind of the event the server sends when it stops a race before its end (the world's
@@ -126,11 +113,7 @@ pub fn standings(world: &sim::World) -> Standings {
         "over": world.over_reason(),
         "leaderboard": world.leaderboard(),
     });
-    Standings {
-        v: Version,
-        t: world.time(),
-        data,
-    }
+    Standings { v: Version, t: world.time(), data }
 }
 
 #[cfg(test)]
@@ -141,10 +124,17 @@ mod tests {
     /// Plans are asked of the agents exactly when some car of the scenario reads them.
     #[test]
     fn the_info_asks_for_plans_only_when_a_car_reads_them() {
-        for (file, plans) in [("aware-track1", true), ("blind-track1", false), ("four-cars", false)] {
-            let s = crate::scenario::load_scenario(std::path::Path::new(&format!("scenarios/{file}.toml"))).unwrap();
+        for (file, plans) in [("aware-track1", true), ("blind-track1", false), ("four-cars", false)]
+        {
+            let s = crate::scenario::load_scenario(std::path::Path::new(&format!(
+                "scenarios/{file}.toml"
+            )))
+            .unwrap();
             let race: RaceId = "r".parse().unwrap();
-            let roster = Roster::new(race.clone(), s.cars.iter().map(|c| (c.id.parse().unwrap(), None)).collect());
+            let roster = Roster::new(
+                race.clone(),
+                s.cars.iter().map(|c| (c.id.parse().unwrap(), None)).collect(),
+            );
             assert_eq!(race_info(&race, &s, "", &roster).plans, plans, "{file}");
         }
     }
@@ -153,17 +143,11 @@ mod tests {
     fn world_events_keep_their_fields_under_their_kind() {
         let e = RaceEvent {
             t_s: 1.5,
-            kind: EventKind::Retired {
-                car: "a".into(),
-                reason: RetireReason::AgentLost,
-            },
+            kind: EventKind::Retired { car: "a".into(), reason: RetireReason::AgentLost },
         };
         let w = event(&e);
         assert_eq!((w.kind.as_str(), w.t), ("retired", 1.5));
-        assert_eq!(
-            w.data,
-            serde_json::json!({"car": "a", "reason": "agent_lost"})
-        );
+        assert_eq!(w.data, serde_json::json!({"car": "a", "reason": "agent_lost"}));
         let bytes = proto::encode(&w);
         assert_eq!(proto::decode::<proto::Event>(&bytes).unwrap(), w);
     }

@@ -19,7 +19,7 @@ use crate::proto::{CarId, RaceId};
 use crate::race::inprocess::PROGRESS_EVERY_S;
 use crate::race::{CarCommand, Progress, Session};
 use crate::scenario::{Clock, Scenario};
-use crate::sim::{RaceStatus, RaceEvent, RetireReason};
+use crate::sim::{RaceEvent, RaceStatus, RetireReason};
 
 /// How long lockstep waits for a tick's commands before it publishes the tick again.
 pub const REPUBLISH_EVERY: Duration = Duration::from_millis(100);
@@ -157,18 +157,14 @@ impl<'a> Referee<'a> {
         for i in 0..self.roster.len() {
             if !self.roster.is_ready(i) {
                 tracing::warn!(car = %self.ids[i], "no agent joined in time: retired");
-                let events = self
-                    .session
-                    .retire(self.ids[i].as_str(), RetireReason::AgentLost)?;
+                let events = self.session.retire(self.ids[i].as_str(), RetireReason::AgentLost)?;
                 self.publish_events(&events).await;
             }
         }
         self.phase = Phase::Racing;
         self.republish = false;
         self.roster.start(Instant::now());
-        let ready = (0..self.roster.len())
-            .filter(|&i| self.roster.is_ready(i))
-            .count();
+        let ready = (0..self.roster.len()).filter(|&i| self.roster.is_ready(i)).count();
         if let Some(start) = self.opts.on_start.take() {
             start(ready);
         }
@@ -222,9 +218,8 @@ impl<'a> Referee<'a> {
                 }
             }
             self.retire_lost().await?;
-            let commands: Vec<CarCommand> = (0..self.ids.len())
-                .map(|i| self.desk.take(i, k, true))
-                .collect();
+            let commands: Vec<CarCommand> =
+                (0..self.ids.len()).map(|i| self.desk.take(i, k, true)).collect();
             self.step(&commands).await?;
         }
         Ok(Flow::Over)
@@ -297,15 +292,10 @@ impl<'a> Referee<'a> {
     async fn retire_lost(&mut self) -> Result<(), ServerError> {
         let now = Instant::now();
         for i in 0..self.ids.len() {
-            let ended = self
-                .roster
-                .hold_ends(i, self.opts.lost_grace)
-                .is_some_and(|t| t <= now);
+            let ended = self.roster.hold_ends(i, self.opts.lost_grace).is_some_and(|t| t <= now);
             if ended && self.running(i) {
                 tracing::warn!(car = %self.ids[i], "agent lost: retired after the grace");
-                let events = self
-                    .session
-                    .retire(self.ids[i].as_str(), RetireReason::AgentLost)?;
+                let events = self.session.retire(self.ids[i].as_str(), RetireReason::AgentLost)?;
                 self.publish_events(&events).await;
             }
         }
@@ -379,7 +369,6 @@ impl<'a> Referee<'a> {
         }
     }
 }
-
 
 impl Referee<'_> {
     /// Runs the racing phase of the scenario's clock.

@@ -67,12 +67,7 @@ impl Roster {
                 heard: None,
             })
             .collect();
-        Self {
-            race,
-            seats,
-            keys: RandomState::new(),
-            issued: 0,
-        }
+        Self { race, seats, keys: RandomState::new(), issued: 0 }
     }
 
     /// The roster of a scenario's cars. Car ids were checked by the scenario with the wire's
@@ -164,9 +159,7 @@ impl Roster {
             return Err(format!("race {} is over", self.race));
         }
         if !running {
-            return Err(format!(
-                "car {key_car} is out of the race (finished or retired)"
-            ));
+            return Err(format!("car {key_car} is out of the race (finished or retired)"));
         }
         let seat = &self.seats[i];
         if let Some(expected) = &seat.credential {
@@ -182,9 +175,7 @@ impl Roster {
         // A claimed car is taken until its agent's token is seen to go: then (during the
         // hold) a new agent may take over, and the old session key stops proving anything.
         if seat.claim.is_some() && (seat.present || seat.lost_at.is_none()) {
-            return Err(format!(
-                "car {key_car} {REFUSED_TAKEN}: another agent has joined for it"
-            ));
+            return Err(format!("car {key_car} {REFUSED_TAKEN}: another agent has joined for it"));
         }
         self.issued += 1;
         let key = self.session_key(i);
@@ -254,75 +245,45 @@ mod tests {
 
     fn roster() -> Roster {
         let race = RaceId::new("r").unwrap();
-        Roster::new(
-            race,
-            vec![(car("a"), None), (car("b"), Some("s3cret".into()))],
-        )
+        Roster::new(race, vec![(car("a"), None), (car("b"), Some("s3cret".into()))])
     }
 
     fn ask(id: &str, credential: &str) -> JoinRequest {
-        JoinRequest {
-            v: Version,
-            car: car(id),
-            credential: credential.into(),
-            agent: "t".into(),
-        }
+        JoinRequest { v: Version, car: car(id), credential: credential.into(), agent: "t".into() }
     }
 
     #[test]
     fn unknown_cars_and_second_claims_are_refused_with_their_reasons() {
         let mut r = roster();
-        let err = r
-            .join(&car("ghost"), &ask("ghost", ""), Phase::Gathering, true)
-            .unwrap_err();
-        assert!(
-            err.contains("no car ghost") && err.contains("a, b"),
-            "{err}"
-        );
-        let key = r
-            .join(&car("a"), &ask("a", ""), Phase::Gathering, true)
-            .unwrap();
+        let err = r.join(&car("ghost"), &ask("ghost", ""), Phase::Gathering, true).unwrap_err();
+        assert!(err.contains("no car ghost") && err.contains("a, b"), "{err}");
+        let key = r.join(&car("a"), &ask("a", ""), Phase::Gathering, true).unwrap();
         assert_eq!(key.len(), 32);
         assert!(r.proves(0, &key) && !r.proves(0, "x") && !r.proves(1, &key));
-        let err = r
-            .join(&car("a"), &ask("a", ""), Phase::Gathering, true)
-            .unwrap_err();
+        let err = r.join(&car("a"), &ask("a", ""), Phase::Gathering, true).unwrap_err();
         assert!(err.contains("taken"), "{err}");
     }
 
     #[test]
     fn credentials_are_checked_and_payloads_must_match_their_key() {
         let mut r = roster();
-        let err = r
-            .join(&car("b"), &ask("b", "guess"), Phase::Gathering, true)
-            .unwrap_err();
+        let err = r.join(&car("b"), &ask("b", "guess"), Phase::Gathering, true).unwrap_err();
         assert!(err.contains("wrong credential"), "{err}");
-        let err = r
-            .join(&car("b"), &ask("a", "s3cret"), Phase::Gathering, true)
-            .unwrap_err();
+        let err = r.join(&car("b"), &ask("a", "s3cret"), Phase::Gathering, true).unwrap_err();
         assert!(err.contains("names car a"), "{err}");
-        assert!(r
-            .join(&car("b"), &ask("b", "s3cret"), Phase::Gathering, true)
-            .is_ok());
+        assert!(r.join(&car("b"), &ask("b", "s3cret"), Phase::Gathering, true).is_ok());
     }
 
     #[test]
     fn a_lost_agent_s_car_is_held_and_may_be_taken_over() {
         let (mut r, t0) = (roster(), Instant::now());
-        let first = r
-            .join(&car("a"), &ask("a", ""), Phase::Racing, true)
-            .unwrap();
+        let first = r.join(&car("a"), &ask("a", ""), Phase::Racing, true).unwrap();
         assert!(!r.is_ready(0));
         assert!(r.presence(0, true, t0) && r.is_ready(0));
         assert_eq!(r.hold_ends(0, Duration::from_secs(2)), None);
         assert!(r.presence(0, false, t0));
-        assert_eq!(
-            r.hold_ends(0, Duration::from_secs(2)),
-            Some(t0 + Duration::from_secs(2))
-        );
-        let second = r
-            .join(&car("a"), &ask("a", ""), Phase::Racing, true)
-            .unwrap();
+        assert_eq!(r.hold_ends(0, Duration::from_secs(2)), Some(t0 + Duration::from_secs(2)));
+        let second = r.join(&car("a"), &ask("a", ""), Phase::Racing, true).unwrap();
         assert_ne!(first, second);
         assert!(!r.proves(0, &first) && r.proves(0, &second));
         assert_eq!(r.hold_ends(0, Duration::from_secs(2)), None);
@@ -349,13 +310,9 @@ mod tests {
     #[test]
     fn no_joins_for_cars_out_of_the_race_or_after_it() {
         let mut r = roster();
-        let err = r
-            .join(&car("a"), &ask("a", ""), Phase::Racing, false)
-            .unwrap_err();
+        let err = r.join(&car("a"), &ask("a", ""), Phase::Racing, false).unwrap_err();
         assert!(err.contains("out of the race"), "{err}");
-        let err = r
-            .join(&car("a"), &ask("a", ""), Phase::Over, true)
-            .unwrap_err();
+        let err = r.join(&car("a"), &ask("a", ""), Phase::Over, true).unwrap_err();
         assert!(err.contains("over"), "{err}");
     }
 }

@@ -43,9 +43,15 @@ pub enum Payload {
 pub enum Input {
     /// A sample on `car/<car>/cmd`; `car` is the index of the car of the key (checked against
     /// the payload by the desk).
-    Command { car: usize, payload: Payload },
+    Command {
+        car: usize,
+        payload: Payload,
+    },
     Info(Query),
-    Join { car: CarId, query: Query },
+    Join {
+        car: CarId,
+        query: Query,
+    },
     Standings(Query),
 }
 
@@ -120,14 +126,7 @@ impl Wire {
         session: Session,
         race: &RaceId,
         cars: Vec<CarId>,
-    ) -> Result<
-        (
-            Wire,
-            mpsc::Receiver<Input>,
-            mpsc::UnboundedReceiver<Presence>,
-        ),
-        NetError,
-    > {
+    ) -> Result<(Wire, mpsc::Receiver<Input>, mpsc::UnboundedReceiver<Presence>), NetError> {
         // Exactly what admission lets in: `try_send` cannot fail while the loop runs.
         let (tx, inputs) = mpsc::channel(cars.len() * PER_CAR_QUEUE + QUERY_QUEUE);
         let (ptx, presence) = mpsc::unbounded_channel();
@@ -186,17 +185,15 @@ impl Wire {
             .liveliness()
             .declare_subscriber(&key)
             .history(true)
-            .callback(
-                move |sample: Sample| match known(&r, &c, sample.key_expr().as_str()) {
-                    Some(car) => {
-                        let alive = sample.kind() == SampleKind::Put;
-                        let _ = ptx.send(Presence { car, alive });
-                    }
-                    None => {
-                        d.unknown_car.fetch_add(1, Ordering::Relaxed);
-                    }
-                },
-            )
+            .callback(move |sample: Sample| match known(&r, &c, sample.key_expr().as_str()) {
+                Some(car) => {
+                    let alive = sample.kind() == SampleKind::Put;
+                    let _ = ptx.send(Presence { car, alive });
+                }
+                None => {
+                    d.unknown_car.fetch_add(1, Ordering::Relaxed);
+                }
+            })
             .await
             .map_err(zerr(format!("subscribing to the liveliness of {key}")))?;
 
@@ -224,15 +221,13 @@ impl Wire {
         queryables.push(
             session
                 .declare_queryable(&key)
-                .callback(
-                    move |q: Query| match keys::car_of(&r, q.key_expr().as_str()) {
-                        // Unknown cars of this race still get an answer (the refusal's reason).
-                        Some(car) => h(Input::Join { car, query: q }),
-                        None => {
-                            d.unknown_car.fetch_add(1, Ordering::Relaxed);
-                        }
-                    },
-                )
+                .callback(move |q: Query| match keys::car_of(&r, q.key_expr().as_str()) {
+                    // Unknown cars of this race still get an answer (the refusal's reason).
+                    Some(car) => h(Input::Join { car, query: q }),
+                    None => {
+                        d.unknown_car.fetch_add(1, Ordering::Relaxed);
+                    }
+                })
                 .await
                 .map_err(zerr(format!("declaring the queryable {key}")))?,
         );

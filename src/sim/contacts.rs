@@ -17,7 +17,7 @@ use parry2d::shape::Shape;
 use crate::model::{PX, PY};
 
 use super::collide::{check, clearance, Hit, Motion, Place};
-use super::events::{RaceEvent, EventKind};
+use super::events::{EventKind, RaceEvent};
 use super::fault::{judge, velocity, FaultKind, Party};
 use super::record::{IncidentRecord, Judgement};
 use super::results::IncidentKind;
@@ -34,7 +34,6 @@ enum Slot {
     Obstacle(usize),
     Limits(usize),
 }
-
 
 fn dist(a: &Place, b: &Place) -> f64 {
     (a.x - b.x).hypot(a.y - b.y)
@@ -263,7 +262,10 @@ impl World {
                 let c = c as usize;
                 self.cars[c].penalty_s += penalty_s;
                 let car = self.cars[c].spec.id.clone();
-                events.push(RaceEvent { t_s: t, kind: EventKind::Penalty { car, incident: id, kind, seconds: penalty_s } });
+                events.push(RaceEvent {
+                    t_s: t,
+                    kind: EventKind::Penalty { car, incident: id, kind, seconds: penalty_s },
+                });
             }
         }
         self.incidents.push(record);

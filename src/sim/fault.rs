@@ -107,7 +107,8 @@ pub fn judge(a: &Party, b: &Party, point: [f64; 2], half_length: f64) -> (FaultK
     // Across the track at the car ahead, towards the car behind.
     let (s, c) = ahead.track_heading.sin_cos();
     let normal = [-s, c];
-    let offset = (behind.x[PX] - ahead.x[PX]) * normal[0] + (behind.x[PY] - ahead.x[PY]) * normal[1];
+    let offset =
+        (behind.x[PX] - ahead.x[PX]) * normal[0] + (behind.x[PY] - ahead.x[PY]) * normal[1];
     let towards = offset.signum();
     let lateral = |x: &State| {
         let v = velocity(x);
@@ -146,7 +147,10 @@ mod tests {
         // The car behind moving in instead: nobody is blamed for blocking.
         let ahead_straight = party(0.1, 0.26, 3.0, 0.0);
         let behind_in = party(0.0, 0.0, 3.0, 0.5);
-        assert_eq!(judge(&behind_in, &ahead_straight, [0.05, 0.13], 0.2), (FaultKind::RacingIncident, true));
+        assert_eq!(
+            judge(&behind_in, &ahead_straight, [0.05, 0.13], 0.2),
+            (FaultKind::RacingIncident, true)
+        );
         // A slow drift is not blocking.
         let drifting = party(0.1, 0.26, 3.0, -0.1);
         assert_eq!(judge(&behind, &drifting, [0.05, 0.13], 0.2), (FaultKind::RacingIncident, true));

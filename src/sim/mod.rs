@@ -29,11 +29,11 @@
 mod body;
 pub mod collide;
 mod contacts;
-pub mod fault;
-mod overtakes;
 pub mod events;
-mod record;
+pub mod fault;
 pub mod laps;
+mod overtakes;
+mod record;
 pub mod render;
 pub mod results;
 pub mod rules;
@@ -44,10 +44,12 @@ mod tests;
 pub mod world;
 
 pub use body::Body;
-pub use events::{RaceEvent, EventKind};
+pub use events::{EventKind, RaceEvent};
 pub use fault::{Fault, FaultKind};
 pub use render::{collisions_md, leaderboard_md};
-pub use results::{rank, RaceStatus, OverReason, Incident, IncidentKind, Results, SolveMs, Standing};
+pub use results::{
+    rank, Incident, IncidentKind, OverReason, RaceStatus, Results, SolveMs, Standing,
+};
 pub use rules::{grid, ContactPolicy, RaceRules, RetireReason};
 pub use sensors::SensorNoise;
 pub use world::{CarSpec, SimError, World};

@@ -8,7 +8,7 @@
 //! compared, so a retirement never counts as one. Passing a car a lap down does not change
 //! race order and is not an overtake.
 
-use super::events::{RaceEvent, EventKind};
+use super::events::{EventKind, RaceEvent};
 
 /// How far ahead (m of race distance) a car must be to lead a pair.
 pub const CLEAR_M: f64 = 0.5;
@@ -47,7 +47,13 @@ impl PassTracker {
     /// One tick: per car its race distance, whether it runs, its id (for the events) and the
     /// laps it has completed. Pushes an [`EventKind::Overtake`] per change of clear leader and
     /// adds, per car, the overtakes it made into `made`.
-    pub fn update(&mut self, t_s: f64, cars: &[PassView<'_>], made: &mut [u32], events: &mut Vec<RaceEvent>) {
+    pub fn update(
+        &mut self,
+        t_s: f64,
+        cars: &[PassView<'_>],
+        made: &mut [u32],
+        events: &mut Vec<RaceEvent>,
+    ) {
         let n = self.n;
         for i in 0..n {
             for j in i + 1..n {
@@ -96,7 +102,9 @@ mod tests {
         let mut t = PassTracker::new(&[0.0, -0.6, -1.2]);
         let view = |d: [f64; 3], running: [bool; 3]| -> Vec<PassView<'static>> {
             let ids = ["a", "b", "c"];
-            (0..3).map(|i| PassView { distance: d[i], running: running[i], id: ids[i], laps: 0 }).collect()
+            (0..3)
+                .map(|i| PassView { distance: d[i], running: running[i], id: ids[i], laps: 0 })
+                .collect()
         };
         let mut made = [0; 3];
         let mut ev = Vec::new();
@@ -109,7 +117,9 @@ mod tests {
         t.update(2.0, &view([10.0, 10.8, 5.0], [true; 3]), &mut made, &mut ev);
         t.update(2.1, &view([10.0, 11.0, 5.0], [true; 3]), &mut made, &mut ev);
         assert_eq!(made, [0, 1, 0]);
-        assert!(matches!(&ev[0].kind, EventKind::Overtake { car, passed, lap: 1 } if car == "b" && passed == "a"));
+        assert!(
+            matches!(&ev[0].kind, EventKind::Overtake { car, passed, lap: 1 } if car == "b" && passed == "a")
+        );
         // c passes a while a is retired: not an overtake.
         t.update(3.0, &view([10.0, 12.0, 11.0], [false, true, true]), &mut made, &mut ev);
         assert_eq!(ev.len(), 1);

@@ -2,8 +2,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::sim::Body;
 use crate::model::State;
+use crate::sim::Body;
 use crate::track::Track;
 
 /// What happens when cars touch each other or an obstacle. Track limits are recorded under

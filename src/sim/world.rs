@@ -18,17 +18,17 @@
 
 use std::sync::Arc;
 
-use crate::sim::Body;
 use crate::model::{Input, Plant, State, PHI, PX, PY, VX};
+use crate::sim::Body;
 use crate::stats::{Digest, LogHistogram};
 use crate::track::{Obstacle, Track};
 
 use super::collide::{Motion, Place, Shapes};
-use super::events::{RaceEvent, EventKind};
-use super::results::OverReason;
+use super::events::{EventKind, RaceEvent};
 use super::laps::{LapTracker, StartLine};
 use super::overtakes::{PassTracker, PassView};
 use super::record::IncidentRecord;
+use super::results::OverReason;
 use super::rules::{grid, RaceRules, RetireReason};
 
 /// A car entered in the race.
@@ -482,7 +482,10 @@ impl World {
         }
         c.status = Status::Retired { reason, at };
         c.x[VX..].fill(0.0);
-        events.push(RaceEvent { t_s: at, kind: EventKind::Retired { car: c.spec.id.clone(), reason } });
+        events.push(RaceEvent {
+            t_s: at,
+            kind: EventKind::Retired { car: c.spec.id.clone(), reason },
+        });
         self.leave_track(i, at, events);
     }
 }

@@ -164,7 +164,14 @@ pub enum FitError {
          ({fit_pairs} pairs in {fit_segments} segment(s) with role fit, {slow} of them below \
          min_speed = {min_speed} m/s)"
     )]
-    TooFewPairs { usable: usize, needed: usize, fit_pairs: usize, fit_segments: usize, slow: usize, min_speed: f64 },
+    TooFewPairs {
+        usable: usize,
+        needed: usize,
+        fit_pairs: usize,
+        fit_segments: usize,
+        slow: usize,
+        min_speed: f64,
+    },
     #[error("sample {index} (t = {t} s) has a non-finite measured state or input")]
     NonFiniteData { index: usize, t: f64 },
     #[error("the one-step predictions at the first start (ζ = {zeta:?}) are not finite")]
@@ -180,7 +187,9 @@ pub fn fit(data: &Dataset, bounds: &Bounds, opts: &FitOptions) -> Result<Fit, Fi
     check_inputs(data, bounds, opts)?;
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let pairs = usable_pairs(data, opts)?;
-    let prior = opts.prior_sigma_log.map(|sigma| lm::Prior { centre: opts.base.zeta().map(f64::ln), sigma });
+    let prior = opts
+        .prior_sigma_log
+        .map(|sigma| lm::Prior { centre: opts.base.zeta().map(f64::ln), sigma });
     let mut problem = Problem {
         base: opts.base,
         bounds,
@@ -211,15 +220,24 @@ pub fn fit(data: &Dataset, bounds: &Bounds, opts: &FitOptions) -> Result<Fit, Fi
 
 /// Every start minimised on a thinned problem (about [`COARSE_PAIRS`] pairs): the starts
 /// only have to find the basin, the full problem is solved once, from the best of them.
-fn coarse_starts(p: &Problem<'_>, froms: &[[f64; NZ]], max_iterations: usize) -> Vec<Option<Outcome>> {
+fn coarse_starts(
+    p: &Problem<'_>,
+    froms: &[[f64; NZ]],
+    max_iterations: usize,
+) -> Vec<Option<Outcome>> {
     let coarse = p.thinned(p.pairs.len().div_ceil(COARSE_PAIRS));
-    froms.iter().map(|from| minimise(&coarse, coarse.z_of(from), max_iterations, COARSE_CHI2_TOL)).collect()
+    froms
+        .iter()
+        .map(|from| minimise(&coarse, coarse.z_of(from), max_iterations, COARSE_CHI2_TOL))
+        .collect()
 }
 
 /// The start whose end has the lowest cost on all pairs.
 fn best_start(p: &Problem<'_>, ends: &[Option<Outcome>]) -> Option<usize> {
-    let cost: Vec<f64> =
-        ends.iter().map(|o| o.as_ref().map_or(f64::INFINITY, |o| p.residuals(&o.z).norm_squared())).collect();
+    let cost: Vec<f64> = ends
+        .iter()
+        .map(|o| o.as_ref().map_or(f64::INFINITY, |o| p.residuals(&o.z).norm_squared()))
+        .collect();
     (0..ends.len()).filter(|&i| cost[i].is_finite()).min_by(|&a, &b| cost[a].total_cmp(&cost[b]))
 }
 
@@ -241,7 +259,11 @@ fn reweighted(p: &mut Problem<'_>, from: Outcome, opts: &FitOptions) -> Result<O
 fn check_inputs(data: &Dataset, bounds: &Bounds, opts: &FitOptions) -> Result<(), FitError> {
     bounds.check().map_err(|(name, problem)| FitError::Bounds { name, problem })?;
     let positive = |v: f64| v.is_finite() && v > 0.0;
-    if !positive(data.ts) || !positive(opts.substep_s) || opts.starts == 0 || opts.max_iterations == 0 {
+    if !positive(data.ts)
+        || !positive(opts.substep_s)
+        || opts.starts == 0
+        || opts.max_iterations == 0
+    {
         return Err(FitError::Options(format!(
             "need ts > 0 (got {}), substep_s > 0 (got {}), starts >= 1 (got {}), max_iterations >= 1 (got {})",
             data.ts, opts.substep_s, opts.starts, opts.max_iterations
@@ -251,7 +273,10 @@ fn check_inputs(data: &Dataset, bounds: &Bounds, opts: &FitOptions) -> Result<()
         return Err(FitError::Options(format!("the prior's sigma must be > 0 (got {s})")));
     }
     if !opts.resolution.iter().all(|&r| positive(r)) {
-        return Err(FitError::Options(format!("resolution must be > 0 (got {:?})", opts.resolution)));
+        return Err(FitError::Options(format!(
+            "resolution must be > 0 (got {:?})",
+            opts.resolution
+        )));
     }
     Ok(())
 }
@@ -269,7 +294,12 @@ fn usable_pairs(data: &Dataset, opts: &FitOptions) -> Result<Vec<Pair>, FitError
         }
         if a.x[VX] >= opts.min_speed {
             let x = [0.0, 0.0, 0.0, a.x[VX], a.x[VY], a.x[OMEGA]];
-            pairs.push(Pair { x, u: a.u, next: [b.x[VX], b.x[VY], b.x[OMEGA]], segment: a.segment });
+            pairs.push(Pair {
+                x,
+                u: a.u,
+                next: [b.x[VX], b.x[VY], b.x[OMEGA]],
+                segment: a.segment,
+            });
         }
     }
     let needed = MIN_PAIRS_PER_PARAMETER * NZ;
@@ -277,7 +307,14 @@ fn usable_pairs(data: &Dataset, opts: &FitOptions) -> Result<Vec<Pair>, FitError
         let fit_segments = data.segments.iter().filter(|s| s.role == Role::Fit).count();
         let (usable, slow) = (pairs.len(), all.len() - pairs.len());
         let min_speed = opts.min_speed;
-        return Err(FitError::TooFewPairs { usable, needed, fit_pairs: all.len(), fit_segments, slow, min_speed });
+        return Err(FitError::TooFewPairs {
+            usable,
+            needed,
+            fit_pairs: all.len(),
+            fit_segments,
+            slow,
+            min_speed,
+        });
     }
     Ok(pairs)
 }
@@ -304,15 +341,20 @@ pub fn start_points(bounds: &Bounds, opts: &FitOptions) -> Vec<[f64; NZ]> {
 /// `from` minimised on the full problem, its iterations added to those that led to it.
 fn polish(p: &Problem<'_>, from: Outcome, max_iterations: usize) -> Result<Outcome, FitError> {
     let done = from.iterations;
-    let mut o =
-        minimise(p, from.z, max_iterations, CHI2_TOL).ok_or(FitError::NonFiniteStart { zeta: p.zeta(&from.z) })?;
+    let mut o = minimise(p, from.z, max_iterations, CHI2_TOL)
+        .ok_or(FitError::NonFiniteStart { zeta: p.zeta(&from.z) })?;
     o.iterations += done;
     Ok(o)
 }
 
 /// The record of every start but the winner, its cost re-evaluated on all pairs with the
 /// final weights.
-fn restarts(p: &Problem<'_>, froms: &[[f64; NZ]], ends: &[Option<Outcome>], winner: usize) -> Vec<Start> {
+fn restarts(
+    p: &Problem<'_>,
+    froms: &[[f64; NZ]],
+    ends: &[Option<Outcome>],
+    winner: usize,
+) -> Vec<Start> {
     froms
         .iter()
         .zip(ends)
@@ -326,13 +368,25 @@ fn restarts(p: &Problem<'_>, froms: &[[f64; NZ]], ends: &[Option<Outcome>], winn
                 iterations: o.iterations,
                 converged: o.converged,
             },
-            None => Start { from: *from, zeta: *from, cost: f64::INFINITY, iterations: 0, converged: false },
+            None => Start {
+                from: *from,
+                zeta: *from,
+                cost: f64::INFINITY,
+                iterations: 0,
+                converged: false,
+            },
         })
         .collect()
 }
 
 fn start_of(p: &Problem<'_>, from: [f64; NZ], o: &Outcome) -> Start {
-    Start { from, zeta: p.zeta(&o.z), cost: o.cost, iterations: o.iterations, converged: o.converged }
+    Start {
+        from,
+        zeta: p.zeta(&o.z),
+        cost: o.cost,
+        iterations: o.iterations,
+        converged: o.converged,
+    }
 }
 
 fn assemble(p: &Problem<'_>, data: &Dataset, best: Outcome, starts: Vec<Start>) -> Fit {
@@ -365,8 +419,9 @@ fn std_errors(j: &DMatrix<f64>) -> [f64; NZ] {
     let Some(v_t) = svd.v_t else { return [f64::INFINITY; NZ] };
     let floor = 1e-10 * svd.singular_values.max().max(f64::MIN_POSITIVE);
     std::array::from_fn(|i| {
-        let var: f64 =
-            (0..svd.singular_values.len()).map(|k| (v_t[(k, i)] / svd.singular_values[k].max(floor)).powi(2)).sum();
+        let var: f64 = (0..svd.singular_values.len())
+            .map(|k| (v_t[(k, i)] / svd.singular_values[k].max(floor)).powi(2))
+            .sum();
         var.sqrt()
     })
 }

@@ -94,7 +94,10 @@ pub struct Identifiability {
 impl Combination {
     /// `Π ζ_i^e_i` at `zeta`.
     pub fn of(&self, zeta: &[f64; NZ]) -> f64 {
-        (0..NZ).filter(|&i| self.exponents[i] != 0.0).map(|i| zeta[i].powf(self.exponents[i])).product()
+        (0..NZ)
+            .filter(|&i| self.exponents[i] != 0.0)
+            .map(|i| zeta[i].powf(self.exponents[i]))
+            .product()
     }
 
     /// `Cf·Df`, or `Bf^1.00·Cf^0.98·Df^1.00` when an exponent is not 1.
@@ -161,7 +164,15 @@ pub fn analyse(
     }
     let grouped = |i: usize| groups.iter().any(|g| g.members.contains(&i));
     let determined = std::array::from_fn(|i| !grouped(i) && rel_std_err_given[i] < WEAK_SIGMA_LOG);
-    Identifiability { singular_values: s, weak, combinations, determined, rel_std_err, rel_std_err_given, groups }
+    Identifiability {
+        singular_values: s,
+        weak,
+        combinations,
+        determined,
+        rel_std_err,
+        rel_std_err_given,
+        groups,
+    }
 }
 
 fn dot(a: &[f64; NZ], b: &[f64; NZ]) -> f64 {
@@ -183,7 +194,12 @@ fn canonical_sign(v: [f64; NZ]) -> [f64; NZ] {
 }
 
 /// Segments by their share of `‖J_seg v‖²`, largest first (empty when `J v = 0`).
-fn informed_by(j: &DMatrix<f64>, row_segment: &[usize], names: &[String], v: &[f64; NZ]) -> Vec<(String, f64)> {
+fn informed_by(
+    j: &DMatrix<f64>,
+    row_segment: &[usize],
+    names: &[String],
+    v: &[f64; NZ],
+) -> Vec<(String, f64)> {
     let mut per = vec![0.0; names.len()];
     for (r, &seg) in row_segment.iter().enumerate().take(j.nrows()) {
         let jv: f64 = (0..NZ).map(|i| j[(r, i)] * v[i]).sum();
@@ -195,8 +211,12 @@ fn informed_by(j: &DMatrix<f64>, row_segment: &[usize], names: &[String], v: &[f
     if total <= 0.0 || !total.is_finite() {
         return Vec::new();
     }
-    let mut shares: Vec<(String, f64)> =
-        names.iter().zip(&per).filter(|(_, p)| **p > 0.0).map(|(n, p)| (n.clone(), p / total)).collect();
+    let mut shares: Vec<(String, f64)> = names
+        .iter()
+        .zip(&per)
+        .filter(|(_, p)| **p > 0.0)
+        .map(|(n, p)| (n.clone(), p / total))
+        .collect();
     shares.sort_by(|a, b| b.1.total_cmp(&a.1));
     shares
 }
@@ -213,7 +233,9 @@ fn group(weak: &[WeakDirection]) -> Vec<Group> {
     }
     let mut groups: Vec<Group> = Vec::new();
     for (k, w) in weak.iter().enumerate() {
-        let lead = (0..NZ).max_by(|&a, &b| w.direction[a].abs().total_cmp(&w.direction[b].abs())).unwrap_or(0);
+        let lead = (0..NZ)
+            .max_by(|&a, &b| w.direction[a].abs().total_cmp(&w.direction[b].abs()))
+            .unwrap_or(0);
         let members: Vec<usize> = (0..NZ).filter(|&i| label[i] == label[lead]).collect();
         match groups.iter_mut().find(|g| g.members == members) {
             Some(g) => g.weak.push(k),
@@ -274,8 +296,10 @@ impl Identifiability {
         let leaky = |i: usize| self.rel_std_err[i] >= WEAK_SIGMA_LOG;
         let alone: Vec<usize> = (0..NZ).filter(|&i| self.determined[i] && !leaky(i)).collect();
         if !alone.is_empty() {
-            let items: Vec<String> =
-                alone.iter().map(|&i| format!("{} ({})", ZETA_LABELS[i], pm(self.rel_std_err[i]))).collect();
+            let items: Vec<String> = alone
+                .iter()
+                .map(|&i| format!("{} ({})", ZETA_LABELS[i], pm(self.rel_std_err[i])))
+                .collect();
             lines.push(format!("Determined on their own: {}.", items.join(", ")));
         }
         for i in (0..NZ).filter(|&i| self.determined[i] && leaky(i)) {
@@ -287,7 +311,9 @@ impl Identifiability {
                 self.leak_line(i)
             ));
         }
-        for i in (0..NZ).filter(|&i| !self.determined[i] && !self.groups.iter().any(|g| g.members.contains(&i))) {
+        for i in (0..NZ)
+            .filter(|&i| !self.determined[i] && !self.groups.iter().any(|g| g.members.contains(&i)))
+        {
             lines.push(format!(
                 "{} is not determined on its own ({}){}.",
                 ZETA_LABELS[i],
@@ -302,18 +328,24 @@ impl Identifiability {
     /// gives parameter `i` most of its variance.
     fn leak_line(&self, i: usize) -> String {
         // As in the covariance: singular values floored, so a zero one is not infinitely weak.
-        let cap = 1.0 / (SINGULAR_FLOOR * self.singular_values.first().copied().unwrap_or(1.0)).max(f64::MIN_POSITIVE);
+        let cap = 1.0
+            / (SINGULAR_FLOOR * self.singular_values.first().copied().unwrap_or(1.0))
+                .max(f64::MIN_POSITIVE);
         let part = |w: &WeakDirection| (w.direction[i] * w.sigma_log.min(cap)).powi(2);
-        let Some(w) = self.weak.iter().max_by(|a, b| part(a).total_cmp(&part(b))) else { return String::new() };
+        let Some(w) = self.weak.iter().max_by(|a, b| part(a).total_cmp(&part(b))) else {
+            return String::new();
+        };
         if part(w) <= 0.5 * self.rel_std_err[i].powi(2) {
             return String::new();
         }
-        let names: Vec<&str> = (0..NZ).filter(|&j| w.direction[j].abs() > ENTANGLED).map(|j| ZETA_LABELS[j]).collect();
+        let names: Vec<&str> =
+            (0..NZ).filter(|&j| w.direction[j].abs() > ENTANGLED).map(|j| ZETA_LABELS[j]).collect();
         format!(", mostly through its small part in the weak {} direction", names.join("–"))
     }
 
     fn group_line(&self, g: &Group) -> String {
-        let names = and_list(&g.members.iter().map(|&i| ZETA_LABELS[i].to_owned()).collect::<Vec<_>>());
+        let names =
+            and_list(&g.members.iter().map(|&i| ZETA_LABELS[i].to_owned()).collect::<Vec<_>>());
         let informed = self.informed_line(g);
         if g.combinations.is_empty() {
             let worst = g.weak.iter().map(|&k| self.weak[k].sigma_log).fold(0.0, f64::max);
@@ -326,10 +358,19 @@ impl Identifiability {
         let combos: Vec<String> = g
             .combinations
             .iter()
-            .map(|&c| format!("{} ({})", self.combinations[c].label(), pm(self.combinations[c].rel_std_err)))
+            .map(|&c| {
+                format!(
+                    "{} ({})",
+                    self.combinations[c].label(),
+                    pm(self.combinations[c].rel_std_err)
+                )
+            })
             .collect();
         let verb = if combos.len() == 1 { "is" } else { "are" };
-        format!("{names} are not separable by these data: only {} {verb} determined{informed}.", and_list(&combos))
+        format!(
+            "{names} are not separable by these data: only {} {verb} determined{informed}.",
+            and_list(&combos)
+        )
     }
 
     /// "; informed most by segments a (40 %), b (20 %), c (10 %)", averaged over the group's
@@ -345,7 +386,8 @@ impl Identifiability {
             }
         }
         shares.sort_by(|a, b| b.1.total_cmp(&a.1));
-        let top: Vec<String> = shares.iter().take(3).map(|(n, s)| format!("{n} ({:.0} %)", 100.0 * s)).collect();
+        let top: Vec<String> =
+            shares.iter().take(3).map(|(n, s)| format!("{n} ({:.0} %)", 100.0 * s)).collect();
         match top.is_empty() {
             true => String::new(),
             false => format!("; informed most by segments {}", top.join(", ")),

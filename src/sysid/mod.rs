@@ -39,7 +39,8 @@ pub const NZ: usize = 10;
 pub const ZETA_NAMES: [&str; NZ] = ["bf", "br", "cf", "cr", "df", "dr", "cm1", "cm2", "cm3", "cm4"];
 
 /// ζ as the paper typesets it, for tables and figures.
-pub const ZETA_LABELS: [&str; NZ] = ["Bf", "Br", "Cf", "Cr", "Df", "Dr", "Cm1", "Cm2", "Cm3", "Cm4"];
+pub const ZETA_LABELS: [&str; NZ] =
+    ["Bf", "Br", "Cf", "Cr", "Df", "Dr", "Cm1", "Cm2", "Cm3", "Cm4"];
 
 /// `base` with its ζ replaced by `zeta` (mass, geometry and inertia are kept: they are
 /// measured with a scale and a ruler, not identified).

@@ -74,7 +74,6 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> PipelineError + '_ {
     move |error| PipelineError::Io { path: path.to_owned(), error }
 }
 
-
 /// Runs a [`FitJob`].
 pub fn run_fit(job: &FitJob) -> Result<FitOutcome, PipelineError> {
     let data = data::load_csv(&job.data_path)?;

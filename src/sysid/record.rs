@@ -13,8 +13,8 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::control::excitation::Programme;
 use super::{Dataset, Sample, Segment};
+use crate::control::excitation::Programme;
 use crate::race::{read_run, ReadError};
 use crate::scenario::{ControllerConfig, Scenario};
 
@@ -45,18 +45,17 @@ pub fn experiment_car<'a>(
     let is_excitation = |c: &crate::scenario::CarEntry| {
         matches!(c.profile.controller, ControllerConfig::Excitation(_))
     };
-    let index = match car {
-        Some(id) => scenario
-            .cars
-            .iter()
-            .position(|c| c.id == id)
-            .ok_or_else(|| RecordError::UnknownCar { path: path.clone(), car: id.to_owned() })?,
-        None => scenario
-            .cars
-            .iter()
-            .position(is_excitation)
-            .ok_or_else(|| RecordError::NoExcitationCar { path: path.clone() })?,
-    };
+    let index =
+        match car {
+            Some(id) => scenario.cars.iter().position(|c| c.id == id).ok_or_else(|| {
+                RecordError::UnknownCar { path: path.clone(), car: id.to_owned() }
+            })?,
+            None => scenario
+                .cars
+                .iter()
+                .position(is_excitation)
+                .ok_or_else(|| RecordError::NoExcitationCar { path: path.clone() })?,
+        };
     let entry = &scenario.cars[index];
     let ControllerConfig::Excitation(programme) = &entry.profile.controller else {
         return Err(RecordError::NotExcitation {
@@ -86,17 +85,15 @@ pub fn dataset_from_run(
     run_dir: &Path,
 ) -> Result<Dataset, RecordError> {
     let id = &scenario.cars[car].id;
-    let run = read_run(run_dir).map_err(|error| RecordError::Run { path: run_dir.to_owned(), error })?;
+    let run =
+        read_run(run_dir).map_err(|error| RecordError::Run { path: run_dir.to_owned(), error })?;
     let trace = run
         .cars
         .iter()
         .find(|c| &c.car == id)
         .ok_or_else(|| RecordError::Empty { path: run_dir.to_owned(), car: id.clone() })?;
-    let segments = programme
-        .segment
-        .iter()
-        .map(|s| Segment { name: s.name.clone(), role: s.role })
-        .collect();
+    let segments =
+        programme.segment.iter().map(|s| Segment { name: s.name.clone(), role: s.role }).collect();
     let mut samples = Vec::new();
     for k in trace.running() {
         let tick = trace.tick[k];

@@ -26,7 +26,12 @@ pub struct HorizonError {
 
 /// The prediction error of `params` at the end of each horizon in `horizons_s`, over the
 /// validation segments of `data`, integrating with RK4 substeps of `substep_s`.
-pub fn multi_step(data: &Dataset, params: &VehicleParams, horizons_s: &[f64], substep_s: f64) -> Vec<HorizonError> {
+pub fn multi_step(
+    data: &Dataset,
+    params: &VehicleParams,
+    horizons_s: &[f64],
+    substep_s: f64,
+) -> Vec<HorizonError> {
     let run = pair_runs(data);
     horizons_s.iter().map(|&h| horizon(data, params, &run, h, substep_s)).collect()
 }
@@ -44,10 +49,17 @@ fn pair_runs(data: &Dataset) -> Vec<usize> {
     run
 }
 
-fn horizon(data: &Dataset, params: &VehicleParams, run: &[usize], horizon_s: f64, substep_s: f64) -> HorizonError {
+fn horizon(
+    data: &Dataset,
+    params: &VehicleParams,
+    run: &[usize],
+    horizon_s: f64,
+    substep_s: f64,
+) -> HorizonError {
     // A horizon or sample time that is not a positive number has no window.
     let steps = horizon_s / data.ts;
-    let n = if steps.is_finite() && steps > 0.0 { steps.round().max(1.0) as usize } else { usize::MAX };
+    let n =
+        if steps.is_finite() && steps > 0.0 { steps.round().max(1.0) as usize } else { usize::MAX };
     let mut sum = [0.0; 4];
     let mut windows = 0;
     for k in (0..data.samples.len()).filter(|&k| run[k] >= n) {
@@ -56,7 +68,12 @@ fn horizon(data: &Dataset, params: &VehicleParams, run: &[usize], horizon_s: f64
             x = one_step(params, &x, &s.u, data.ts, substep_s);
         }
         let m = &data.samples[k + n].x;
-        let e = [m[VX] - x[VX], m[VY] - x[VY], m[OMEGA] - x[OMEGA], (m[PX] - x[PX]).hypot(m[PY] - x[PY])];
+        let e = [
+            m[VX] - x[VX],
+            m[VY] - x[VY],
+            m[OMEGA] - x[OMEGA],
+            (m[PX] - x[PX]).hypot(m[PY] - x[PY]),
+        ];
         sum.iter_mut().zip(e).for_each(|(s, e)| *s += e * e);
         windows += 1;
     }

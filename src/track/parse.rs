@@ -179,7 +179,10 @@ fn meeting(a: [f64; 2], b: [f64; 2], c: [f64; 2], d: [f64; 2]) -> Option<[f64; 2
         (p[0] - o[0]) * (q[1] - o[1]) - (p[1] - o[1]) * (q[0] - o[0])
     };
     let within = |p: [f64; 2], q: [f64; 2], r: [f64; 2]| {
-        r[0] >= p[0].min(q[0]) && r[0] <= p[0].max(q[0]) && r[1] >= p[1].min(q[1]) && r[1] <= p[1].max(q[1])
+        r[0] >= p[0].min(q[0])
+            && r[0] <= p[0].max(q[0])
+            && r[1] >= p[1].min(q[1])
+            && r[1] <= p[1].max(q[1])
     };
     let (d1, d2) = (cross(c, d, a), cross(c, d, b));
     let (d3, d4) = (cross(a, b, c), cross(a, b, d));
@@ -249,7 +252,10 @@ mod tests {
         let err = check_simple(&rows(eight)).unwrap_err();
         let text = err.to_string();
         assert!(text.starts_with("line 2: the centre line crosses itself"), "{text}");
-        assert!(text.contains("from line 2 to line 3") && text.contains("from line 5 to line 6"), "{text}");
+        assert!(
+            text.contains("from line 2 to line 3") && text.contains("from line 5 to line 6"),
+            "{text}"
+        );
         assert!(text.contains("near (0.000, 0.000)"), "{text}");
     }
 
@@ -266,7 +272,10 @@ mod tests {
     #[test]
     fn a_track_of_absurd_size_is_refused_before_it_is_resampled() {
         let huge = "0,0,1,1\n1e300,0,1,1\n1e300,1e300,1,1\n0,1e300,1,1\n";
-        assert!(matches!(parse_rows(huge), Err(TrackError::LoopNotClosed { .. }) | Err(TrackError::TooLong { .. })));
+        assert!(matches!(
+            parse_rows(huge),
+            Err(TrackError::LoopNotClosed { .. }) | Err(TrackError::TooLong { .. })
+        ));
         let big = "0,0,1,1\n6000,0,1,1\n6000,6000,1,1\n0,6000,1,1\n";
         let err = parse_rows(big).unwrap_err().to_string();
         assert!(err.contains("24000.0 m long"), "{err}");

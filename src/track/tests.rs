@@ -288,7 +288,11 @@ fn downhill_search_from_a_near_hint_agrees_with_global_search() {
                 // Hints as a plan gives them: the previous stage, up to ~0.2 m (2 samples)
                 // behind or ahead, and a far one that must fall back.
                 for hint in [i, (i + 2) % k, (i + k - 2) % k, (i + 30) % k, (i + k / 2) % k] {
-                    assert_eq!(t.nearest_index_near(p, hint), global, "{name} i={i} d={d} hint={hint}");
+                    assert_eq!(
+                        t.nearest_index_near(p, hint),
+                        global,
+                        "{name} i={i} d={d} hint={hint}"
+                    );
                 }
             }
         }

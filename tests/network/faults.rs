@@ -23,11 +23,8 @@ use pitwall::stats::hash_uniform;
 use crate::support::procs::{self, agent, events, json, scenario, server, standing, Proc};
 use crate::support::{alone, shared};
 
-const CARS: [(&str, &str); 3] = [
-    ("a", "nmpc-paper.toml"),
-    ("b", "nmpc-paper.toml"),
-    ("c", "pure-pursuit.toml"),
-];
+const CARS: [(&str, &str); 3] =
+    [("a", "nmpc-paper.toml"), ("b", "nmpc-paper.toml"), ("c", "pure-pursuit.toml")];
 const GRACE_S: f64 = 1.0;
 const LEASE_MS: &str = "500";
 /// What the wall-clock measurement may add to the grace: the server loop's wake-up, the
@@ -77,13 +74,8 @@ fn faulty_race(dir: &Path, path: &Path, n: u64, fault: Fault) -> Measured {
     let out = dir.join(format!("run-{n}"));
     let endpoint = loopback_endpoint(free_loopback_port().unwrap());
     let grace = GRACE_S.to_string();
-    let mut srv = server(
-        path,
-        &race,
-        &out,
-        &endpoint,
-        &["--lost-grace-s", &grace, "--lease-ms", LEASE_MS],
-    );
+    let mut srv =
+        server(path, &race, &out, &endpoint, &["--lost-grace-s", &grace, "--lease-ms", LEASE_MS]);
     let mut agents: Vec<Proc> = CARS
         .iter()
         .map(|(car, profile)| agent(&race, car, profile, &endpoint, &["--lease-ms", LEASE_MS]))
@@ -111,10 +103,7 @@ fn faulty_race(dir: &Path, path: &Path, n: u64, fault: Fault) -> Measured {
             // Woken after the race, the frozen agent finds no server and leaves by itself.
             agents[k].signal("CONT");
             let status = agents[k].exit_within(Duration::from_secs(20));
-            assert!(
-                status.code().is_some(),
-                "{victim} died of a signal: {status}"
-            );
+            assert!(status.code().is_some(), "{victim} died of a signal: {status}");
         }
     }
     for (i, a) in agents.iter_mut().enumerate() {
@@ -128,17 +117,10 @@ fn faulty_race(dir: &Path, path: &Path, n: u64, fault: Fault) -> Measured {
     let s = standing(&results, victim);
     assert_eq!(s["status"], "retired", "race {n}: {s}");
     let reason = s["reason"].as_str().unwrap().to_owned();
-    assert!(
-        reason == "agent_lost" || reason == "missed_ticks",
-        "race {n}: {s}"
-    );
+    assert!(reason == "agent_lost" || reason == "missed_ticks", "race {n}: {s}");
     assert!(line.contains(&reason), "race {n}: {line}");
     for (car, _) in CARS.iter().filter(|(c, _)| *c != victim) {
-        assert_eq!(
-            standing(&results, car)["status"],
-            "finished",
-            "race {n}: {results}"
-        );
+        assert_eq!(standing(&results, car)["status"], "finished", "race {n}: {results}");
     }
     let retired = events(&out)
         .into_iter()
@@ -147,20 +129,12 @@ fn faulty_race(dir: &Path, path: &Path, n: u64, fault: Fault) -> Measured {
     assert_eq!(retired["reason"], reason.as_str());
     let race_s = retired["t_s"].as_f64().unwrap() - last_command_t(&out, victim);
     let wall_s = retired_at.duration_since(kill_at).as_secs_f64();
-    Measured {
-        victim,
-        reason,
-        wall_s,
-        race_s,
-        total_s,
-    }
+    Measured { victim, reason, wall_s, race_s, total_s }
 }
 
 fn races(fault: Fault, first: u64) {
-    let count: u64 = std::env::var("PITWALL_FAULT_RACES")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(10);
+    let count: u64 =
+        std::env::var("PITWALL_FAULT_RACES").ok().and_then(|s| s.parse().ok()).unwrap_or(10);
     let tmp = tempfile::tempdir().unwrap();
     let path = scenario(tmp.path(), "faults", "laps = 1\ntime_limit_s = 90", &CARS);
     let mut worst = (0.0f64, 0.0f64);
@@ -200,10 +174,8 @@ fn an_agent_restarted_within_the_grace_reclaims_its_car_and_finishes() {
     let (race, out) = ("restart", tmp.path().join("run"));
     let endpoint = loopback_endpoint(free_loopback_port().unwrap());
     let mut srv = server(&path, race, &out, &endpoint, &[]);
-    let mut agents: Vec<Proc> = CARS
-        .iter()
-        .map(|(car, profile)| agent(race, car, profile, &endpoint, &[]))
-        .collect();
+    let mut agents: Vec<Proc> =
+        CARS.iter().map(|(car, profile)| agent(race, car, profile, &endpoint, &[])).collect();
     srv.wait_line("the start", |l| l.contains("started with 3 of 3 cars"));
     srv.wait_line("the first progress line", |l| l.contains("] leader "));
     let killed_at = Instant::now();
@@ -212,10 +184,7 @@ fn an_agent_restarted_within_the_grace_reclaims_its_car_and_finishes() {
     let (car, profile) = CARS[0];
     let mut again = agent(race, car, profile, &endpoint, &[]);
     srv.succeeds();
-    eprintln!(
-        "restart: race over {:.3} s after the kill",
-        killed_at.elapsed().as_secs_f64()
-    );
+    eprintln!("restart: race over {:.3} s after the kill", killed_at.elapsed().as_secs_f64());
     again.succeeds();
     for a in &mut agents[1..] {
         a.succeeds();
@@ -230,10 +199,7 @@ fn an_agent_restarted_within_the_grace_reclaims_its_car_and_finishes() {
             "{s}"
         );
     }
-    assert!(
-        !events(&out).iter().any(|e| e["event"] == "retired"),
-        "no retirement"
-    );
+    assert!(!events(&out).iter().any(|e| e["event"] == "retired"), "no retirement");
 }
 
 /// The claim behind a restart, step by step on the wire: a second session takes over the car
@@ -257,9 +223,7 @@ async fn a_reclaimed_car_gets_a_new_session_key_and_the_old_one_stops_working() 
     let limit = procs::LIMIT;
     let open = || async {
         let config = NetArgs::loopback_client(port).config(Mode::Client).unwrap();
-        net::open_with_retry(config, Instant::now() + limit)
-            .await
-            .unwrap()
+        net::open_with_retry(config, Instant::now() + limit).await.unwrap()
     };
     let command = |proof: &str| {
         proto::encode(&proto::Command {
@@ -278,15 +242,9 @@ async fn a_reclaimed_car_gets_a_new_session_key_and_the_old_one_stops_working() 
     };
 
     let first = open().await;
-    agent::race_info(&first, &r, Instant::now() + limit)
-        .await
-        .unwrap();
+    agent::race_info(&first, &r, Instant::now() + limit).await.unwrap();
     let old = agent::claim(&first, &r, &a, None).await.unwrap();
-    let token = first
-        .liveliness()
-        .declare_token(keys::agent_token(&r, &a))
-        .await
-        .unwrap();
+    let token = first.liveliness().declare_token(keys::agent_token(&r, &a)).await.unwrap();
     let p = first.declare_publisher(keys::cmd(&r, &a)).await.unwrap();
     net::wait_for_subscribers(&p, limit).await.unwrap();
     p.put(command(&old)).await.unwrap();
@@ -294,36 +252,24 @@ async fn a_reclaimed_car_gets_a_new_session_key_and_the_old_one_stops_working() 
     first.close().await.unwrap();
 
     let second = open().await;
-    agent::race_info(&second, &r, Instant::now() + limit)
-        .await
-        .unwrap();
-    let new = agent::claim_retrying(&second, &r, &a, None, Instant::now() + limit)
-        .await
-        .unwrap();
+    agent::race_info(&second, &r, Instant::now() + limit).await.unwrap();
+    let new = agent::claim_retrying(&second, &r, &a, None, Instant::now() + limit).await.unwrap();
     assert_ne!(new, old);
     let p = second.declare_publisher(keys::cmd(&r, &a)).await.unwrap();
     net::wait_for_subscribers(&p, limit).await.unwrap();
     p.put(command(&old)).await.unwrap();
     p.put(command(&new)).await.unwrap();
     // Answered after the commands (same link, same priority): they are in when it is.
-    agent::race_info(&second, &r, Instant::now() + limit)
-        .await
-        .unwrap();
+    agent::race_info(&second, &r, Instant::now() + limit).await.unwrap();
     drop(p);
     second.close().await.unwrap();
 
     let mut srv = srv;
-    tokio::task::spawn_blocking(move || srv.succeeds())
-        .await
-        .unwrap();
+    tokio::task::spawn_blocking(move || srv.succeeds()).await.unwrap();
     let wire = json(&out.join("wire.json"));
     let w = &wire["cars"][0];
     assert_eq!(
-        (
-            w["car"].as_str(),
-            w["accepted"].as_u64(),
-            w["bad_proof"].as_u64()
-        ),
+        (w["car"].as_str(), w["accepted"].as_u64(), w["bad_proof"].as_u64()),
         (Some("a"), Some(2), Some(1)),
         "{wire}"
     );
@@ -335,26 +281,14 @@ async fn a_reclaimed_car_gets_a_new_session_key_and_the_old_one_stops_working() 
 fn in_a_realtime_race_a_sigkilled_agent_s_car_is_retired_within_the_grace() {
     let _alone = alone();
     let tmp = tempfile::tempdir().unwrap();
-    let cars = [
-        ("quick", "pure-pursuit.toml"),
-        ("doomed", "pure-pursuit.toml"),
-    ];
-    let path = scenario(
-        tmp.path(),
-        "realtime-fault",
-        "clock = \"realtime\"\ntime_limit_s = 4",
-        &cars,
-    );
+    let cars = [("quick", "pure-pursuit.toml"), ("doomed", "pure-pursuit.toml")];
+    let path =
+        scenario(tmp.path(), "realtime-fault", "clock = \"realtime\"\ntime_limit_s = 4", &cars);
     let (race, out) = ("realtime-fault", tmp.path().join("run"));
     let endpoint = loopback_endpoint(free_loopback_port().unwrap());
     let grace = GRACE_S.to_string();
-    let mut srv = server(
-        &path,
-        race,
-        &out,
-        &endpoint,
-        &["--lost-grace-s", &grace, "--lease-ms", LEASE_MS],
-    );
+    let mut srv =
+        server(&path, race, &out, &endpoint, &["--lost-grace-s", &grace, "--lease-ms", LEASE_MS]);
     let mut agents: Vec<Proc> = cars
         .iter()
         .map(|(car, profile)| agent(race, car, profile, &endpoint, &["--lease-ms", LEASE_MS]))
@@ -363,9 +297,8 @@ fn in_a_realtime_race_a_sigkilled_agent_s_car_is_retired_within_the_grace() {
     std::thread::sleep(Duration::from_millis(500));
     let kill_at = Instant::now();
     agents[1].signal("KILL");
-    let (retired_at, _) = srv.wait_line("the retirement", |l| {
-        l.contains("car doomed retired (agent_lost)")
-    });
+    let (retired_at, _) =
+        srv.wait_line("the retirement", |l| l.contains("car doomed retired (agent_lost)"));
     srv.succeeds();
     agents[1].reap();
     agents[0].succeeds();

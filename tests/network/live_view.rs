@@ -24,7 +24,8 @@ const KEYS: &str = "laps = 1\ntime_limit_s = 90\n\n[[obstacles]]\nx = 0.0\ny = 3
 
 /// The port of the `live view: http://127.0.0.1:PORT/` line.
 fn view_port(p: &Proc) -> u16 {
-    let (_, line) = p.wait_line("the live view's URL", |l| l.starts_with("live view: http://127.0.0.1:"));
+    let (_, line) =
+        p.wait_line("the live view's URL", |l| l.starts_with("live view: http://127.0.0.1:"));
     let rest = line.trim_start_matches("live view: http://127.0.0.1:");
     rest.trim_end_matches('/').parse().unwrap_or_else(|_| panic!("a port in {line:?}"))
 }
@@ -71,7 +72,8 @@ fn next(rx: &Receiver<Value>, what: &str) -> Value {
 }
 
 fn view(race: &str, connect: &str, extra: &[&str]) -> Proc {
-    let mut args = strings(&["view", "--race", race, "--connect", connect, "--no-multicast-scouting"]);
+    let mut args =
+        strings(&["view", "--race", race, "--connect", connect, "--no-multicast-scouting"]);
     args.extend(strings(&["--view-port", "0"]));
     args.extend(strings(extra));
     Proc::spawn("view", &args)
@@ -104,7 +106,8 @@ fn the_view_streams_the_track_cars_standings_and_finish_then_exits() {
         assert!(info["track"][side].as_array().unwrap().len() > 100, "{side}");
     }
     assert_eq!(info["obstacles"][0]["radius"], 0.5);
-    let mut agents: Vec<Proc> = TWO.iter().map(|(car, profile)| agent("watched", car, profile, &endpoint, &[])).collect();
+    let mut agents: Vec<Proc> =
+        TWO.iter().map(|(car, profile)| agent("watched", car, profile, &endpoint, &[])).collect();
 
     let (mut ticks, mut standings, mut events) = (Vec::new(), Vec::new(), Vec::new());
     let over = loop {
@@ -123,14 +126,23 @@ fn the_view_streams_the_track_cars_standings_and_finish_then_exits() {
     assert!(ticks.len() >= 5, "{} ticks", ticks.len());
     let at = |t: &Value| [t["cars"][0]["x"].as_f64().unwrap(), t["cars"][0]["y"].as_f64().unwrap()];
     let (first, last) = (at(&ticks[0]), at(&ticks[ticks.len() / 2]));
-    assert!((first[0] - last[0]).hypot(first[1] - last[1]) > 1.0, "the car moved: {first:?} {last:?}");
-    assert!(ticks.windows(2).all(|w| w[0]["tick"].as_u64() < w[1]["tick"].as_u64()), "ticks in order");
+    assert!(
+        (first[0] - last[0]).hypot(first[1] - last[1]) > 1.0,
+        "the car moved: {first:?} {last:?}"
+    );
+    assert!(
+        ticks.windows(2).all(|w| w[0]["tick"].as_u64() < w[1]["tick"].as_u64()),
+        "ticks in order"
+    );
     let board = &standings.last().expect("standings")["data"]["leaderboard"];
     assert_eq!(board.as_array().map(Vec::len), Some(2), "{board}");
 
     // The final standings follow the end; then the stream ends and the view exits.
     let rest: Vec<Value> = rx.iter().collect();
-    assert!(rest.iter().any(|m| m["type"] == "standings" && m["data"]["over"] == "no_car_running"), "{rest:?}");
+    assert!(
+        rest.iter().any(|m| m["type"] == "standings" && m["data"]["over"] == "no_car_running"),
+        "{rest:?}"
+    );
     let status = v.exit();
     assert!(status.success(), "view exited with {status}:\n{}", v.log());
     assert!(v.log().contains("race watched: over"), "{}", v.log());
@@ -159,7 +171,10 @@ fn a_port_in_use_is_named() {
     let _turn = shared();
     let taken = std::net::TcpListener::bind(("127.0.0.1", 0)).unwrap();
     let port = taken.local_addr().unwrap().port().to_string();
-    let mut v = Proc::spawn("view", &strings(&["view", "--race", "r", "--connect", "tcp/127.0.0.1:9", "--view-port", &port]));
+    let mut v = Proc::spawn(
+        "view",
+        &strings(&["view", "--race", "r", "--connect", "tcp/127.0.0.1:9", "--view-port", &port]),
+    );
     let status = v.exit();
     let log = v.log();
     assert!(!status.success(), "{log}");
@@ -190,7 +205,13 @@ fn a_paced_race_is_the_same_race() {
     let path = scenario(tmp.path(), "paced", KEYS, &TWO);
     let run = |name: &str, extra: &[&str]| -> (PathBuf, Duration) {
         let out = tmp.path().join(name);
-        let mut args = strings(&["race", &path.display().to_string(), "--no-db", "--out", &out.display().to_string()]);
+        let mut args = strings(&[
+            "race",
+            &path.display().to_string(),
+            "--no-db",
+            "--out",
+            &out.display().to_string(),
+        ]);
         args.extend(strings(extra));
         let started = Instant::now();
         Proc::spawn(&format!("race {name}"), &args).succeeds();
@@ -215,8 +236,20 @@ fn the_live_page_draws_a_paced_race_in_chromium() {
     let tmp = tempfile::tempdir().unwrap();
     let path = scenario(tmp.path(), "live", KEYS, &TWO);
     let out = tmp.path().join("run");
-    let args = strings(&["race", &path.display().to_string(), "--no-db", "--view", "--view-port", "0", "--pace", "3"]);
-    let mut race = Proc::spawn("race --view", &[args, strings(&["--out", &out.display().to_string()])].concat());
+    let args = strings(&[
+        "race",
+        &path.display().to_string(),
+        "--no-db",
+        "--view",
+        "--view-port",
+        "0",
+        "--pace",
+        "3",
+    ]);
+    let mut race = Proc::spawn(
+        "race --view",
+        &[args, strings(&["--out", &out.display().to_string()])].concat(),
+    );
     let port = view_port(&race);
 
     // Into target/report-screenshots/, beside the report's.
@@ -242,9 +275,11 @@ fn the_live_page_draws_a_paced_race_in_chromium() {
         panic!("the browser test did not finish in time");
     };
     let output = output.unwrap();
-    let (stdout, stderr) = (String::from_utf8_lossy(&output.stdout), String::from_utf8_lossy(&output.stderr));
+    let (stdout, stderr) =
+        (String::from_utf8_lossy(&output.stdout), String::from_utf8_lossy(&output.stderr));
     assert!(output.status.success(), "live.mjs failed:\n{stdout}\n{stderr}\nrace:\n{}", race.log());
-    let summary: Value = serde_json::from_str(stdout.lines().last().unwrap_or("")).expect("live.mjs prints its summary");
+    let summary: Value = serde_json::from_str(stdout.lines().last().unwrap_or(""))
+        .expect("live.mjs prints its summary");
     assert_ne!(summary["car"]["before"], summary["car"]["moved"], "{summary}");
     assert_eq!(summary["rows"], 2, "{summary}");
     assert_eq!(summary["errors"].as_array().map(Vec::len), Some(0), "{summary}");

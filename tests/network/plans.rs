@@ -27,7 +27,10 @@ fn predictions(log: &str, car: &str) -> (u64, u64) {
         .unwrap_or_else(|| panic!("no exit line for {car}:\n{log}"));
     let number = |after: &str| -> u64 {
         let rest = line.split(after).next().unwrap_or_else(|| panic!("{line}"));
-        rest.split_whitespace().last().and_then(|w| w.parse().ok()).unwrap_or_else(|| panic!("{line}"))
+        rest.split_whitespace()
+            .last()
+            .and_then(|w| w.parse().ok())
+            .unwrap_or_else(|| panic!("{line}"))
     };
     (number(" times from their plans"), number(" times by CTRV"))
 }
@@ -40,19 +43,27 @@ fn aware_agents_race_on_each_other_s_plans_to_the_in_process_digest() {
     let (race, out) = ("plans", tmp.path().join("run"));
     let endpoint = loopback_endpoint(free_loopback_port().unwrap());
     let mut srv = server(&path, race, &out, &endpoint, &[]);
-    let mut agents: Vec<Proc> = CARS.iter().map(|(car, profile)| agent(race, car, profile, &endpoint, &[])).collect();
+    let mut agents: Vec<Proc> =
+        CARS.iter().map(|(car, profile)| agent(race, car, profile, &endpoint, &[])).collect();
     srv.succeeds();
     let mut planned = 0;
     for (a, (car, _)) in agents.iter_mut().zip(&CARS) {
         a.succeeds();
         let (from_plans, by_ctrv) = predictions(&a.log(), car);
         // Only the very first solves (before any plan exists) may fall back to CTRV.
-        assert!(from_plans > 10 * by_ctrv.max(1), "{car}: {from_plans} from plans, {by_ctrv} by CTRV");
+        assert!(
+            from_plans > 10 * by_ctrv.max(1),
+            "{car}: {from_plans} from plans, {by_ctrv} by CTRV"
+        );
         planned += from_plans;
     }
     assert!(planned > 1000, "{planned}");
     let networked = json(&out.join("results.json"));
     let s = load_scenario(&path).unwrap();
     let r = run_in_process(&s, "plans-in-process", &tmp.path().join("in-process"), |_| {}).unwrap();
-    assert_eq!(networked["digest"], r.results.digest.as_str(), "networked lockstep with plans equals in-process");
+    assert_eq!(
+        networked["digest"],
+        r.results.digest.as_str(),
+        "networked lockstep with plans equals in-process"
+    );
 }

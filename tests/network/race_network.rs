@@ -13,14 +13,13 @@ use pitwall::race::run_in_process;
 use pitwall::scenario::load_scenario;
 use serde_json::Value;
 
-use crate::support::procs::{agent, json, repo, scenario, server, server_on, standing as car, strings, Proc, LIMIT};
+use crate::support::procs::{
+    agent, json, repo, scenario, server, server_on, standing as car, strings, Proc, LIMIT,
+};
 use crate::support::shared;
 
-const THREE: [(&str, &str); 3] = [
-    ("paper", "nmpc-paper.toml"),
-    ("strict", "nmpc-strict.toml"),
-    ("pp", "pure-pursuit.toml"),
-];
+const THREE: [(&str, &str); 3] =
+    [("paper", "nmpc-paper.toml"), ("strict", "nmpc-strict.toml"), ("pp", "pure-pursuit.toml")];
 
 fn board(results: &Value) -> &Vec<Value> {
     results["leaderboard"].as_array().expect("a leaderboard")
@@ -40,19 +39,12 @@ fn everyone_accounted_for(results: &Value) {
 fn a_server_and_three_agent_processes_race_one_lap_to_the_finish_in_lockstep() {
     let _turn = shared();
     let tmp = tempfile::tempdir().unwrap();
-    let path = scenario(
-        tmp.path(),
-        "lockstep-three",
-        "laps = 1\ntime_limit_s = 60",
-        &THREE,
-    );
+    let path = scenario(tmp.path(), "lockstep-three", "laps = 1\ntime_limit_s = 60", &THREE);
     let (race, out) = ("lockstep-three", tmp.path().join("run"));
     let endpoint = loopback_endpoint(free_loopback_port().unwrap());
     let mut srv = server(&path, race, &out, &endpoint, &[]);
-    let mut agents: Vec<Proc> = THREE
-        .iter()
-        .map(|(car, profile)| agent(race, car, profile, &endpoint, &[]))
-        .collect();
+    let mut agents: Vec<Proc> =
+        THREE.iter().map(|(car, profile)| agent(race, car, profile, &endpoint, &[])).collect();
     srv.succeeds();
     for a in &mut agents {
         a.succeeds();
@@ -61,10 +53,7 @@ fn a_server_and_three_agent_processes_race_one_lap_to_the_finish_in_lockstep() {
     let results = json(&out.join("results.json"));
     everyone_accounted_for(&results);
     assert_eq!(results["clock"], "lockstep");
-    assert_eq!(
-        results["over"], "no_car_running",
-        "all three finish one lap: {results}"
-    );
+    assert_eq!(results["over"], "no_car_running", "all three finish one lap: {results}");
     for s in board(&results) {
         assert_eq!(
             (s["missed_ticks"].as_u64(), s["late_ticks"].as_u64()),
@@ -81,10 +70,7 @@ fn a_server_and_three_agent_processes_race_one_lap_to_the_finish_in_lockstep() {
         }
     }
     let stdout = srv.stdout();
-    assert!(
-        stdout.contains("# Race lockstep-three") && stdout.contains("| paper |"),
-        "{stdout}"
-    );
+    assert!(stdout.contains("# Race lockstep-three") && stdout.contains("| paper |"), "{stdout}");
 }
 
 #[test]
@@ -95,36 +81,23 @@ fn lockstep_races_repeat_to_the_same_digest_which_is_the_in_process_digest() {
     let mut digests = Vec::new();
     for n in 1..=2 {
         let out = tmp.path().join(format!("run{n}"));
-        let args = strings(&[
-            "race",
-            &path.display().to_string(),
-            "--out",
-            &out.display().to_string(),
-        ]);
+        let args =
+            strings(&["race", &path.display().to_string(), "--out", &out.display().to_string()]);
         let mut race = Proc::spawn(&format!("pitwall race #{n}"), &args);
         race.succeeds();
         let stdout = race.stdout();
-        assert!(
-            stdout.contains("run folder:") && stdout.contains("## Leaderboard"),
-            "{stdout}"
-        );
+        assert!(stdout.contains("run folder:") && stdout.contains("## Leaderboard"), "{stdout}");
         let results = json(&out.join("results.json"));
         everyone_accounted_for(&results);
         assert_eq!(results["over"], "no_car_running");
         digests.push(results["digest"].as_str().unwrap().to_owned());
     }
-    assert_eq!(
-        digests[0], digests[1],
-        "same scenario, same seed, same race"
-    );
+    assert_eq!(digests[0], digests[1], "same scenario, same seed, same race");
 
     // The in-process race drives the same Session with the same controllers: same bytes.
     let s = load_scenario(&path).unwrap();
     let r = run_in_process(&s, "twice-in-process", &tmp.path().join("run3"), |_| {}).unwrap();
-    assert_eq!(
-        r.results.digest, digests[0],
-        "networked lockstep equals in-process lockstep"
-    );
+    assert_eq!(r.results.digest, digests[0], "networked lockstep equals in-process lockstep");
 }
 
 /// `pitwall race --agent-processes 2` with three cars: one agent process drives the first
@@ -171,8 +144,13 @@ fn pitwall_race_with_two_agent_processes_for_three_cars_is_the_in_process_race()
     }
     let s = load_scenario(&path).unwrap();
     assert!(s.cars[1].credential.is_some() && s.cars[2].credential.is_some());
-    let r = run_in_process(&s, "shared-in-process", &tmp.path().join("in-process"), |_| {}).unwrap();
-    assert_eq!(results["digest"], r.results.digest.as_str(), "two agent processes equal in-process");
+    let r =
+        run_in_process(&s, "shared-in-process", &tmp.path().join("in-process"), |_| {}).unwrap();
+    assert_eq!(
+        results["digest"],
+        r.results.digest.as_str(),
+        "two agent processes equal in-process"
+    );
 }
 
 /// More cars than a 2-core machine's threads: the agent's threads take the cars in turn, and
@@ -197,19 +175,21 @@ fn one_agent_process_drives_three_cars_to_the_in_process_digest() {
     everyone_accounted_for(&results);
     assert_eq!(results["over"], "no_car_running", "{results}");
     let s = load_scenario(&path).unwrap();
-    let r = run_in_process(&s, "all-in-one-in-process", &tmp.path().join("in-process"), |_| {}).unwrap();
-    assert_eq!(results["digest"], r.results.digest.as_str(), "three cars in one agent equal in-process");
+    let r = run_in_process(&s, "all-in-one-in-process", &tmp.path().join("in-process"), |_| {})
+        .unwrap();
+    assert_eq!(
+        results["digest"],
+        r.results.digest.as_str(),
+        "three cars in one agent equal in-process"
+    );
 }
 
 #[test]
 fn agents_on_the_server_s_second_endpoint_join_the_same_race() {
     let _turn = shared();
     let tmp = tempfile::tempdir().unwrap();
-    let cars = [
-        ("one", "pure-pursuit.toml"),
-        ("two", "pure-pursuit.toml"),
-        ("three", "nmpc-paper.toml"),
-    ];
+    let cars =
+        [("one", "pure-pursuit.toml"), ("two", "pure-pursuit.toml"), ("three", "nmpc-paper.toml")];
     let path = scenario(tmp.path(), "two-doors", "time_limit_s = 5", &cars);
     let (race, out) = ("two-doors", tmp.path().join("run"));
     let first = loopback_endpoint(free_loopback_port().unwrap());
@@ -256,18 +236,11 @@ async fn joins_for_an_unknown_car_or_a_taken_car_are_refused_with_their_reasons(
     let mut srv = server(&path, race, &out, &loopback_endpoint(port), &["--join-timeout-s", "6"]);
 
     let config = NetArgs::loopback_client(port).config(Mode::Client).unwrap();
-    let session = net::open_with_retry(config, Instant::now() + LIMIT)
-        .await
-        .unwrap();
+    let session = net::open_with_retry(config, Instant::now() + LIMIT).await.unwrap();
     let r = RaceId::new(race).unwrap();
-    let info = agent::race_info(&session, &r, Instant::now() + LIMIT)
-        .await
-        .unwrap();
+    let info = agent::race_info(&session, &r, Instant::now() + LIMIT).await.unwrap();
     assert_eq!(info.cars.len(), 2);
-    assert!(
-        info.track.csv.lines().count() > 1000,
-        "the track travels with the info"
-    );
+    assert!(info.track.csv.lines().count() > 1000, "the track travels with the info");
     let id = |s: &str| CarId::new(s).unwrap();
     let refused = |r: Result<String, AgentError>| match r {
         Err(AgentError::Refused { reason, .. }) => reason,
@@ -275,27 +248,17 @@ async fn joins_for_an_unknown_car_or_a_taken_car_are_refused_with_their_reasons(
     };
 
     let reason = refused(agent::claim(&session, &r, &id("ghost"), None).await);
-    assert!(
-        reason.contains("no car ghost") && reason.contains("a, b"),
-        "{reason}"
-    );
-    let key = agent::claim(&session, &r, &id("a"), None)
-        .await
-        .expect("car a is free");
+    assert!(reason.contains("no car ghost") && reason.contains("a, b"), "{reason}");
+    let key = agent::claim(&session, &r, &id("a"), None).await.expect("car a is free");
     let reason = refused(agent::claim(&session, &r, &id("a"), None).await);
     assert!(reason.contains("car a is taken"), "{reason}");
     let reason = refused(agent::claim(&session, &r, &id("b"), Some("guess")).await);
     assert!(reason.contains("wrong credential"), "{reason}");
-    agent::claim(&session, &r, &id("b"), Some("s3cret"))
-        .await
-        .expect("the right credential");
+    agent::claim(&session, &r, &id("b"), Some("s3cret")).await.expect("the right credential");
 
     // A command with a forged proof, and bytes that are no command: dropped and counted. The
     // info query after them, on the same link at the same priority, arrives after them.
-    let publisher = session
-        .declare_publisher(keys::cmd(&r, &id("a")))
-        .await
-        .unwrap();
+    let publisher = session.declare_publisher(keys::cmd(&r, &id("a"))).await.unwrap();
     net::wait_for_subscribers(&publisher, LIMIT).await.unwrap();
     let forged = proto::Command {
         v: proto::Version,
@@ -311,28 +274,17 @@ async fn joins_for_an_unknown_car_or_a_taken_car_are_refused_with_their_reasons(
         proof: format!("{key}x"),
     };
     publisher.put(proto::encode(&forged)).await.unwrap();
-    publisher
-        .put(b"{\"v\": 1, \"car\": \"a\", \"tick\": }".to_vec())
-        .await
-        .unwrap();
-    let again = agent::race_info(&session, &r, Instant::now() + LIMIT)
-        .await
-        .unwrap();
+    publisher.put(b"{\"v\": 1, \"car\": \"a\", \"tick\": }".to_vec()).await.unwrap();
+    let again = agent::race_info(&session, &r, Instant::now() + LIMIT).await.unwrap();
     assert!(again.cars.iter().all(|c| c.taken), "{:?}", again.cars);
     drop(publisher);
     session.close().await.unwrap();
 
-    tokio::task::spawn_blocking(move || srv.succeeds())
-        .await
-        .unwrap();
+    tokio::task::spawn_blocking(move || srv.succeeds()).await.unwrap();
     let wire = json(&out.join("wire.json"));
     let a = &wire["cars"][0];
     assert_eq!(
-        (
-            a["car"].as_str(),
-            a["bad_proof"].as_u64(),
-            a["malformed"].as_u64()
-        ),
+        (a["car"].as_str(), a["bad_proof"].as_u64(), a["malformed"].as_u64()),
         (Some("a"), Some(1), Some(1)),
         "{wire}"
     );
@@ -353,10 +305,7 @@ async fn joins_for_an_unknown_car_or_a_taken_car_are_refused_with_their_reasons(
 fn a_slow_agent_in_a_realtime_race_is_counted_late_and_the_race_goes_on() {
     let _turn = shared();
     let tmp = tempfile::tempdir().unwrap();
-    let cars = [
-        ("quick", "pure-pursuit.toml"),
-        ("slow", "pure-pursuit.toml"),
-    ];
+    let cars = [("quick", "pure-pursuit.toml"), ("slow", "pure-pursuit.toml")];
     let path = scenario(
         tmp.path(),
         "realtime",
@@ -367,13 +316,8 @@ fn a_slow_agent_in_a_realtime_race_is_counted_late_and_the_race_goes_on() {
     let endpoint = loopback_endpoint(free_loopback_port().unwrap());
     let mut srv = server(&path, race, &out, &endpoint, &[]);
     let mut quick = agent(race, "quick", "pure-pursuit.toml", &endpoint, &[]);
-    let mut slow = agent(
-        race,
-        "slow",
-        "pure-pursuit.toml",
-        &endpoint,
-        &["--extra-compute-ms", "50"],
-    );
+    let mut slow =
+        agent(race, "slow", "pure-pursuit.toml", &endpoint, &["--extra-compute-ms", "50"]);
     srv.succeeds();
     quick.succeeds();
     slow.succeeds();

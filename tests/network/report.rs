@@ -32,7 +32,8 @@ fn scenario(name: &str, laps: Option<u32>) -> Scenario {
         assert!(text.contains("\nlaps = 2\n"), "{name} races two laps");
         text = text.replace("\nlaps = 2\n", &format!("\nlaps = {n}\n"));
     }
-    parse_scenario(&path, &text, |p: &Path| std::fs::read_to_string(p)).unwrap_or_else(|e| panic!("{e}"))
+    parse_scenario(&path, &text, |p: &Path| std::fs::read_to_string(p))
+        .unwrap_or_else(|e| panic!("{e}"))
 }
 
 fn pitwall(args: &[&str]) -> Output {
@@ -63,9 +64,13 @@ fn the_report_of_a_real_race_has_every_figure_and_table() {
     let run = read_run(&dir).unwrap_or_else(|e| panic!("{e}"));
     assert!(!run.recovered && run.dropped.is_empty(), "{:?}", run.dropped);
     assert_eq!(run.cars.len(), 3);
-    assert!(run.cars.iter().all(|c| c.len() as u64 == results.results.ticks), "one row per tick per car");
+    assert!(
+        run.cars.iter().all(|c| c.len() as u64 == results.results.ticks),
+        "one row per tick per car"
+    );
     // Input bounds from each profile: the NMPC's box, pure pursuit's [0, 1] and the steering stop.
-    let bounds: Vec<([f64; 2], [f64; 2])> = run.setup.cars.iter().map(|e| (e.u_min, e.u_max)).collect();
+    let bounds: Vec<([f64; 2], [f64; 2])> =
+        run.setup.cars.iter().map(|e| (e.u_min, e.u_max)).collect();
     let pi6 = std::f64::consts::FRAC_PI_6;
     assert!(bounds.iter().all(|&(lo, hi)| lo == [0.0, -pi6] && hi == [1.0, pi6]), "{bounds:?}");
     assert_eq!(run.setup.obstacles.len(), 2);
@@ -76,7 +81,8 @@ fn the_report_of_a_real_race_has_every_figure_and_table() {
     for kind in FIGURE_KINDS {
         assert!(page.contains(&format!("data-kind=\"{kind}\"")), "the report has a {kind} figure");
     }
-    for id in ["leaderboard-table", "solve-table", "laps-table", "incidents-table", "entries-table"] {
+    for id in ["leaderboard-table", "solve-table", "laps-table", "incidents-table", "entries-table"]
+    {
         assert!(page.contains(&format!("id=\"{id}\"")), "the report has #{id}");
     }
     // One trajectory, inputs and histogram figure per car; an svg in each.
@@ -89,13 +95,21 @@ fn the_report_of_a_real_race_has_every_figure_and_table() {
         assert!(!page.contains(bad), "the page loads something from outside: {bad}");
     }
     // The replay's data is JSON with every car and every tick of this race.
-    let start = page.find("id=\"replay-data\">").expect("replay data") + "id=\"replay-data\">".len();
+    let start =
+        page.find("id=\"replay-data\">").expect("replay data") + "id=\"replay-data\">".len();
     let end = start + page[start..].find("</script>").unwrap();
     let data: serde_json::Value = serde_json::from_str(&page[start..end]).expect("replay JSON");
     assert_eq!(data["cars"].as_array().unwrap().len(), 3);
-    assert_eq!(data["frames"].as_u64(), Some(results.results.ticks), "a short race is replayed whole");
+    assert_eq!(
+        data["frames"].as_u64(),
+        Some(results.results.ticks),
+        "a short race is replayed whole"
+    );
     assert!(page.contains("Ts = 33 ms"), "the histograms mark Ts");
-    assert!(page.contains("speed (m/s)") && page.contains("δ (rad)"), "axes are labelled with units");
+    assert!(
+        page.contains("speed (m/s)") && page.contains("δ (rad)"),
+        "axes are labelled with units"
+    );
 }
 
 #[test]
@@ -235,7 +249,10 @@ fn killed_race_is_reported_and_recorded(dir: &Path, db_path: &Path) {
     }
     let db = Db::open(db_path).unwrap();
     let runs = db.runs(&Filter::default(), 10).unwrap();
-    let run = runs.iter().find(|r| Path::new(&r.run_dir).ends_with(dir.file_name().unwrap())).expect("recorded");
+    let run = runs
+        .iter()
+        .find(|r| Path::new(&r.run_dir).ends_with(dir.file_name().unwrap()))
+        .expect("recorded");
     assert_eq!((run.status.as_str(), run.recovered, run.cars), ("aborted", true, 3), "{run:?}");
     assert!(run.time_s >= 4.0, "what the logs had (flushed every 30 ticks): {run:?}");
     let record = read_run(dir).unwrap();
@@ -250,7 +267,8 @@ fn a_race_killed_mid_way_is_reported_and_recorded_as_aborted() {
     let tmp = tempfile::tempdir().unwrap();
     let (dir, db) = (tmp.path().join("killed"), tmp.path().join("db.sqlite"));
     let scenario = root().join("scenarios/paper-track1-obstacles.toml");
-    let mut race = Proc::spawn(&["race", s(&scenario), "--in-process", "--out", s(&dir), "--db", s(&db)]);
+    let mut race =
+        Proc::spawn(&["race", s(&scenario), "--in-process", "--out", s(&dir), "--db", s(&db)]);
     race.wait_progress();
     race.kill(); // no results, no report
     assert!(!race.exit().success());
@@ -260,14 +278,20 @@ fn a_race_killed_mid_way_is_reported_and_recorded_as_aborted() {
     drop(f);
     let record = read_run(&dir).unwrap();
     assert!(record.recovered && record.results.aborted);
-    assert!(record.dropped.iter().any(|d| d.file == "telemetry.csv" && d.why.contains("torn")), "{:?}", record.dropped);
+    assert!(
+        record.dropped.iter().any(|d| d.file == "telemetry.csv" && d.why.contains("torn")),
+        "{:?}",
+        record.dropped
+    );
     killed_race_is_reported_and_recorded(&dir, &db);
 
     // The next race beside it finds nothing left to record (report did), and records itself.
     let next = tmp.path().join("next");
     let short = tmp.path().join("short.toml");
     let text = std::fs::read_to_string(root().join("scenarios/paper-track1.toml")).unwrap();
-    let text = text.replace("\nlaps = 2\n", "\nlaps = 1\n").replace("\"../", &format!("\"{}/", root().display()));
+    let text = text
+        .replace("\nlaps = 2\n", "\nlaps = 1\n")
+        .replace("\"../", &format!("\"{}/", root().display()));
     std::fs::write(&short, text).unwrap();
     let out = pitwall(&["race", s(&short), "--in-process", "--out", s(&next), "--db", s(&db)]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
@@ -290,7 +314,8 @@ fn five_races_whose_server_is_killed_are_recorded_as_aborted() {
     let scenario = root().join("scenarios/paper-track1-obstacles.toml");
     for k in 1..=5 {
         // Each race its own folder root and database, so that nothing sweeps up another's.
-        let (dir, db) = (tmp.path().join(format!("{k}/net-{k}")), tmp.path().join(format!("db-{k}.sqlite")));
+        let (dir, db) =
+            (tmp.path().join(format!("{k}/net-{k}")), tmp.path().join(format!("db-{k}.sqlite")));
         let mut race = Proc::spawn(&["race", s(&scenario), "--out", s(&dir), "--db", s(&db)]);
         for _ in 0..k {
             race.wait_progress();
@@ -306,7 +331,10 @@ fn five_races_whose_server_is_killed_are_recorded_as_aborted() {
         assert!(dir.join("report.html").is_file());
         let runs = Db::open(&db).unwrap().runs(&Filter::default(), 10).unwrap();
         assert_eq!(runs.len(), 1);
-        let run = runs.iter().find(|r| Path::new(&r.run_dir).ends_with(format!("net-{k}"))).expect("recorded");
+        let run = runs
+            .iter()
+            .find(|r| Path::new(&r.run_dir).ends_with(format!("net-{k}")))
+            .expect("recorded");
         assert_eq!((run.status.as_str(), run.recovered), ("aborted", true));
         assert!(run.time_s >= 5.0 * k as f64 - 1.0, "killed after {k} progress lines: {run:?}");
         killed_race_is_reported_and_recorded(&dir, &db);
@@ -343,7 +371,8 @@ fn a_missing_or_broken_run_folder_is_named() {
     let dir = tmp.path().join("run");
     run_in_process(&scenario("paper-track1.toml", Some(1)), "broken", &dir, |_| {}).unwrap();
     let telemetry = std::fs::read_to_string(dir.join("telemetry.csv")).unwrap();
-    std::fs::write(dir.join("telemetry.csv"), telemetry.replacen("tick,t,", "tick,time,", 1)).unwrap();
+    std::fs::write(dir.join("telemetry.csv"), telemetry.replacen("tick,t,", "tick,time,", 1))
+        .unwrap();
     let e = err(&dir);
     assert!(e.contains("telemetry.csv") && e.contains("header"), "{e}");
     std::fs::remove_file(dir.join("race.json")).unwrap();

@@ -65,13 +65,16 @@ fn the_report_renders_in_chromium_and_its_replay_plays() {
     let (stdout, stderr) =
         (String::from_utf8_lossy(&output.stdout), String::from_utf8_lossy(&output.stderr));
     assert!(status.success(), "report.mjs failed:\n{stdout}\n{stderr}");
-    let summary: serde_json::Value =
-        serde_json::from_str(stdout.lines().last().unwrap_or("")).expect("report.mjs prints its summary");
+    let summary: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap_or(""))
+        .expect("report.mjs prints its summary");
     for kind in pitwall::report::FIGURE_KINDS {
         assert!(summary["figures"][kind].as_u64().unwrap_or(0) > 0, "{kind}: {summary}");
-        assert!(out.read_dir().unwrap().any(|e| {
-            e.unwrap().file_name().to_string_lossy().starts_with(kind)
-        }), "a screenshot of {kind}");
+        assert!(
+            out.read_dir()
+                .unwrap()
+                .any(|e| { e.unwrap().file_name().to_string_lossy().starts_with(kind) }),
+            "a screenshot of {kind}"
+        );
     }
     assert_eq!(summary["errors"].as_array().map(Vec::len), Some(0), "{summary}");
     assert_ne!(summary["replay"]["before"], summary["replay"]["moved"], "Play moves the car");

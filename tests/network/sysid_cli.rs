@@ -33,7 +33,17 @@ fn s(p: &Path) -> &str {
 fn record_in_process(scenario: &str, dir: &Path, name: &str) -> PathBuf {
     let csv = dir.join(format!("{name}.csv"));
     let run = dir.join(format!("{name}-run"));
-    let args = ["sysid", "record", "--scenario", scenario, "--in-process", "--out", s(&csv), "--run-dir", s(&run)];
+    let args = [
+        "sysid",
+        "record",
+        "--scenario",
+        scenario,
+        "--in-process",
+        "--out",
+        s(&csv),
+        "--run-dir",
+        s(&run),
+    ];
     ok(&pitwall(&args));
     csv
 }
@@ -45,7 +55,16 @@ fn the_networked_experiment_records_what_the_in_process_one_does() {
     let local = record_in_process("scenarios/sysid-pad.toml", tmp.path(), "local");
     let net = tmp.path().join("net.csv");
     let run = tmp.path().join("net-run");
-    let out = pitwall(&["sysid", "record", "--out", s(&net), "--run-dir", s(&run), "--race-id", "sysid-net-test"]);
+    let out = pitwall(&[
+        "sysid",
+        "record",
+        "--out",
+        s(&net),
+        "--run-dir",
+        s(&run),
+        "--race-id",
+        "sysid-net-test",
+    ]);
     let stdout = ok(&out);
     assert!(stdout.contains("2420 samples in 20 segments"), "{stdout}");
     let (a, b) = (std::fs::read_to_string(local).unwrap(), std::fs::read_to_string(&net).unwrap());
@@ -53,7 +72,8 @@ fn the_networked_experiment_records_what_the_in_process_one_does() {
     assert_eq!(a, b, "the built-in experiment over Zenoh and the in-process one differ");
     // The agent saw noisy states: the logged measurement is not the plant's telemetry.
     let telemetry = std::fs::read_to_string(run.join("telemetry.csv")).unwrap();
-    let true_vx: Vec<&str> = telemetry.lines().skip(1).map(|l| l.split(',').nth(6).unwrap()).collect();
+    let true_vx: Vec<&str> =
+        telemetry.lines().skip(1).map(|l| l.split(',').nth(6).unwrap()).collect();
     let measured_vx: Vec<&str> = a.lines().skip(3).map(|l| l.split(',').nth(6).unwrap()).collect();
     assert_ne!(true_vx[100..110], measured_vx[100..110]);
 }
@@ -65,7 +85,17 @@ fn a_fit_writes_a_profile_that_loads_and_a_report_with_its_figure() {
     let csv = record_in_process("scenarios/sysid-pad.toml", tmp.path(), "data");
     let profile = tmp.path().join("agents/mine.toml");
     let report = tmp.path().join("report");
-    let args = ["sysid", "fit", s(&csv), "--out", s(&profile), "--report-dir", s(&report), "--truth", "scenarios/sysid-pad.toml"];
+    let args = [
+        "sysid",
+        "fit",
+        s(&csv),
+        "--out",
+        s(&profile),
+        "--report-dir",
+        s(&report),
+        "--truth",
+        "scenarios/sysid-pad.toml",
+    ];
     let stdout = ok(&pitwall(&args));
     assert!(stdout.contains("Cf and Df are not separable"), "{stdout}");
     assert!(stdout.contains("Cm2 is not determined"), "{stdout}");
@@ -98,11 +128,28 @@ fn the_checked_in_identified_profiles_are_what_the_readme_commands_write() {
         let csv = record_in_process(scenario, tmp.path(), name);
         let out = tmp.path().join(format!("{name}.toml"));
         let report = tmp.path().join(format!("{name}-report"));
-        ok(&pitwall(&["sysid", "fit", s(&csv), "--out", s(&out), "--report-dir", s(&report), "--truth", scenario]));
-        let (fresh, kept) = (zeta_of(&out), zeta_of(&Path::new(env!("CARGO_MANIFEST_DIR")).join(checked_in)));
+        ok(&pitwall(&[
+            "sysid",
+            "fit",
+            s(&csv),
+            "--out",
+            s(&out),
+            "--report-dir",
+            s(&report),
+            "--truth",
+            scenario,
+        ]));
+        let (fresh, kept) =
+            (zeta_of(&out), zeta_of(&Path::new(env!("CARGO_MANIFEST_DIR")).join(checked_in)));
         for i in 0..10 {
             let rel = (fresh[i] - kept[i]).abs() / kept[i].abs().max(1e-12);
-            assert!(rel < 1e-6, "{checked_in}: {} is {} in the file, {} rerun", ZETA_NAMES[i], kept[i], fresh[i]);
+            assert!(
+                rel < 1e-6,
+                "{checked_in}: {} is {} in the file, {} rerun",
+                ZETA_NAMES[i],
+                kept[i],
+                fresh[i]
+            );
         }
     }
 }
@@ -129,7 +176,12 @@ fn rows(n: usize, constant_d: bool) -> String {
             let t = k as f64 * 0.05;
             let d = if constant_d { 0.4 } else { 0.3 + 0.2 * ((k / 20) % 2) as f64 };
             let delta = 0.1 * (t * 2.0).sin();
-            format!("{t},s,fit,{},{},0.1,{},0.01,0.2,{d},{delta}\n", t, 0.1 * t, 1.0 + 0.01 * k as f64)
+            format!(
+                "{t},s,fit,{},{},0.1,{},0.01,0.2,{d},{delta}\n",
+                t,
+                0.1 * t,
+                1.0 + 0.01 * k as f64
+            )
         })
         .collect()
 }
@@ -139,7 +191,8 @@ fn bad_data_is_one_clear_error() {
     let _turn = shared();
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
-    let e = fit_error(dir, "missing.csv", "t,segment,role,px,py,phi,vx,vy,d\n0,s,fit,0,0,0,1,0,0.3\n");
+    let e =
+        fit_error(dir, "missing.csv", "t,segment,role,px,py,phi,vx,vy,d\n0,s,fit,0,0,0,1,0,0.3\n");
     assert!(e.contains("omega") && e.contains("delta"), "missing columns not named: {e}");
 
     let mut nan = format!("{HEADER}{}", rows(200, false));
@@ -160,16 +213,19 @@ fn bad_data_is_one_clear_error() {
 #[test]
 fn an_experiment_without_a_programme_or_time_is_refused() {
     let _turn = shared();
-    let out = pitwall(&["sysid", "record", "--scenario", "scenarios/paper-track1.toml", "--in-process"]);
+    let out =
+        pitwall(&["sysid", "record", "--scenario", "scenarios/paper-track1.toml", "--in-process"]);
     assert_eq!(out.status.code(), Some(1));
     let e = String::from_utf8_lossy(&out.stderr);
     assert!(e.contains("scenarios/paper-track1.toml: no car runs an excitation programme"), "{e}");
 
     let tmp = tempfile::tempdir().unwrap();
-    let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/sysid-pad.toml"))
-        .unwrap()
-        .replace("time_limit_s = 125", "time_limit_s = 60")
-        .replace("\"../", &format!("\"{}/", env!("CARGO_MANIFEST_DIR")));
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/sysid-pad.toml"),
+    )
+    .unwrap()
+    .replace("time_limit_s = 125", "time_limit_s = 60")
+    .replace("\"../", &format!("\"{}/", env!("CARGO_MANIFEST_DIR")));
     let short = tmp.path().join("short.toml");
     std::fs::write(&short, text).unwrap();
     let out = pitwall(&["sysid", "record", "--scenario", s(&short), "--in-process"]);

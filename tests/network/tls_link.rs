@@ -134,10 +134,7 @@ async fn tls_link_carries_both_directions_at_once_whole_and_in_order() {
         tokio::spawn(send(client.clone(), "stress/up")),
         tokio::spawn(send(router.clone(), "stress/down")),
     ];
-    tokio::join!(
-        all_in_order("client to router", up),
-        all_in_order("router to client", down)
-    );
+    tokio::join!(all_in_order("client to router", up), all_in_order("router to client", down));
     for writer in writers {
         writer.await.expect("a publisher finished");
     }

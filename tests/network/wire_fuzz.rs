@@ -30,11 +30,8 @@ use zenoh::Session;
 use crate::support::alone;
 use crate::support::procs::{agent, json, scenario, server, Proc, LIMIT};
 
-const CARS: [(&str, &str); 3] = [
-    ("a", "nmpc-paper.toml"),
-    ("b", "pure-pursuit.toml"),
-    ("p", "pure-pursuit.toml"),
-];
+const CARS: [(&str, &str); 3] =
+    [("a", "nmpc-paper.toml"), ("b", "pure-pursuit.toml"), ("p", "pure-pursuit.toml")];
 const PUPPET: &str = "p";
 const HOSTILE: u64 = 100_000;
 const ROUND: u64 = 32;
@@ -70,10 +67,7 @@ async fn fuzz(session: Session, race: RaceId) -> (Counts, u64, u64) {
     }
     // The race is on once a tick is out.
     let ticks = session.declare_subscriber(keys::tick(&race)).await.unwrap();
-    net::within("waiting for the first tick", LIMIT, ticks.recv_async())
-        .await
-        .unwrap()
-        .unwrap();
+    net::within("waiting for the first tick", LIMIT, ticks.recv_async()).await.unwrap().unwrap();
     drop(ticks);
     // Joins that must be refused: garbage, a car of no race, another car's name in the body.
     let mut refused = 0;
@@ -94,19 +88,12 @@ async fn fuzz(session: Session, race: RaceId) -> (Counts, u64, u64) {
                 agent: "fuzz".into(),
             }),
         };
-        let reply = session
-            .get(keys::join(&race, &car))
-            .payload(body)
-            .timeout(LIMIT)
-            .await
-            .unwrap();
+        let reply =
+            session.get(keys::join(&race, &car)).payload(body).timeout(LIMIT).await.unwrap();
         if let Ok(r) = reply.recv_async().await {
             let r: proto::JoinReply =
                 proto::decode(&r.result().unwrap().payload().to_bytes()).unwrap();
-            assert!(
-                matches!(r.outcome, proto::JoinOutcome::Refused { .. }),
-                "{r:?}"
-            );
+            assert!(matches!(r.outcome, proto::JoinOutcome::Refused { .. }), "{r:?}");
             refused += 1;
         }
     }
@@ -121,10 +108,7 @@ async fn fuzz(session: Session, race: RaceId) -> (Counts, u64, u64) {
                 j += 1;
                 p.put(bytes).await.unwrap();
                 *sent
-                    .entry((
-                        car.clone(),
-                        if car == "nobody" { "unknown_car" } else { kind },
-                    ))
+                    .entry((car.clone(), if car == "nobody" { "unknown_car" } else { kind }))
                     .or_default() += 1;
                 total += 1;
             }
@@ -139,9 +123,7 @@ async fn fuzz(session: Session, race: RaceId) -> (Counts, u64, u64) {
             total += BURST;
             burst_done = true;
         }
-        let s: Standings = net::query_json(&session, &keys::standings(&race), LIMIT)
-            .await
-            .unwrap();
+        let s: Standings = net::query_json(&session, &keys::standings(&race), LIMIT).await.unwrap();
         if s.data["over"].is_null() {
             racing = total;
         }
@@ -167,26 +149,17 @@ async fn run(dir: &Path, path: &Path, name: &str, evil: bool) -> Race {
     let started = Instant::now();
     let (p, e) = (path.to_owned(), endpoint.clone());
     let (o, r) = (out.clone(), name.to_owned());
-    let mut srv: Proc = tokio::task::spawn_blocking(move || server(&p, &r, &o, &e, &[]))
-        .await
-        .unwrap();
-    let mut agents: Vec<Proc> = CARS[..2]
-        .iter()
-        .map(|(car, profile)| agent(name, car, profile, &endpoint, &[]))
-        .collect();
+    let mut srv: Proc =
+        tokio::task::spawn_blocking(move || server(&p, &r, &o, &e, &[])).await.unwrap();
+    let mut agents: Vec<Proc> =
+        CARS[..2].iter().map(|(car, profile)| agent(name, car, profile, &endpoint, &[])).collect();
     let open = || async {
         let config = NetArgs::loopback_client(port).config(Mode::Client).unwrap();
-        net::open_with_retry(config, Instant::now() + LIMIT)
-            .await
-            .unwrap()
+        net::open_with_retry(config, Instant::now() + LIMIT).await.unwrap()
     };
     let puppet_task = tokio::spawn(puppet(open().await, race.clone(), evil));
     let fuzzer = if evil {
-        Some(
-            tokio::spawn(fuzz(open().await, race.clone()))
-                .await
-                .unwrap(),
-        )
+        Some(tokio::spawn(fuzz(open().await, race.clone())).await.unwrap())
     } else {
         None
     };
@@ -218,15 +191,8 @@ async fn run(dir: &Path, path: &Path, name: &str, evil: bool) -> Race {
 }
 
 fn count(wire: &serde_json::Value, car: &str, kind: &str) -> u64 {
-    let c = wire["cars"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|c| c["car"] == car)
-        .unwrap();
-    c[kind]
-        .as_u64()
-        .unwrap_or_else(|| panic!("no {kind} in {c}"))
+    let c = wire["cars"].as_array().unwrap().iter().find(|c| c["car"] == car).unwrap();
+    c[kind].as_u64().unwrap_or_else(|| panic!("no {kind} in {c}"))
 }
 
 #[tokio::test(flavor = "multi_thread")]
@@ -257,10 +223,7 @@ async fn a_hundred_thousand_hostile_messages_change_nothing_in_the_race() {
         eprintln!("a warning: {l}");
     }
 
-    assert_eq!(
-        fuzzed.digest, clean.digest,
-        "the hostile messages changed the race"
-    );
+    assert_eq!(fuzzed.digest, clean.digest, "the hostile messages changed the race");
     assert!(
         *total >= HOSTILE && *racing >= HOSTILE,
         "{racing} of {total} sent while the race was on"
@@ -271,22 +234,20 @@ async fn a_hundred_thousand_hostile_messages_change_nothing_in_the_race() {
     let sent_of = |car: &str, kind: &str| sent.get(&(car.to_owned(), kind)).copied().unwrap_or(0);
     for (car, _) in CARS {
         for kind in ["malformed", "wrong_version", "oversize"] {
-            let mine = if car == PUPPET {
-                p.hostile.get(kind).copied().unwrap_or(0)
-            } else {
-                0
-            };
+            let mine = if car == PUPPET { p.hostile.get(kind).copied().unwrap_or(0) } else { 0 };
             // The test's own car sends until the race ends: its last few messages may arrive
             // after the server stopped counting (seen once under CI load: 1 of 18 113).
             let (got, want) = (count(&fuzzed.wire, car, kind), sent_of(car, kind) + mine);
             let slack = if car == PUPPET { 10 } else { 0 };
-            assert!(got <= want && got + slack >= want, "{car} {kind}: {got} counted, {want} sent: {}", fuzzed.wire);
+            assert!(
+                got <= want && got + slack >= want,
+                "{car} {kind}: {got} counted, {want} sent: {}",
+                fuzzed.wire
+            );
         }
         let expected = sent_of(car, "bad_proof") + sent_of(car, "burst");
-        let (bad, over) = (
-            count(&fuzzed.wire, car, "bad_proof"),
-            count(&fuzzed.wire, car, "overflow"),
-        );
+        let (bad, over) =
+            (count(&fuzzed.wire, car, "bad_proof"), count(&fuzzed.wire, car, "overflow"));
         if car == "a" {
             // The burst's forged commands, and perhaps a few of the agent's own caught in it.
             assert!(
@@ -297,14 +258,14 @@ async fn a_hundred_thousand_hostile_messages_change_nothing_in_the_race() {
             assert_eq!((bad, over), (expected, 0), "{car}: {}", fuzzed.wire);
         }
     }
-    assert_eq!(
-        fuzzed.wire["unknown_car"].as_u64(),
-        Some(sent_of("nobody", "unknown_car"))
-    );
+    assert_eq!(fuzzed.wire["unknown_car"].as_u64(), Some(sent_of("nobody", "unknown_car")));
     // As above: the puppet's last few messages may arrive after the server stopped counting.
     const END_SLACK: u64 = 10;
     let oor = count(&fuzzed.wire, PUPPET, "out_of_range");
-    assert!(oor <= p.hostile["out_of_range"] && oor + END_SLACK >= p.hostile["out_of_range"], "{oor} vs {p:?}");
+    assert!(
+        oor <= p.hostile["out_of_range"] && oor + END_SLACK >= p.hostile["out_of_range"],
+        "{oor} vs {p:?}"
+    );
     let wt = count(&fuzzed.wire, PUPPET, "wrong_tick");
     assert!(
         wt + END_SLACK >= p.hostile["wrong_tick"] && wt <= p.hostile["wrong_tick"] + p.repeats,
@@ -313,25 +274,13 @@ async fn a_hundred_thousand_hostile_messages_change_nothing_in_the_race() {
     // Without the fuzzer, nothing is dropped (stale repeats aside).
     for (car, _) in CARS {
         for kind in KINDS.iter().filter(|k| **k != "wrong_tick") {
-            assert_eq!(
-                count(&clean.wire, car, kind),
-                0,
-                "clean {car} {kind}: {}",
-                clean.wire
-            );
+            assert_eq!(count(&clean.wire, car, kind), 0, "clean {car} {kind}: {}", clean.wire);
         }
     }
 
     // About one warning per car per second, not one per message.
-    let warnings = fuzzed
-        .log
-        .lines()
-        .filter(|l| l.contains("dropping commands"))
-        .count();
+    let warnings = fuzzed.log.lines().filter(|l| l.contains("dropping commands")).count();
     let bound = (CARS.len() as f64 * (fuzzed.wall_s + 2.0)) as usize;
     eprintln!("{warnings} warning lines for {total} messages (bound {bound})");
-    assert!(
-        warnings <= bound && warnings > 0,
-        "{warnings} warning lines"
-    );
+    assert!(warnings <= bound && warnings > 0, "{warnings} warning lines");
 }

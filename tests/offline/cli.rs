@@ -25,14 +25,20 @@ fn every_invalid_scenario_is_one_clear_error_and_a_failing_exit() {
             continue;
         }
         let text = std::fs::read_to_string(&path).unwrap();
-        let expect = text.lines().next().and_then(|l| l.strip_prefix("# expect: ")).expect("# expect: line");
-        let line = text.lines().nth(1).and_then(|l| l.strip_prefix("# line: ")).expect("# line: line");
+        let expect =
+            text.lines().next().and_then(|l| l.strip_prefix("# expect: ")).expect("# expect: line");
+        let line =
+            text.lines().nth(1).and_then(|l| l.strip_prefix("# line: ")).expect("# line: line");
         let rel = format!("tests/scenarios/{name}");
         let out = pitwall(&["drive", &rel]);
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert!(!out.status.success(), "{name}: exit status {:?}", out.status);
         assert_eq!(out.status.code(), Some(1), "{name}");
-        assert!(out.stdout.is_empty(), "{name}: printed {:?}", String::from_utf8_lossy(&out.stdout));
+        assert!(
+            out.stdout.is_empty(),
+            "{name}: printed {:?}",
+            String::from_utf8_lossy(&out.stdout)
+        );
         assert!(stderr.contains(expect), "{name}: {stderr}");
         assert!(stderr.contains(&format!("{rel}:{line}:")), "{name}: no {rel}:{line}: in {stderr}");
         assert_eq!(stderr.trim_end().lines().count(), 1, "{name}: not one line: {stderr}");
@@ -98,13 +104,23 @@ fn drive_json_has_the_documented_fields() {
 fn telemetry_has_one_row_per_step() {
     let dir = tempfile::tempdir().unwrap();
     let csv = dir.path().join("t.csv");
-    let out = pitwall(&["drive", "tests/scenarios/valid-minimal.toml", "--json", "--telemetry", csv.to_str().unwrap()]);
+    let out = pitwall(&[
+        "drive",
+        "tests/scenarios/valid-minimal.toml",
+        "--json",
+        "--telemetry",
+        csv.to_str().unwrap(),
+    ]);
     assert!(out.status.success());
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    let steps: u64 = v["cars"].as_array().unwrap().iter().map(|c| c["steps"].as_u64().unwrap()).sum();
+    let steps: u64 =
+        v["cars"].as_array().unwrap().iter().map(|c| c["steps"].as_u64().unwrap()).sum();
     let text = std::fs::read_to_string(&csv).unwrap();
     let mut lines = text.lines();
-    assert!(lines.next().unwrap().starts_with("car,t,px,py,phi,vx,vy,omega,d,delta,solve_ms,status"));
+    assert!(lines
+        .next()
+        .unwrap()
+        .starts_with("car,t,px,py,phi,vx,vy,omega,d,delta,solve_ms,status"));
     assert_eq!(lines.count() as u64, steps);
 }
 
@@ -120,6 +136,10 @@ fn agent_processes_refused_in_process_and_at_zero() {
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert!(!out.status.success(), "{args:?}: exit status {:?}", out.status);
         assert!(stderr.contains(needle), "{args:?}: {stderr}");
-        assert!(out.stdout.is_empty(), "{args:?}: printed {:?}", String::from_utf8_lossy(&out.stdout));
+        assert!(
+            out.stdout.is_empty(),
+            "{args:?}: printed {:?}",
+            String::from_utf8_lossy(&out.stdout)
+        );
     }
 }

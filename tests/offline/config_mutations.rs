@@ -91,11 +91,7 @@ fn bases() -> Vec<Base> {
                 Ok(t)
             };
             parse_scenario(&path, &text, read).unwrap_or_else(|e| panic!("{rel} is valid: {e}"));
-            Base {
-                path,
-                text,
-                files: seen.into_inner(),
-            }
+            Base { path, text, files: seen.into_inner() }
         })
         .collect()
 }
@@ -129,9 +125,7 @@ fn mutation() -> impl Strategy<Value = Mutation> {
 
 /// Where a value starts in a line: after `=` in TOML, after the last `,` in CSV.
 fn value_start(line: &str) -> Option<usize> {
-    line.find('=')
-        .map(|i| i + 1)
-        .or_else(|| line.rfind(',').map(|i| i + 1))
+    line.find('=').map(|i| i + 1).or_else(|| line.rfind(',').map(|i| i + 1))
 }
 
 fn apply(text: &str, m: &Mutation) -> String {

@@ -20,13 +20,18 @@ fn path(rel: &str) -> std::path::PathBuf {
 #[test]
 fn progress_nmpc_flying_laps_are_within_three_percent_of_the_limit() {
     for (t, limit) in (1..=3).zip(LIMIT_S) {
-        let s = load_scenario(&path(&format!("scenarios/flying-lap-track{t}.toml"))).expect("scenario loads");
+        let s = load_scenario(&path(&format!("scenarios/flying-lap-track{t}.toml")))
+            .expect("scenario loads");
         let report = run_scenario(&s, &["progress".to_owned()], None);
         let r = &report.cars[0].run;
         assert_eq!(r.laps_completed, 3, "track {t}: {r:?}");
         assert_eq!(r.track_limit_violations, 0, "track {t}: max excess {} m", r.max_track_excess_m);
         let lap2 = r.lap_times_s[1];
-        assert!(lap2 <= 1.03 * limit, "track {t}: lap 2 {lap2:.2} s, limit {limit} s (+{:.1} %)", 100.0 * (lap2 / limit - 1.0));
+        assert!(
+            lap2 <= 1.03 * limit,
+            "track {t}: lap 2 {lap2:.2} s, limit {limit} s (+{:.1} %)",
+            100.0 * (lap2 / limit - 1.0)
+        );
         // The third lap is as fast: the second is no fluke.
         assert!(r.lap_times_s[2] <= 1.03 * limit, "track {t}: lap 3 {:.2} s", r.lap_times_s[2]);
         assert_eq!(r.solver_status.get("failed"), None, "track {t}");
@@ -38,7 +43,8 @@ fn with_obstacles(t: u8) -> Scenario {
     let rel = format!("scenarios/paper-track{t}-obstacles.toml");
     let text = std::fs::read_to_string(path(&rel)).unwrap();
     let text = text.replace("../agents/nmpc-strict.toml", "../agents/nmpc-progress.toml");
-    parse_scenario(&path(&rel), &text, |p: &Path| std::fs::read_to_string(p)).expect("scenario loads")
+    parse_scenario(&path(&rel), &text, |p: &Path| std::fs::read_to_string(p))
+        .expect("scenario loads")
 }
 
 #[test]

@@ -115,7 +115,9 @@ fn no_two_files_of_a_folder_use_each_other() {
         let dir = path.parent().unwrap().to_owned();
         let uses = code_lines(path)
             .iter()
-            .flat_map(|l| names_after(l, "super::").into_iter().map(str::to_owned).collect::<Vec<_>>())
+            .flat_map(|l| {
+                names_after(l, "super::").into_iter().map(str::to_owned).collect::<Vec<_>>()
+            })
             .collect();
         folders.entry(dir).or_default().insert(stem, uses);
     }
@@ -132,7 +134,10 @@ fn no_two_files_of_a_folder_use_each_other() {
             while let Some(m) = todo.pop() {
                 if &m == start {
                     let rel = dir.strip_prefix(src()).unwrap_or(dir);
-                    circles.push(format!("{}/{start}.rs is reached again from its own imports", rel.display()));
+                    circles.push(format!(
+                        "{}/{start}.rs is reached again from its own imports",
+                        rel.display()
+                    ));
                     break;
                 }
                 if seen.insert(m.clone()) {
@@ -141,7 +146,11 @@ fn no_two_files_of_a_folder_use_each_other() {
             }
         }
     }
-    assert!(circles.is_empty(), "import circles between the files of a folder:\n{}", circles.join("\n"));
+    assert!(
+        circles.is_empty(),
+        "import circles between the files of a folder:\n{}",
+        circles.join("\n")
+    );
 }
 
 #[test]

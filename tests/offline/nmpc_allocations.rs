@@ -8,8 +8,8 @@
 //! test holds the step to exactly that budget, so any allocation of ours would show.
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::path::Path;
 use std::cell::Cell;
+use std::path::Path;
 
 use pitwall::control::Observation;
 use pitwall::model::Plant;
@@ -52,7 +52,14 @@ fn an_nmpc_step_allocates_only_what_optimization_engine_does() {
         let mut u = [0.0, 0.0];
         let (mut during, mut budget) = (0, 0);
         for k in 0..400 {
-            let obs = Observation { t: 0.0, state: x, u_prev: u, obstacles: &scenario.obstacles, opponents: &[], plans: &[] };
+            let obs = Observation {
+                t: 0.0,
+                state: x,
+                u_prev: u,
+                obstacles: &scenario.obstacles,
+                opponents: &[],
+                plans: &[],
+            };
             let before = allocations();
             let cmd = controller.step(&obs);
             if k >= 200 {
@@ -65,20 +72,24 @@ fn an_nmpc_step_allocates_only_what_optimization_engine_does() {
             x = plant.advance(&x, &u, scenario.ts);
         }
         assert!(x[3] > 2.0, "{id}: the car must be racing, not parked: {x:?}");
-        assert!(during <= budget, "{id}: {during} allocations in 200 steps, OpEn accounts for {budget}");
+        assert!(
+            during <= budget,
+            "{id}: {during} allocations in 200 steps, OpEn accounts for {budget}"
+        );
     }
 }
 
 #[test]
 fn the_problem_evaluations_and_reference_generator_do_not_allocate() {
-    use pitwall::model::{Prediction, VehicleParams};
     use pitwall::control::nmpc::ocp::{CorridorSet, Ocp, Weights};
     use pitwall::control::planner::{Reference, ReferenceGenerator};
+    use pitwall::model::{Prediction, VehicleParams};
 
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/paper-track1-obstacles.toml");
     let scenario = load_scenario(&path).unwrap();
     let n = 50;
-    let set = CorridorSet { radius: vec![1.76; n], vx_min: 0.0, vx_max: 5.0, du_max: Some([0.5, 0.025]) };
+    let set =
+        CorridorSet { radius: vec![1.76; n], vx_min: 0.0, vx_max: 5.0, du_max: Some([0.5, 0.025]) };
     let w = Weights { q1: [10.0, 10.0], q2: [10.0, 10.0], slip: 1.0 };
     let mut ocp = Ocp::new(Prediction::new(VehicleParams::default(), 0.033), n, w, set, 2);
     ocp.x0 = [0.0, 0.0, 0.0, 3.0, 0.0, 0.0];
@@ -88,7 +99,8 @@ fn the_problem_evaluations_and_reference_generator_do_not_allocate() {
     let plan: Vec<[f64; 2]> = (1..=n).map(|k| [0.1 * k as f64, 0.0]).collect();
     planner.update(&scenario.track, [0.0, 0.0], &plan, &mut reference);
     let mut u = vec![0.5; 2 * n];
-    let xi: Vec<f64> = std::iter::once(10.0).chain((0..ocp.n1()).map(|i| 0.01 * i as f64)).collect();
+    let xi: Vec<f64> =
+        std::iter::once(10.0).chain((0..ocp.n1()).map(|i| 0.01 * i as f64)).collect();
     let (mut g, mut f1, mut f2) = (vec![0.0; 2 * n], vec![0.0; ocp.n1()], vec![0.0; ocp.n2()]);
     ocp.psi(&u, &xi).unwrap();
     let before = allocations();

@@ -7,8 +7,8 @@
 
 use std::path::Path;
 
-use pitwall::scenario::embedded;
 use pitwall::race::drive::{run_scenario, CarSummary};
+use pitwall::scenario::embedded;
 use pitwall::scenario::{load_scenario, parse_scenario, Scenario};
 
 fn scenario(path: &str) -> Scenario {
@@ -33,12 +33,20 @@ fn strict_nmpc_drives_all_six_paper_scenarios_cleanly() {
             let clearance = r.min_obstacle_clearance_m.expect("clearance with obstacles");
             assert!(clearance > 0.0, "{path}: clearance {clearance}");
         }
-        assert!(r.lap_times_s.iter().all(|t| (15.0..30.0).contains(t)), "{path}: {:?}", r.lap_times_s);
+        assert!(
+            r.lap_times_s.iter().all(|t| (15.0..30.0).contains(t)),
+            "{path}: {:?}",
+            r.lap_times_s
+        );
         assert_eq!(strict.preset, Some("strict"));
         // Every step had a solve, and most converged.
         let solves: usize = r.solver_status.values().sum();
         assert_eq!(solves, r.steps);
-        assert!(r.solver_status.get("converged").copied().unwrap_or(0) * 10 >= solves * 9, "{path}: {:?}", r.solver_status);
+        assert!(
+            r.solver_status.get("converged").copied().unwrap_or(0) * 10 >= solves * 9,
+            "{path}: {:?}",
+            r.solver_status
+        );
         assert_eq!(r.solver_status.get("failed"), None, "{path}");
 
         for other in ["paper", "pure-pursuit"] {

@@ -18,7 +18,16 @@ fn ranking(stdout: &str) -> Vec<String> {
     stdout
         .lines()
         .filter(|l| l.trim_start().split(' ').next().is_some_and(|r| r.parse::<usize>().is_ok()))
-        .map(|l| l.split(" nmpc-strict ").nth(1).unwrap_or(l).split("  ").next().unwrap_or("").trim().to_owned())
+        .map(|l| {
+            l.split(" nmpc-strict ")
+                .nth(1)
+                .unwrap_or(l)
+                .split("  ")
+                .next()
+                .unwrap_or("")
+                .trim()
+                .to_owned()
+        })
         .collect()
 }
 
@@ -33,7 +42,11 @@ fn nine_variants_rank_and_the_database_reads_the_ranking_back() {
     let ranked = ranking(&stdout);
     assert_eq!(ranked.len(), 9, "{stdout}");
     for n in [30, 40, 50] {
-        assert_eq!(ranked.iter().filter(|p| p.starts_with(&format!("n={n} "))).count(), 3, "{ranked:?}");
+        assert_eq!(
+            ranked.iter().filter(|p| p.starts_with(&format!("n={n} "))).count(),
+            3,
+            "{ranked:?}"
+        );
     }
     for i in 1..=9 {
         let report = Path::new(out).join(format!("strict-n-q1/v{i:02}/report.html"));
@@ -45,7 +58,8 @@ fn nine_variants_rank_and_the_database_reads_the_ranking_back() {
     // Best lap first, every variant finished.
     let json = pitwall(&["leaderboard", "--sweep", "strict-n-q1", "--db", db, "--json"]);
     let rows: serde_json::Value = serde_json::from_slice(&json.stdout).unwrap();
-    let best: Vec<f64> = rows.as_array().unwrap().iter().map(|r| r["best_lap_s"].as_f64().unwrap()).collect();
+    let best: Vec<f64> =
+        rows.as_array().unwrap().iter().map(|r| r["best_lap_s"].as_f64().unwrap()).collect();
     assert!(best.windows(2).all(|w| w[0] <= w[1]), "{best:?}");
     assert!(rows.as_array().unwrap().iter().all(|r| r["finishes"] == 1));
 }

@@ -57,12 +57,22 @@ fn check(fit: &Fit, truth: &VehicleParams, tol: f64, case: &str) {
     for (b, tyre) in [("Bf", ["Cf", "Df"]), ("Br", ["Cr", "Dr"])] {
         let combined = id.combinations.iter().any(|c| {
             c.exponents[at(b)] != 0.0
-                && (0..10).all(|i| c.exponents[i] == 0.0 || ZETA_LABELS[i] == b || tyre.contains(&ZETA_LABELS[i]))
+                && (0..10).all(|i| {
+                    c.exponents[i] == 0.0 || ZETA_LABELS[i] == b || tyre.contains(&ZETA_LABELS[i])
+                })
         });
-        assert!(id.determined[at(b)] || combined, "{case}: {b} neither determined nor combined: {:?}", id.summary());
+        assert!(
+            id.determined[at(b)] || combined,
+            "{case}: {b} neither determined nor combined: {:?}",
+            id.summary()
+        );
     }
     for p in ["Cf", "Df", "Cr", "Dr", "Cm2"] {
-        assert!(!id.determined[at(p)], "{case}: {p} cannot be determined on its own: {:?}", id.summary());
+        assert!(
+            !id.determined[at(p)],
+            "{case}: {p} cannot be determined on its own: {:?}",
+            id.summary()
+        );
     }
     for pair in [["Cf", "Df"], ["Cr", "Dr"]] {
         let found = id.combinations.iter().any(|c| pair.iter().all(|p| c.exponents[at(p)] != 0.0));
@@ -74,11 +84,25 @@ fn check(fit: &Fit, truth: &VehicleParams, tol: f64, case: &str) {
     );
     for i in (0..10).filter(|&i| id.determined[i]) {
         let err = z[i] / t[i] - 1.0;
-        assert!(err.abs() < tol, "{case}: {} = {} vs true {} ({:+.2} %)", ZETA_LABELS[i], z[i], t[i], 100.0 * err);
+        assert!(
+            err.abs() < tol,
+            "{case}: {} = {} vs true {} ({:+.2} %)",
+            ZETA_LABELS[i],
+            z[i],
+            t[i],
+            100.0 * err
+        );
     }
     for c in &id.combinations {
         let err = c.of(&z) / c.of(&t) - 1.0;
-        assert!(err.abs() < tol, "{case}: {} = {} vs true {} ({:+.2} %)", c.label(), c.of(&z), c.of(&t), 100.0 * err);
+        assert!(
+            err.abs() < tol,
+            "{case}: {} = {} vs true {} ({:+.2} %)",
+            c.label(),
+            c.of(&z),
+            c.of(&t),
+            100.0 * err
+        );
     }
 }
 

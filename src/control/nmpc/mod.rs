@@ -26,8 +26,8 @@ use optimization_engine::panoc::PANOCCache;
 use optimization_engine::{FunctionCallResult, SolverError};
 use serde::Serialize;
 
-use crate::model::{Forces, Input, Prediction, State, VehicleParams, NU, PX, PY, VX};
 use crate::control::planner::Reference;
+use crate::model::{Forces, Input, Prediction, State, VehicleParams, NU, PX, PY, VX};
 use crate::track::{Obstacle, Track};
 use ocp::{CorridorSet, Ocp, Violations, Weights};
 use progress::Progress;
@@ -162,7 +162,8 @@ impl Nmpc {
         let alm_cache = AlmCache::new(panoc, n1, n2);
         // The inputs' box (7f), then v_θ in [0, v_θ,max].
         let v_max = tuning.progress.map_or(0.0, |w| w.v_theta_max);
-        let z_offset: Vec<f64> = (0..nz).map(|i| if i < NU * n && i % NU == 1 { PROBE_OFFSET } else { 0.0 }).collect();
+        let z_offset: Vec<f64> =
+            (0..nz).map(|i| if i < NU * n && i % NU == 1 { PROBE_OFFSET } else { 0.0 }).collect();
         let u_lo = (0..nz).map(|i| if i < NU * n { tuning.u_min[i % NU] } else { 0.0 });
         let u_hi = (0..nz).map(|i| if i < NU * n { tuning.u_max[i % NU] } else { v_max });
         let z_lo = u_lo.zip(&z_offset).map(|(u, o)| u + o).collect();
@@ -195,7 +196,9 @@ impl Nmpc {
         if let Some(w) = self.tuning.progress {
             self.line = Some(match w.line {
                 ProgressLine::Centre => RacingLine::centre(&track),
-                ProgressLine::MinCurvature => RacingLine::min_curvature(&track, w.line_margin, LINE_EVERY),
+                ProgressLine::MinCurvature => {
+                    RacingLine::min_curvature(&track, w.line_margin, LINE_EVERY)
+                }
             });
         }
         self

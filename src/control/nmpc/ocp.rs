@@ -26,7 +26,9 @@ use optimization_engine::constraints::Constraint;
 use optimization_engine::{FunctionCallResult, SolverError};
 
 use super::progress::Progress;
-use crate::model::{Forces, Input, JacU, JacX, Prediction, SlipPartials, State, NU, NX, OMEGA, PHI, PX, PY, VX, VY};
+use crate::model::{
+    Forces, Input, JacU, JacX, Prediction, SlipPartials, State, NU, NX, OMEGA, PHI, PX, PY, VX, VY,
+};
 
 /// The ALM set C: a product over the N stages of (2-D ball) × (interval) × (optional box).
 #[derive(Debug, Clone)]
@@ -142,7 +144,13 @@ pub struct Ocp {
 }
 
 impl Ocp {
-    pub fn new(model: Prediction, n: usize, weights: Weights, set: CorridorSet, slots: usize) -> Self {
+    pub fn new(
+        model: Prediction,
+        n: usize,
+        weights: Weights,
+        set: CorridorSet,
+        slots: usize,
+    ) -> Self {
         assert_eq!(set.radius.len(), n, "one corridor radius per stage");
         Self {
             model,
@@ -234,7 +242,9 @@ impl Ocp {
         self.model.rollout(&self.x0, u, &self.u_min, &self.u_max, &mut self.xs, &mut self.forces);
         if !self.xs[self.n].iter().all(|v| v.is_finite()) {
             self.cache_valid = false;
-            return Err(SolverError::NotFiniteComputation("NMPC rollout produced a non-finite state"));
+            return Err(SolverError::NotFiniteComputation(
+                "NMPC rollout produced a non-finite state",
+            ));
         }
         self.cached_u.copy_from_slice(u);
         self.cache_valid = true;
@@ -255,7 +265,14 @@ impl Ocp {
             return;
         }
         let out = (&mut self.a[..], &mut self.b[..], &mut self.partials[..]);
-        self.model.jacobians_along(&self.xs, &self.cached_u, &self.u_min, &self.u_max, &self.forces, out);
+        self.model.jacobians_along(
+            &self.xs,
+            &self.cached_u,
+            &self.u_min,
+            &self.u_max,
+            &self.forces,
+            out,
+        );
         self.jac_valid = true;
     }
 
@@ -493,7 +510,8 @@ impl Ocp {
                 if self.clamped(u, k, i) {
                     continue;
                 }
-                g[2 * k + i] += b[VX][i] * lambda[VX] + b[VY][i] * lambda[VY] + b[OMEGA][i] * lambda[OMEGA];
+                g[2 * k + i] +=
+                    b[VX][i] * lambda[VX] + b[VY][i] * lambda[VY] + b[OMEGA][i] * lambda[OMEGA];
             }
             if k > 0 {
                 let l = lambda;

@@ -23,8 +23,8 @@
 //! for the adjoint pass of [`super::ocp::Ocp::grad`], and the direct gradient in v_θ (a
 //! reverse cumulative sum of the lag errors).
 
-use crate::model::{State, PX, PY, VX};
 use crate::control::nmpc::tuning::ProgressWeights;
+use crate::model::{State, PX, PY, VX};
 
 /// At most this many line samples in one window (0.1 m apart at the least: 40 m).
 const MAX_WINDOW: usize = 400;
@@ -100,7 +100,9 @@ impl Progress {
         loop {
             let (p, h) = sample(j);
             let (h, s) = match (self.window.last(), self.arc.last()) {
-                (Some(a), Some(&s)) => (a[2] + wrap(h - a[2]), s + (p[0] - a[0]).hypot(p[1] - a[1])),
+                (Some(a), Some(&s)) => {
+                    (a[2] + wrap(h - a[2]), s + (p[0] - a[0]).hypot(p[1] - a[1]))
+                }
                 _ => (h, 0.0),
             };
             self.window.push([p[0], p[1], h]);
@@ -136,9 +138,16 @@ impl Progress {
                 i += 1;
             }
             let (a, b) = (self.window[i], self.window[i + 1]);
-            let t = ((th - self.arc[i]) / (self.arc[i + 1] - self.arc[i]).max(1e-12)).clamp(0.0, 1.0);
+            let t =
+                ((th - self.arc[i]) / (self.arc[i + 1] - self.arc[i]).max(1e-12)).clamp(0.0, 1.0);
             let (sin, cos) = (a[2] + t * (b[2] - a[2])).sin_cos();
-            *l = Tangent { theta: th, x: a[0] + t * (b[0] - a[0]), y: a[1] + t * (b[1] - a[1]), sin, cos };
+            *l = Tangent {
+                theta: th,
+                x: a[0] + t * (b[0] - a[0]),
+                y: a[1] + t * (b[1] - a[1]),
+                sin,
+                cos,
+            };
         }
     }
 

@@ -58,7 +58,8 @@ impl RacingLine {
             .map(|i| {
                 let j = idx(i);
                 let k = track.curvature(j);
-                let (mut lo, mut hi) = (-(track.width_right(j) - margin), track.width_left(j) - margin);
+                let (mut lo, mut hi) =
+                    (-(track.width_right(j) - margin), track.width_left(j) - margin);
                 if k > 1e-6 {
                     hi = hi.min(1.0 / k - margin);
                 } else if k < -1e-6 {
@@ -151,8 +152,10 @@ mod tests {
                 let (a, b, c) = (points[(i + m - 1) % m], points[i], points[(i + 1) % m]);
                 let h1 = (b[1] - a[1]).atan2(b[0] - a[0]);
                 let h2 = (c[1] - b[1]).atan2(c[0] - b[0]);
-                let d = (h2 - h1 + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
-                let ds = 0.5 * ((b[0] - a[0]).hypot(b[1] - a[1]) + (c[0] - b[0]).hypot(c[1] - b[1]));
+                let d = (h2 - h1 + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                    - std::f64::consts::PI;
+                let ds =
+                    0.5 * ((b[0] - a[0]).hypot(b[1] - a[1]) + (c[0] - b[0]).hypot(c[1] - b[1]));
                 d * d / ds
             })
             .sum()
@@ -171,7 +174,8 @@ mod tests {
                 let i = j * t.len() / line.len();
                 assert_eq!(line.index_for(i), j);
             }
-            let centre: Vec<[f64; 2]> = (0..line.len()).map(|j| t.point(j * t.len() / line.len())).collect();
+            let centre: Vec<[f64; 2]> =
+                (0..line.len()).map(|j| t.point(j * t.len() / line.len())).collect();
             let (bc, bl) = (bending(&centre), bending(&line.points));
             // Measured: 0.83, 0.69 and 0.63 of the centre line's.
             assert!(bl < 0.9 * bc, "track {n}: {bl} vs centre {bc}");

@@ -1,6 +1,6 @@
 use super::*;
-use crate::model::{Plant, NX};
 use crate::control::nmpc::tuning::Preset;
+use crate::model::{Plant, NX};
 
 /// A straight corridor along +x, 2 m half-width, an obstacle just off the line ahead.
 fn straight_reference(x0: &State, n: usize) -> Reference {
@@ -97,7 +97,6 @@ fn closed_loop_from_standstill_is_deterministic_and_finite() {
     assert!(a.iter().all(|v| v.is_finite()));
     assert!(a[3] > 2.0, "the car should be under way after 2 s: {a:?}");
 }
-
 
 #[test]
 fn the_first_lipschitz_estimate_needs_few_doublings() {

@@ -86,7 +86,16 @@ pub struct ProgressWeights {
 
 impl Default for ProgressWeights {
     fn default() -> Self {
-        Self { q_c: 0.1, q_l: 100.0, q_v: 20.0, q_dv: 1.0, q_t: 0.0, v_theta_max: 6.0, line: ProgressLine::MinCurvature, line_margin: 0.4 }
+        Self {
+            q_c: 0.1,
+            q_l: 100.0,
+            q_v: 20.0,
+            q_dv: 1.0,
+            q_t: 0.0,
+            v_theta_max: 6.0,
+            line: ProgressLine::MinCurvature,
+            line_margin: 0.4,
+        }
     }
 }
 
@@ -237,7 +246,10 @@ impl NmpcTuning {
         nonneg("gamma_margin", self.gamma_margin)?;
         nonneg("opponent_margin", self.opponent_margin)?;
         if self.max_opponents > 8 {
-            return Err(("max_opponents", format!("at most 8 cars per solve (got {})", self.max_opponents)));
+            return Err((
+                "max_opponents",
+                format!("at most 8 cars per solve (got {})", self.max_opponents),
+            ));
         }
         for i in 0..2 {
             if !(self.u_min[i].is_finite() && self.u_max[i].is_finite())
@@ -285,11 +297,17 @@ impl NmpcTuning {
             nonneg("q_t", w.q_t)?;
             nonneg("line_margin", w.line_margin)?;
             if w.line_margin > 1.5 {
-                return Err(("line_margin", format!("must be at most 1.5 m (got {})", w.line_margin)));
+                return Err((
+                    "line_margin",
+                    format!("must be at most 1.5 m (got {})", w.line_margin),
+                ));
             }
             pos("v_theta_max", w.v_theta_max)?;
             if w.v_theta_max > 20.0 {
-                return Err(("v_theta_max", format!("must be at most 20 m/s (got {})", w.v_theta_max)));
+                return Err((
+                    "v_theta_max",
+                    format!("must be at most 20 m/s (got {})", w.v_theta_max),
+                ));
             }
         }
         if let Some(b) = self.time_budget_s {
@@ -297,7 +315,9 @@ impl NmpcTuning {
             if b >= ts {
                 return Err((
                     "time_budget_s",
-                    format!("the solve budget ({b} s) must be below the control period Ts ({ts} s)"),
+                    format!(
+                        "the solve budget ({b} s) must be below the control period Ts ({ts} s)"
+                    ),
                 ));
             }
         }
@@ -374,7 +394,8 @@ impl TuningOverrides {
             ("v_theta_max", self.v_theta_max),
         ];
         let line = self.line.is_some().then_some(0.0);
-        let given = [given.as_slice(), &[("line", line), ("line_margin", self.line_margin)]].concat();
+        let given =
+            [given.as_slice(), &[("line", line), ("line_margin", self.line_margin)]].concat();
         match given.iter().find(|(_, v)| v.is_some()) {
             Some((name, _)) => Err((
                 name,
@@ -393,10 +414,30 @@ impl TuningOverrides {
             ($($f:ident),*) => { $( if let Some(v) = self.$f { t.$f = v; } )* };
         }
         take!(
-            n, lookahead, q1, q2, slip_weight, r_c, gamma_margin, u_min, u_max, vx_min, vx_max,
-            vx_floor, max_obstacles, max_opponents, opponent_margin, max_outer_iterations, max_inner_iterations, initial_penalty,
-            penalty_update_factor, tolerance, initial_tolerance, constraint_tolerance,
-            lbfgs_memory, warm_start_multipliers
+            n,
+            lookahead,
+            q1,
+            q2,
+            slip_weight,
+            r_c,
+            gamma_margin,
+            u_min,
+            u_max,
+            vx_min,
+            vx_max,
+            vx_floor,
+            max_obstacles,
+            max_opponents,
+            opponent_margin,
+            max_outer_iterations,
+            max_inner_iterations,
+            initial_penalty,
+            penalty_update_factor,
+            tolerance,
+            initial_tolerance,
+            constraint_tolerance,
+            lbfgs_memory,
+            warm_start_multipliers
         );
         match self.du_max {
             Some(RateLimit::Limits(l)) => t.du_max = Some(l),
@@ -434,7 +475,8 @@ mod tests {
 
     #[test]
     fn overrides_replace_only_what_they_name() {
-        let o: TuningOverrides = toml::from_str("preset = 'strict'\nn = 30\ndu_max = false").unwrap();
+        let o: TuningOverrides =
+            toml::from_str("preset = 'strict'\nn = 30\ndu_max = false").unwrap();
         let t = o.resolve();
         assert_eq!(t.preset, Preset::Strict);
         assert_eq!(t.n, 30);
@@ -444,7 +486,8 @@ mod tests {
 
     #[test]
     fn progress_cost_takes_its_weights_and_drops_the_target() {
-        let o: TuningOverrides = toml::from_str("preset = 'strict'\ncost = 'progress'\nq_v = 5.0").unwrap();
+        let o: TuningOverrides =
+            toml::from_str("preset = 'strict'\ncost = 'progress'\nq_v = 5.0").unwrap();
         o.check().unwrap();
         let t = o.resolve();
         let w = t.progress.expect("progress weights");

@@ -229,8 +229,16 @@ fn results_and_events_serialise_with_the_promised_names() {
     assert_eq!(i["kind"], "car_car");
     assert_eq!(i["fault"]["kind"], "rear_end");
     assert_eq!(i["fault"]["at_fault"], "rammer");
-    for key in ["cars", "t_start_s", "t_end_s", "x", "y", "max_penetration_m", "relative_speed_mps", "fault"]
-    {
+    for key in [
+        "cars",
+        "t_start_s",
+        "t_end_s",
+        "x",
+        "y",
+        "max_penetration_m",
+        "relative_speed_mps",
+        "fault",
+    ] {
         assert!(i.get(key).is_some(), "incident lacks {key}: {i}");
     }
     assert!(v.get("digest").is_some());
@@ -243,6 +251,8 @@ fn results_and_events_serialise_with_the_promised_names() {
         assert_eq!(&serde_json::from_str::<RaceEvent>(&j).expect("reads back"), e);
     }
     let md = collisions_md(&r);
-    assert!(md.contains("| 1 | car_car (rear end, rammer behind, at fault rammer) | parked × rammer |"), "{md}");
-
+    assert!(
+        md.contains("| 1 | car_car (rear end, rammer behind, at fault rammer) | parked × rammer |"),
+        "{md}"
+    );
 }

@@ -7,9 +7,9 @@ use std::sync::Arc;
 use super::collide::{clearance, Place, Shapes};
 use super::laps::{LapTracker, StartLine};
 use super::*;
-use crate::sim::Body;
-use crate::model::{Input, Plant, State, VehicleParams, PHI, PX, PY, VX};
 use crate::control::pure_pursuit::{PurePursuit, PurePursuitTuning};
+use crate::model::{Input, Plant, State, VehicleParams, PHI, PX, PY, VX};
+use crate::sim::Body;
 use crate::track::{Obstacle, Track};
 
 const T1: &str = include_str!("../../../tracks/paper-track1.csv");
@@ -236,7 +236,6 @@ fn bad_inputs_do_not_break_the_world() {
     assert!(w.observation(5).is_none() && !w.is_running(5));
 }
 
-
 /// Rear end: the rammer (behind) is at fault, and with a penalty its race time grows by it,
 /// with a `penalty` event; without one, the judgement is recorded and nothing added.
 #[test]
@@ -249,11 +248,16 @@ fn a_rear_end_is_the_fault_of_the_car_behind_and_can_cost_it_time() {
         let events = run(&mut w, |_| vec![[0.0, 0.0], [1.0, 0.0]], 2.5);
         let r = w.results();
         let f = r.incidents[0].fault.as_ref().expect("car-car contacts are judged");
-        assert_eq!((f.kind, f.behind.as_str(), f.at_fault.as_deref()), (FaultKind::RearEnd, "rammer", Some("rammer")));
+        assert_eq!(
+            (f.kind, f.behind.as_str(), f.at_fault.as_deref()),
+            (FaultKind::RearEnd, "rammer", Some("rammer"))
+        );
         assert_eq!(f.penalty_s, penalty);
         assert_eq!(standing(&r, "rammer").penalty_s, penalty);
         assert_eq!(standing(&r, "parked").penalty_s, 0.0);
-        let given = events.iter().filter(|e| matches!(&e.kind, EventKind::Penalty { car, .. } if car == "rammer"));
+        let given = events
+            .iter()
+            .filter(|e| matches!(&e.kind, EventKind::Penalty { car, .. } if car == "rammer"));
         assert_eq!(given.count(), usize::from(penalty > 0.0));
     }
 }

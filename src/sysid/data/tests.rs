@@ -24,15 +24,10 @@ fn dataset() -> Dataset {
     let seg = |name: &str, role| Segment { name: name.into(), role };
     let mut samples: Vec<Sample> =
         (0..20).map(|k| sample(0.05 * k as f64, 0, 0.1 * k as f64, [0.3, 0.0])).collect();
-    samples.extend(
-        (20..30).map(|k| sample(0.05 * k as f64, 1, 1.0, [0.0, 0.2 + 1e-3 * k as f64])),
-    );
+    samples.extend((20..30).map(|k| sample(0.05 * k as f64, 1, 1.0, [0.0, 0.2 + 1e-3 * k as f64])));
     samples.extend((31..40).map(|k| sample(0.05 * k as f64, 2, 1.5, [0.5, -0.1])));
-    let segments = vec![
-        seg("launch-0.3", Role::Fit),
-        seg("weave", Role::Fit),
-        seg("held", Role::Validate),
-    ];
+    let segments =
+        vec![seg("launch-0.3", Role::Fit), seg("weave", Role::Fit), seg("held", Role::Validate)];
     Dataset { ts: 0.05, segments, samples }
 }
 
@@ -70,10 +65,7 @@ fn missing_columns_are_all_named() {
 #[test]
 fn field_count_not_a_number_and_nan_name_line_and_column() {
     let e = err(&format!("{HEAD}0,a,fit,0,0,0,0,0,0,0.3\n"));
-    assert_eq!(
-        e,
-        "runs/x.csv:4:1: expected 11 comma-separated fields as in the header, found 10"
-    );
+    assert_eq!(e, "runs/x.csv:4:1: expected 11 comma-separated fields as in the header, found 10");
     let e = err(&format!("{HEAD}0,a,fit,0,0,0,0,0,0,0.3,0\n0.05,a,fit,0,0,0,1.0x,0,0,0.3,0\n"));
     assert_eq!(e, "runs/x.csv:5:18: vx: `1.0x` is not a number");
     let e = err(&format!("{HEAD}0,a,fit,0,0,0,0, NaN,0,0.3,0\n"));
@@ -90,8 +82,7 @@ fn field_count_not_a_number_and_nan_name_line_and_column() {
 fn roles_are_checked() {
     let e = err(&format!("{HEAD}0,a,train,0,0,0,0,0,0,0.3,0\n"));
     assert_eq!(e, "runs/x.csv:4:5: role: `train` is not a role; use `fit` or `validate`");
-    let e =
-        err(&format!("{HEAD}0,a,fit,0,0,0,0,0,0,0.3,0\n0.05,a,validate,0,0,0,0,0,0,0.3,0\n"));
+    let e = err(&format!("{HEAD}0,a,fit,0,0,0,0,0,0,0.3,0\n0.05,a,validate,0,0,0,0,0,0,0.3,0\n"));
     assert_eq!(
         e,
         "runs/x.csv:5:8: role: segment `a` is `validate` here but `fit` on line 4; \
@@ -123,17 +114,15 @@ fn time_and_sample_time_are_checked() {
                    of the sample time 0.1 s (inferred from lines 2 and 3)"
     );
     // A dropped sample inside a segment, and any step between segments, are fine.
-    assert!(read(&format!("{HEAD}{}{}{}", row("0", "a"), row("0.1", "a"), row("0.17", "b")))
-        .is_ok());
+    assert!(
+        read(&format!("{HEAD}{}{}{}", row("0", "a"), row("0.1", "a"), row("0.17", "b"))).is_ok()
+    );
 }
 
 #[test]
 fn bad_ts_comment_and_empty_files() {
     assert_eq!(err("# ts_s = fast\n"), "runs/x.csv:1:10: ts_s: `fast` is not a number");
-    assert_eq!(
-        err("#ts_s=-1\n"),
-        "runs/x.csv:1:7: ts_s: the sample time must be > 0 s (got `-1`)"
-    );
+    assert_eq!(err("#ts_s=-1\n"), "runs/x.csv:1:7: ts_s: the sample time must be > 0 s (got `-1`)");
     assert_eq!(err(""), "runs/x.csv: the file is empty: no header line and no data rows");
     assert_eq!(err(HEAD), "runs/x.csv: the file has a header but no data rows");
     let one = "t,segment,role,px,py,phi,vx,vy,omega,d,delta\n0,a,fit,0,0,0,0,0,0,0.3,0\n";

@@ -76,7 +76,10 @@ impl Bounds {
                 key: key.to_owned(),
                 problem,
             };
-            let i = ZETA_NAMES.iter().position(|n| *n == key).ok_or_else(|| fail(BoundsProblem::Unknown))?;
+            let i = ZETA_NAMES
+                .iter()
+                .position(|n| *n == key)
+                .ok_or_else(|| fail(BoundsProblem::Unknown))?;
             let (lo, hi) = pair(item).ok_or_else(|| fail(BoundsProblem::NotAPair))?;
             check(lo, hi).map_err(fail)?;
             bounds.lo[i] = lo;

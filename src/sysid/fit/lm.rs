@@ -126,7 +126,10 @@ impl<'a> Problem<'a> {
         let e = self.errors(&zeta);
         let prior = self.prior.map(|p| p.residuals(&zeta));
         let n = 3 * e.len() + prior.map_or(0, |_| NZ);
-        DVector::from_iterator(n, e.iter().flat_map(|e| self.weigh(e)).chain(prior.into_iter().flatten()))
+        DVector::from_iterator(
+            n,
+            e.iter().flat_map(|e| self.weigh(e)).chain(prior.into_iter().flatten()),
+        )
     }
 
     fn weigh(&self, e: &[f64; 3]) -> [f64; 3] {
@@ -135,7 +138,8 @@ impl<'a> Problem<'a> {
 
     /// Forward-difference Jacobian of the weighted residuals in `z`, given those at `z`.
     pub fn jacobian(&self, z: &[f64; NZ], r: &DVector<f64>) -> DMatrix<f64> {
-        let steps: [f64; NZ] = std::array::from_fn(|i| if z[i] + FD_STEP > 1.0 { -FD_STEP } else { FD_STEP });
+        let steps: [f64; NZ] =
+            std::array::from_fn(|i| if z[i] + FD_STEP > 1.0 { -FD_STEP } else { FD_STEP });
         let perturbed: Vec<VehicleParams> = (0..NZ)
             .map(|i| {
                 let mut zi = *z;
@@ -154,12 +158,18 @@ impl<'a> Problem<'a> {
                 .collect()
         });
         let data = 3 * rows.len();
-        let mut j = DMatrix::from_fn(r.len(), NZ, |row, i| if row < data { rows[row / 3][i][row % 3] } else { 0.0 });
+        let mut j =
+            DMatrix::from_fn(
+                r.len(),
+                NZ,
+                |row, i| if row < data { rows[row / 3][i][row % 3] } else { 0.0 },
+            );
         if let Some(prior) = &self.prior {
             // d/dz_i of (ln ζ_i − c_i)/σ = (hi_i − lo_i) / (ζ_i σ).
             let zeta = self.zeta(z);
             for i in (0..NZ).filter(|&i| prior.centre[i].is_finite() && zeta[i] > 0.0) {
-                j[(data + i, i)] = (self.bounds.hi[i] - self.bounds.lo[i]) / (zeta[i] * prior.sigma);
+                j[(data + i, i)] =
+                    (self.bounds.hi[i] - self.bounds.lo[i]) / (zeta[i] * prior.sigma);
             }
         }
         j
@@ -167,15 +177,23 @@ impl<'a> Problem<'a> {
 }
 
 /// `f` over `0..n` in one contiguous chunk per thread, results in order.
-pub(super) fn parallel<T: Send>(n: usize, threads: usize, f: impl Fn(Range<usize>) -> Vec<T> + Sync) -> Vec<T> {
+pub(super) fn parallel<T: Send>(
+    n: usize,
+    threads: usize,
+    f: impl Fn(Range<usize>) -> Vec<T> + Sync,
+) -> Vec<T> {
     let chunk = n.div_ceil(threads.max(1)).max(1);
     if threads <= 1 || n <= chunk {
         return f(0..n);
     }
     std::thread::scope(|s| {
         let f = &f;
-        let handles: Vec<_> = (0..n).step_by(chunk).map(|a| s.spawn(move || f(a..(a + chunk).min(n)))).collect();
-        handles.into_iter().flat_map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e))).collect()
+        let handles: Vec<_> =
+            (0..n).step_by(chunk).map(|a| s.spawn(move || f(a..(a + chunk).min(n)))).collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+            .collect()
     })
 }
 
@@ -184,7 +202,12 @@ pub(super) fn parallel<T: Send>(n: usize, threads: usize, f: impl Fn(Range<usize
 /// The residuals are noise-weighted, so the cost is a χ²: an accepted step that lowers it by
 /// less than `chi2_tol` stops the iteration (with linear convergence the optimum is then
 /// about `sqrt(chi2_tol)` standard errors away), as does a relative decrease below [`FTOL`].
-pub(super) fn minimise(p: &Problem<'_>, z0: [f64; NZ], max_iterations: usize, chi2_tol: f64) -> Option<Outcome> {
+pub(super) fn minimise(
+    p: &Problem<'_>,
+    z0: [f64; NZ],
+    max_iterations: usize,
+    chi2_tol: f64,
+) -> Option<Outcome> {
     let r = p.residuals(&z0);
     let cost = r.norm_squared();
     if !cost.is_finite() {
@@ -240,7 +263,12 @@ fn pushes_out(z: f64, g: f64) -> bool {
 
 /// The LM step on the free parameters (zero on the frozen ones), `None` if the damped
 /// system is not numerically positive definite.
-fn damped_step(h: &DMatrix<f64>, g: &DVector<f64>, free: &[usize], lambda: f64) -> Option<[f64; NZ]> {
+fn damped_step(
+    h: &DMatrix<f64>,
+    g: &DVector<f64>,
+    free: &[usize],
+    lambda: f64,
+) -> Option<[f64; NZ]> {
     let n = free.len();
     let floor = DIAG_FLOOR * free.iter().map(|&i| h[(i, i)]).fold(f64::MIN_POSITIVE, f64::max);
     let a = DMatrix::from_fn(n, n, |r, c| {

@@ -42,7 +42,14 @@ fn rel_err(got: f64, want: f64) -> f64 {
 /// The perturbed plant of the tracking tests.
 fn perturbed() -> VehicleParams {
     let p = VehicleParams::default();
-    VehicleParams { bf: p.bf * 1.15, df: p.df * 0.9, cm1: p.cm1 * 0.92, cm3: p.cm3 * 1.25, cm4: p.cm4 * 1.1, ..p }
+    VehicleParams {
+        bf: p.bf * 1.15,
+        df: p.df * 0.9,
+        cm1: p.cm1 * 0.92,
+        cm3: p.cm3 * 1.25,
+        cm4: p.cm4 * 1.1,
+        ..p
+    }
 }
 
 /// Fits `data` with the default options, printing what the report says.
@@ -52,7 +59,10 @@ fn fit_and_show(label: &str, data: &Dataset, truth: &VehicleParams) -> Fit {
     eprintln!("== {label}: {} pairs, rms {:?}, sigma {:?}", f.pairs, f.rms, f.sigma);
     for i in 0..NZ {
         let (e, s) = (100.0 * (f.zeta[i] / t[i] - 1.0), 100.0 * f.identifiability.rel_std_err[i]);
-        eprintln!("  {:4} {:+10.4} % (±{s:.3} %) determined {}", ZETA_LABELS[i], e, f.identifiability.determined[i]);
+        eprintln!(
+            "  {:4} {:+10.4} % (±{s:.3} %) determined {}",
+            ZETA_LABELS[i], e, f.identifiability.determined[i]
+        );
     }
     for c in &f.identifiability.combinations {
         let e = 100.0 * (c.of(&f.zeta) / c.of(&t) - 1.0);
@@ -68,11 +78,25 @@ fn assert_recovers(f: &Fit, truth: &VehicleParams, tol: f64) {
     let (t, id) = (truth.zeta(), &f.identifiability);
     for i in (0..NZ).filter(|&i| id.determined[i]) {
         let e = rel_err(f.zeta[i], t[i]);
-        assert!(e < tol, "{}: fitted {} vs true {} ({:.3} %)", ZETA_LABELS[i], f.zeta[i], t[i], 100.0 * e);
+        assert!(
+            e < tol,
+            "{}: fitted {} vs true {} ({:.3} %)",
+            ZETA_LABELS[i],
+            f.zeta[i],
+            t[i],
+            100.0 * e
+        );
     }
     for c in &id.combinations {
         let e = rel_err(c.of(&f.zeta), c.of(&t));
-        assert!(e < tol, "{}: fitted {} vs true {} ({:.3} %)", c.label(), c.value, c.of(&t), 100.0 * e);
+        assert!(
+            e < tol,
+            "{}: fitted {} vs true {} ({:.3} %)",
+            c.label(),
+            c.value,
+            c.of(&t),
+            100.0 * e
+        );
         assert!(rel_err(c.value, c.of(&f.zeta)) < 1e-12);
     }
     assert!(!id.determined[CM2], "Cm2 reported determined");
@@ -82,7 +106,10 @@ fn assert_recovers(f: &Fit, truth: &VehicleParams, tol: f64) {
 /// The combination whose exponents are 1 on `ones` and 0 elsewhere (within 0.05).
 fn find_product<'a>(f: &'a Fit, ones: &[usize]) -> Option<&'a Combination> {
     let want = |i: usize| if ones.contains(&i) { 1.0 } else { 0.0 };
-    f.identifiability.combinations.iter().find(|c| (0..NZ).all(|i| (c.exponents[i] - want(i)).abs() < 0.05))
+    f.identifiability
+        .combinations
+        .iter()
+        .find(|c| (0..NZ).all(|i| (c.exponents[i] - want(i)).abs() < 0.05))
 }
 
 /// What the full programme must show: the drivetrain on its own, only C·D per tyre.
@@ -139,10 +166,17 @@ fn assert_tracks(label: &str, noise: &[f64; 6], tol: f64) {
     let base = VehicleParams::default().zeta();
     let moved = |got: f64, want: f64, from: f64| (got - want).abs() < 0.25 * (from - want).abs();
     for i in [CM1, CM3, CM4] {
-        assert!(moved(f.zeta[i], truth.zeta()[i], base[i]), "{} stayed near the base", ZETA_LABELS[i]);
+        assert!(
+            moved(f.zeta[i], truth.zeta()[i], base[i]),
+            "{} stayed near the base",
+            ZETA_LABELS[i]
+        );
     }
     let cd = find_product(&f, &[CF, DF]).expect("Cf·Df");
-    assert!(moved(cd.of(&f.zeta), cd.of(&truth.zeta()), cd.of(&base)), "Cf·Df stayed near the base");
+    assert!(
+        moved(cd.of(&f.zeta), cd.of(&truth.zeta()), cd.of(&base)),
+        "Cf·Df stayed near the base"
+    );
 }
 
 #[test]
@@ -163,12 +197,19 @@ fn mild_driving_determines_only_the_cornering_stiffnesses() {
     assert_recovers(&f, &truth, 0.01);
     let id = &f.identifiability;
     for tyre in [[BF, CF, DF], [BR, CR, DR]] {
-        let g = id.groups.iter().find(|g| tyre.iter().all(|i| g.members.contains(i))).expect("tyre group");
+        let g = id
+            .groups
+            .iter()
+            .find(|g| tyre.iter().all(|i| g.members.contains(i)))
+            .expect("tyre group");
         assert_eq!(g.combinations.len(), 1, "{:?}", id.summary());
         let bcd = find_product(&f, &tyre).expect("B·C·D");
         assert!(rel_err(bcd.of(&f.zeta), bcd.of(&truth.zeta())) < 0.01);
         let names = tyre.map(|i| ZETA_LABELS[i]);
-        let line = format!("{}, {} and {} are not separable by these data: only ", names[0], names[1], names[2]);
+        let line = format!(
+            "{}, {} and {} are not separable by these data: only ",
+            names[0], names[1], names[2]
+        );
         assert!(id.summary().iter().any(|l| l.starts_with(&line)), "{:?}", id.summary());
         assert!(tyre.iter().all(|&i| !id.determined[i]));
     }
@@ -194,7 +235,14 @@ fn default_bounds_hold_the_paper_values() {
     let (b, p) = (Bounds::default(), VehicleParams::default().zeta());
     assert!(b.check().is_ok());
     for i in 0..NZ {
-        assert!(b.lo[i] < p[i] && p[i] < b.hi[i], "{}: {} not in [{}, {}]", ZETA_LABELS[i], p[i], b.lo[i], b.hi[i]);
+        assert!(
+            b.lo[i] < p[i] && p[i] < b.hi[i],
+            "{}: {} not in [{}, {}]",
+            ZETA_LABELS[i],
+            p[i],
+            b.lo[i],
+            b.hi[i]
+        );
     }
     let starts = start_points(&b, &FitOptions::default());
     assert_eq!(starts[0], p);
@@ -202,12 +250,16 @@ fn default_bounds_hold_the_paper_values() {
     // Df spans a factor of 60: spread log-uniformly, so small values are drawn as often.
     let many = start_points(&b, &FitOptions { starts: 400, ..FitOptions::default() });
     let below_geo_mean = many.iter().skip(1).filter(|s| s[DF] < (10.0f64 * 600.0).sqrt()).count();
-    assert!((150..250).contains(&below_geo_mean), "{below_geo_mean} of 399 below the geometric mean");
+    assert!(
+        (150..250).contains(&below_geo_mean),
+        "{below_geo_mean} of 399 below the geometric mean"
+    );
 }
 
 #[test]
 fn bounds_file_sets_keys_and_keeps_defaults() {
-    let b = Bounds::from_toml(Path::new("b.toml"), "# narrow\nbf = [2, 30.5]\ncm2 = [0.0, 0.5]\n").expect("valid");
+    let b = Bounds::from_toml(Path::new("b.toml"), "# narrow\nbf = [2, 30.5]\ncm2 = [0.0, 0.5]\n")
+        .expect("valid");
     assert_eq!((b.lo[BF], b.hi[BF], b.lo[CM2], b.hi[CM2]), (2.0, 30.5, 0.0, 0.5));
     let d = Bounds::default();
     assert_eq!((b.lo[DF], b.hi[DF]), (d.lo[DF], d.hi[DF]));
@@ -227,10 +279,17 @@ fn bounds_file_errors_name_file_line_and_key() {
     for (text, line, key, what) in cases {
         let e = Bounds::from_toml(Path::new("sysid/bounds.toml"), text).expect_err(text);
         let msg = e.to_string();
-        assert!(matches!(&e, BoundsError::Key { line: l, key: k, .. } if *l == line && k == key), "{text:?}: {e:?}");
-        assert!(msg.starts_with(&format!("sysid/bounds.toml:{line}: `{key}`: ")) && msg.contains(what), "{msg}");
+        assert!(
+            matches!(&e, BoundsError::Key { line: l, key: k, .. } if *l == line && k == key),
+            "{text:?}: {e:?}"
+        );
+        assert!(
+            msg.starts_with(&format!("sysid/bounds.toml:{line}: `{key}`: ")) && msg.contains(what),
+            "{msg}"
+        );
     }
-    let e = Bounds::from_toml(Path::new("b.toml"), "bf = [1, 2]\ncf = [0.1,\n").expect_err("syntax");
+    let e =
+        Bounds::from_toml(Path::new("b.toml"), "bf = [1, 2]\ncf = [0.1,\n").expect_err("syntax");
     assert!(matches!(e, BoundsError::Syntax { line: 2 | 3, .. }), "{e:?}");
 }
 
@@ -239,9 +298,16 @@ fn too_few_pairs_is_a_clear_error() {
     let mut data = clean_full().clone();
     data.samples.truncate(30); // the first 1.5 s of the standing start: mostly below 0.5 m/s
     let e = fit(&data, &Bounds::default(), &FitOptions::default()).expect_err("30 samples");
-    let FitError::TooFewPairs { usable, needed, fit_pairs, slow, .. } = e.clone() else { panic!("{e:?}") };
+    let FitError::TooFewPairs { usable, needed, fit_pairs, slow, .. } = e.clone() else {
+        panic!("{e:?}")
+    };
     assert_eq!((needed, fit_pairs, usable + slow), (50, 29, 29));
-    assert!(slow > 0 && e.to_string().contains("at least 50 needed") && e.to_string().contains("min_speed"), "{e}");
+    assert!(
+        slow > 0
+            && e.to_string().contains("at least 50 needed")
+            && e.to_string().contains("min_speed"),
+        "{e}"
+    );
 
     let mut held_out = clean_full().clone();
     held_out.segments.iter_mut().for_each(|s| s.role = Role::Validate);
@@ -286,9 +352,18 @@ fn multi_step_error_is_the_integrator_with_the_true_parameters() {
         "multi-step 1 s: true {:?} {} m, wrong {:?} {} m",
         right[0].rms, right[0].position_rms_m, wrong[0].rms, wrong[0].position_rms_m
     );
-    assert!(right[0].rms.iter().all(|&e| e < 1e-5) && right[0].position_rms_m < 1e-5, "{:?}", right[0]);
+    assert!(
+        right[0].rms.iter().all(|&e| e < 1e-5) && right[0].position_rms_m < 1e-5,
+        "{:?}",
+        right[0]
+    );
     for c in 0..3 {
-        assert!(wrong[0].rms[c] > 100.0 * right[0].rms[c], "channel {c}: {:?} vs {:?}", wrong[0], right[0]);
+        assert!(
+            wrong[0].rms[c] > 100.0 * right[0].rms[c],
+            "channel {c}: {:?} vs {:?}",
+            wrong[0],
+            right[0]
+        );
     }
     assert!(wrong[0].position_rms_m > 100.0 * right[0].position_rms_m);
     assert!(right[1].position_rms_m >= right[0].position_rms_m);

@@ -13,11 +13,8 @@ fn dataset(params: &VehicleParams) -> Dataset {
     let plant = Plant::new(*params);
     let ts = 0.05;
     let seg = |name: &str, role| Segment { name: name.into(), role };
-    let segments = vec![
-        seg("launch-0.4", Role::Fit),
-        seg("weave", Role::Fit),
-        seg("held", Role::Validate),
-    ];
+    let segments =
+        vec![seg("launch-0.4", Role::Fit), seg("weave", Role::Fit), seg("held", Role::Validate)];
     let mut samples = Vec::new();
     let mut x = [0.0; 6];
     for (k, segment) in (0..240).map(|k| (k, k / 80)) {

@@ -22,10 +22,8 @@ fn agents_exit_with_a_message_when_the_server_dies_mid_race() {
     let (race, out) = ("orphans", tmp.path().join("run"));
     let endpoint = loopback_endpoint(free_loopback_port().unwrap());
     let mut srv = server(&path, race, &out, &endpoint, &[]);
-    let mut agents: Vec<Proc> = CARS
-        .iter()
-        .map(|(car, profile)| agent(race, car, profile, &endpoint, &[]))
-        .collect();
+    let mut agents: Vec<Proc> =
+        CARS.iter().map(|(car, profile)| agent(race, car, profile, &endpoint, &[])).collect();
     srv.wait_line("the first progress line", |l| l.contains("] leader "));
     let killed_at = Instant::now();
     srv.signal("KILL");
@@ -33,19 +31,8 @@ fn agents_exit_with_a_message_when_the_server_dies_mid_race() {
     for a in &mut agents {
         let status = a.exit_within(Duration::from_secs(10));
         let after = killed_at.elapsed().as_secs_f64();
-        assert_eq!(
-            status.code(),
-            Some(3),
-            "{}: {status}; stderr:\n{}",
-            a.name,
-            a.log()
-        );
-        assert!(
-            a.log()
-                .contains("the server is gone before the end of the race"),
-            "{}",
-            a.log()
-        );
+        assert_eq!(status.code(), Some(3), "{}: {status}; stderr:\n{}", a.name, a.log());
+        assert!(a.log().contains("the server is gone before the end of the race"), "{}", a.log());
         eprintln!("{} exited {after:.3} s after the server's kill", a.name);
     }
 }
@@ -61,10 +48,8 @@ fn agents_asked_to_wait_join_the_restarted_server_s_race() {
     let endpoint = loopback_endpoint(free_loopback_port().unwrap());
     let mut srv = server(&path, race, &tmp.path().join("run1"), &endpoint, &[]);
     let wait = ["--wait-for-server-s", "60"];
-    let mut agents: Vec<Proc> = CARS
-        .iter()
-        .map(|(car, profile)| agent(race, car, profile, &endpoint, &wait))
-        .collect();
+    let mut agents: Vec<Proc> =
+        CARS.iter().map(|(car, profile)| agent(race, car, profile, &endpoint, &wait)).collect();
     srv.wait_line("the first progress line", |l| l.contains("] leader "));
     srv.signal("KILL");
     srv.reap();

@@ -14,10 +14,7 @@ use std::time::{Duration, Instant};
 pub const LIMIT: Duration = Duration::from_secs(120);
 
 pub fn repo(rel: &str) -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join(rel)
-        .display()
-        .to_string()
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(rel).display().to_string()
 }
 
 pub fn strings(args: &[&str]) -> Vec<String> {
@@ -85,14 +82,7 @@ impl Proc {
             let _ = out.read_to_string(&mut s);
             s
         }));
-        Proc {
-            name: name.to_owned(),
-            child,
-            lines,
-            log,
-            stdout,
-            exited: None,
-        }
+        Proc { name: name.to_owned(), child, lines, log, stdout, exited: None }
     }
 
     pub fn pid(&self) -> u32 {
@@ -105,19 +95,11 @@ impl Proc {
             .args([format!("-{signal}"), self.pid().to_string()])
             .status()
             .expect("running kill");
-        assert!(
-            status.success(),
-            "kill -{signal} {} ({}) failed",
-            self.pid(),
-            self.name
-        );
+        assert!(status.success(), "kill -{signal} {} ({}) failed", self.pid(), self.name);
     }
 
     pub fn stdout(&mut self) -> String {
-        self.stdout
-            .take()
-            .and_then(|t| t.join().ok())
-            .unwrap_or_default()
+        self.stdout.take().and_then(|t| t.join().ok()).unwrap_or_default()
     }
 
     pub fn log(&self) -> String {
@@ -139,18 +121,10 @@ impl Proc {
                 Ok((t, line)) if pred(&line) => return (t, line),
                 Ok(_) => continue,
                 Err(RecvTimeoutError::Timeout) => {
-                    panic!(
-                        "{}: no {what} within {limit:?}; stderr:\n{}",
-                        self.name,
-                        self.log()
-                    )
+                    panic!("{}: no {what} within {limit:?}; stderr:\n{}", self.name, self.log())
                 }
                 Err(RecvTimeoutError::Disconnected) => {
-                    panic!(
-                        "{}: exited before {what}; stderr:\n{}",
-                        self.name,
-                        self.log()
-                    )
+                    panic!("{}: exited before {what}; stderr:\n{}", self.name, self.log())
                 }
             }
         }
@@ -172,11 +146,7 @@ impl Proc {
                 Ok(_) => continue,
                 Err(RecvTimeoutError::Disconnected) => break,
                 Err(RecvTimeoutError::Timeout) => {
-                    panic!(
-                        "{}: did not exit within {limit:?}; stderr:\n{}",
-                        self.name,
-                        self.log()
-                    )
+                    panic!("{}: did not exit within {limit:?}; stderr:\n{}", self.name, self.log())
                 }
             }
         }
@@ -191,12 +161,7 @@ impl Proc {
 
     pub fn succeeds(&mut self) {
         let status = self.exit();
-        assert!(
-            status.success(),
-            "{} exited with {status}; stderr:\n{}",
-            self.name,
-            self.log()
-        );
+        assert!(status.success(), "{} exited with {status}; stderr:\n{}", self.name, self.log());
     }
 
     /// Reaps a process this test killed.
@@ -213,31 +178,27 @@ pub fn server(scenario: &Path, race: &str, out: &Path, endpoint: &str, extra: &[
 }
 
 /// `pitwall server` listening on every one of `endpoints`, once it says it is ready.
-pub fn server_on(scenario: &Path, race: &str, out: &Path, endpoints: &[&str], extra: &[&str]) -> Proc {
+pub fn server_on(
+    scenario: &Path,
+    race: &str,
+    out: &Path,
+    endpoints: &[&str],
+    extra: &[&str],
+) -> Proc {
     let mut args = strings(&["server", &scenario.display().to_string(), "--race-id", race]);
-    args.extend(strings(&[
-        "--out",
-        &out.display().to_string(),
-        "--no-multicast-scouting",
-    ]));
+    args.extend(strings(&["--out", &out.display().to_string(), "--no-multicast-scouting"]));
     for endpoint in endpoints {
         args.extend(strings(&["--listen", endpoint]));
     }
     args.extend(strings(extra));
     let p = Proc::spawn("server", &args);
-    p.wait_line("ready line", |l| {
-        pitwall::server::launch::is_ready_line(l, race)
-    });
+    p.wait_line("ready line", |l| pitwall::server::launch::is_ready_line(l, race));
     p
 }
 
 pub fn agent(race: &str, car: &str, profile: &str, connect: &str, extra: &[&str]) -> Proc {
     let mut args = strings(&["agent", "--race", race, "--car", car, "--profile"]);
-    args.extend(strings(&[
-        &repo(&format!("agents/{profile}")),
-        "--connect",
-        connect,
-    ]));
+    args.extend(strings(&[&repo(&format!("agents/{profile}")), "--connect", connect]));
     args.extend(strings(&["--no-multicast-scouting"]));
     args.extend(strings(extra));
     Proc::spawn(&format!("agent {car}"), &args)
@@ -261,7 +222,5 @@ pub fn standing<'a>(results: &'a serde_json::Value, id: &str) -> &'a serde_json:
 /// Every line of a run folder's `events.jsonl`.
 pub fn events(run: &Path) -> Vec<serde_json::Value> {
     let text = std::fs::read_to_string(run.join("events.jsonl")).expect("events.jsonl");
-    text.lines()
-        .map(|l| serde_json::from_str(l).expect("an event line"))
-        .collect()
+    text.lines().map(|l| serde_json::from_str(l).expect("an event line")).collect()
 }

@@ -42,47 +42,20 @@ pub fn hostile(car: &str, j: u64) -> (Vec<u8>, &'static str) {
                 .collect(),
             "malformed",
         ),
-        1 => (
-            good[..(u(5) * (good.len() - 1) as f64) as usize].to_vec(),
-            "malformed",
-        ),
-        2 => (
-            text.replacen("\"tick\":", "\"tick\":\"", 1).into_bytes(),
-            "malformed",
-        ),
-        3 => (
-            text.replacen("\"v\":1", "\"v\":2", 1).into_bytes(),
-            "wrong_version",
-        ),
-        4 => (
-            text.replacen("\"v\":1", "\"v\":0", 1).into_bytes(),
-            "wrong_version",
-        ),
+        1 => (good[..(u(5) * (good.len() - 1) as f64) as usize].to_vec(), "malformed"),
+        2 => (text.replacen("\"tick\":", "\"tick\":\"", 1).into_bytes(), "malformed"),
+        3 => (text.replacen("\"v\":1", "\"v\":2", 1).into_bytes(), "wrong_version"),
+        4 => (text.replacen("\"v\":1", "\"v\":0", 1).into_bytes(), "wrong_version"),
         5 => (text.replacen("\"v\":1,", "", 1).into_bytes(), "malformed"),
-        6 => (
-            text.replacen('{', "{\"extra\":1,", 1).into_bytes(),
-            "malformed",
-        ),
+        6 => (text.replacen('{', "{\"extra\":1,", 1).into_bytes(), "malformed"),
         7 => ([good.as_slice(), b" {}"].concat(), "malformed"),
-        8 => (
-            text.replacen("\"input\":[", "\"input\":[NaN,", 1)
-                .into_bytes(),
-            "malformed",
-        ),
-        9 => (
-            text.replacen("\"input\":[", "\"input\":[1e999,", 1)
-                .into_bytes(),
-            "malformed",
-        ),
+        8 => (text.replacen("\"input\":[", "\"input\":[NaN,", 1).into_bytes(), "malformed"),
+        9 => (text.replacen("\"input\":[", "\"input\":[1e999,", 1).into_bytes(), "malformed"),
         10 => (
-            text.replacen(&format!("\"car\":\"{car}\""), "\"car\":\"zz\"", 1)
-                .into_bytes(),
+            text.replacen(&format!("\"car\":\"{car}\""), "\"car\":\"zz\"", 1).into_bytes(),
             "malformed",
         ),
-        11 if j % 16 == 0 => (
-            vec![b' '; 64 * 1024 + 1 + (u(5) * 8000.0) as usize],
-            "oversize",
-        ),
+        11 if j % 16 == 0 => (vec![b' '; 64 * 1024 + 1 + (u(5) * 8000.0) as usize], "oversize"),
         12 if j % 8 == 0 => ("[".repeat(20_000).into_bytes(), "malformed"),
         _ => (good, "bad_proof"),
     }

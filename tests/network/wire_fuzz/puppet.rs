@@ -34,18 +34,13 @@ pub struct Puppet {
 /// and when `evil`, follows each command with hostile ones under the car's own key.
 pub async fn puppet(session: Session, race: RaceId, evil: bool) -> Puppet {
     let car = CarId::new(PUPPET).unwrap();
-    let info = agent::race_info(&session, &race, Instant::now() + LIMIT)
-        .await
-        .unwrap();
+    let info = agent::race_info(&session, &race, Instant::now() + LIMIT).await.unwrap();
     let track = Arc::new(
         Track::from_csv_str(&info.track.name, &info.track.csv, Track::DEFAULT_SPACING).unwrap(),
     );
     let profile = load_profile(Path::new(&repo("agents/pure-pursuit.toml"))).unwrap();
     let ticks = session.declare_subscriber(keys::tick(&race)).await.unwrap();
-    let events = session
-        .declare_subscriber(keys::events(&race))
-        .await
-        .unwrap();
+    let events = session.declare_subscriber(keys::events(&race)).await.unwrap();
     let publisher = session
         .declare_publisher(keys::cmd(&race, &car))
         .congestion_control(CongestionControl::Block)
@@ -53,11 +48,7 @@ pub async fn puppet(session: Session, race: RaceId, evil: bool) -> Puppet {
         .unwrap();
     net::wait_for_subscribers(&publisher, LIMIT).await.unwrap();
     let proof = agent::claim(&session, &race, &car, None).await.unwrap();
-    let token = session
-        .liveliness()
-        .declare_token(keys::agent_token(&race, &car))
-        .await
-        .unwrap();
+    let token = session.liveliness().declare_token(keys::agent_token(&race, &car)).await.unwrap();
     let mut driver = JoinedCar::new(
         car.clone(),
         controller_from_profile(&profile, track, info.ts),

@@ -20,7 +20,13 @@ fn problem(du: Option<[f64; 2]>) -> (Ocp, Vec<f64>, Vec<f64>) {
     ocp.set_moving(1, |j| [2.5 + 0.01 * j as f64, 0.3], 0.8 * 0.8);
     ocp.invalidate();
     let u: Vec<f64> = (0..2 * n)
-        .map(|i| if i % 2 == 0 { 0.6 + 0.3 * (i as f64 * 0.7).sin() } else { 0.15 * (i as f64 * 0.3).cos() })
+        .map(|i| {
+            if i % 2 == 0 {
+                0.6 + 0.3 * (i as f64 * 0.7).sin()
+            } else {
+                0.15 * (i as f64 * 0.3).cos()
+            }
+        })
         .collect();
     let s = ocp.set.stride();
     let mut xi = vec![4.0];
@@ -47,7 +53,12 @@ fn check_gradient(du: Option<[f64; 2]>) {
     let norm: f64 = fd.iter().map(|v| v * v).sum::<f64>().sqrt();
     assert!(err / norm <= 1e-6, "relative gradient error {:e} (|g| = {norm})", err / norm);
     for i in 0..u.len() {
-        assert!((g[i] - fd[i]).abs() <= 1e-5 * (1.0 + fd[i].abs()), "component {i}: {} vs {}", g[i], fd[i]);
+        assert!(
+            (g[i] - fd[i]).abs() <= 1e-5 * (1.0 + fd[i].abs()),
+            "component {i}: {} vs {}",
+            g[i],
+            fd[i]
+        );
     }
 }
 
@@ -77,4 +88,3 @@ fn zero_penalty_gives_the_plain_cost() {
     let c0 = ocp.psi(&u, &[0.0, 1.0, 2.0]).unwrap();
     assert_eq!(c0, ocp.psi(&u, &[]).unwrap());
 }
-

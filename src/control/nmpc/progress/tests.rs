@@ -1,6 +1,6 @@
 use super::*;
-use crate::model::{Prediction, VehicleParams, NU};
 use crate::control::nmpc::ocp::{CorridorSet, Ocp, Weights};
+use crate::model::{Prediction, VehicleParams, NU};
 
 /// A centre line on a circle of radius 6 m (a bend, so that the linearisation points differ
 /// in heading), one sample every 0.1 m.
@@ -26,7 +26,14 @@ fn problem() -> (Ocp, Vec<f64>, Vec<f64>) {
     }
     ocp.set_obstacle(0, [1.6, 0.2], 0.6 * 0.6);
     ocp.set_moving(1, |j| [2.5 + 0.01 * j as f64, 0.3], 0.8 * 0.8);
-    let weights = ProgressWeights { q_c: 0.7, q_l: 40.0, q_v: 9.0, q_dv: 2.0, q_t: 3.0, ..Default::default() };
+    let weights = ProgressWeights {
+        q_c: 0.7,
+        q_l: 40.0,
+        q_v: 9.0,
+        q_dv: 2.0,
+        q_t: 3.0,
+        ..Default::default()
+    };
     let mut p = Progress::new(weights, n, ts);
     let v_warm: Vec<f64> = (0..n).map(|k| 2.0 + 0.05 * k as f64).collect();
     p.load([0.04, 0.0], 2.7, circle, &v_warm);
@@ -34,7 +41,13 @@ fn problem() -> (Ocp, Vec<f64>, Vec<f64>) {
     ocp.progress = Some(p);
     ocp.invalidate();
     let mut z: Vec<f64> = (0..NU * n)
-        .map(|i| if i % 2 == 0 { 0.6 + 0.3 * (i as f64 * 0.7).sin() } else { 0.15 * (i as f64 * 0.3).cos() })
+        .map(|i| {
+            if i % 2 == 0 {
+                0.6 + 0.3 * (i as f64 * 0.7).sin()
+            } else {
+                0.15 * (i as f64 * 0.3).cos()
+            }
+        })
         .collect();
     z.extend((0..n).map(|k| 2.5 + 0.8 * (k as f64 * 0.9).sin()));
     let s = ocp.set.stride();
@@ -63,7 +76,12 @@ fn progress_gradient_matches_finite_differences() {
     let norm: f64 = fd.iter().map(|v| v * v).sum::<f64>().sqrt();
     assert!(err / norm <= 1e-6, "relative gradient error {:e} (|g| = {norm})", err / norm);
     for i in 0..z.len() {
-        assert!((g[i] - fd[i]).abs() <= 1e-5 * (1.0 + fd[i].abs()), "component {i}: {} vs {}", g[i], fd[i]);
+        assert!(
+            (g[i] - fd[i]).abs() <= 1e-5 * (1.0 + fd[i].abs()),
+            "component {i}: {} vs {}",
+            g[i],
+            fd[i]
+        );
     }
     // The v_θ part is not trivially zero: the lag and reward terms are both in it.
     assert!(g[NU * ocp.n..].iter().all(|v| v.abs() > 1e-9));

@@ -95,7 +95,12 @@ pub fn mild_programme() -> Vec<Manoeuvre> {
 
 /// Plays `programme` on `params` from standstill, sampling every [`TS`]; measured states get
 /// `noise` (standard deviations per state) from seed `seed`.
-pub fn experiment(params: &VehicleParams, programme: &[Manoeuvre], noise: &[f64; 6], seed: u64) -> Dataset {
+pub fn experiment(
+    params: &VehicleParams,
+    programme: &[Manoeuvre],
+    noise: &[f64; 6],
+    seed: u64,
+) -> Dataset {
     let plant = Plant::new(*params);
     let mut x: State = [0.0; 6];
     let mut samples = Vec::new();
@@ -105,13 +110,15 @@ pub fn experiment(params: &VehicleParams, programme: &[Manoeuvre], noise: &[f64;
         for i in 0..n {
             let u = input(params, &m.drive, i as f64 * TS, &x);
             let k = samples.len() as u64;
-            let measured: State = std::array::from_fn(|c| x[c] + noise[c] * hash_normal(seed, k, c as u64));
+            let measured: State =
+                std::array::from_fn(|c| x[c] + noise[c] * hash_normal(seed, k, c as u64));
             samples.push(Sample { t, segment, x: measured, u });
             x = plant.advance(&x, &u, TS);
             t += TS;
         }
     }
-    let segments = programme.iter().map(|m| Segment { name: m.name.to_owned(), role: m.role }).collect();
+    let segments =
+        programme.iter().map(|m| Segment { name: m.name.to_owned(), role: m.role }).collect();
     Dataset { ts: TS, segments, samples }
 }
 
@@ -130,6 +137,8 @@ fn input(p: &VehicleParams, drive: &Drive, t: f64, x: &State) -> Input {
             let sign = if ((t / period) as usize) % 2 == 0 { 1.0 } else { -1.0 };
             [hold(v), sign * a]
         }
-        Drive::DutySine { d0, d1, f, a } => [d0 + d1 * (tau * f * t).sin(), a * (tau * 0.7 * f * t).sin()],
+        Drive::DutySine { d0, d1, f, a } => {
+            [d0 + d1 * (tau * f * t).sin(), a * (tau * 0.7 * f * t).sin()]
+        }
     }
 }
