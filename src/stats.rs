@@ -169,7 +169,7 @@ pub fn hash_normal(seed: u64, a: u64, b: u64) -> f64 {
 }
 
 #[cfg(test)]
-mod histogram_tests {
+mod tests {
     use super::*;
 
     #[test]
@@ -192,11 +192,6 @@ mod histogram_tests {
         assert_eq!((tiny.quantile(0.5), tiny.quantile(1.0)), (0.0, 2e7));
         assert_eq!(LogHistogram::default().summary(), Summary::default());
     }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
 
     #[test]
     fn summary_of_known_sample() {

@@ -18,9 +18,6 @@ pub mod codec;
 pub mod keys;
 pub mod server_to_agent;
 
-#[cfg(test)]
-mod tests;
-
 pub use agent_to_server::{Command, InvalidCommand, JoinRequest, Plan, SolveStats, SolveStatus};
 pub use codec::{decode, encode, DecodeError, Message, Version, PROTOCOL_VERSION};
 pub use keys::{CarId, KeyError, RaceId};
@@ -28,3 +25,6 @@ pub use server_to_agent::{
     CarSlot, CarStatus, CarTick, ClockMode, Event, JoinOutcome, JoinReply, RaceInfo, Standings,
     Tick, TrackInfo, REFUSED_TAKEN,
 };
+
+#[cfg(test)]
+mod tests;

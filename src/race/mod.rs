@@ -50,8 +50,6 @@ pub mod results;
 pub mod run_dir;
 pub mod session;
 pub mod setup;
-#[cfg(test)]
-mod tests;
 mod trace;
 
 use std::path::PathBuf;
@@ -98,3 +96,6 @@ impl RaceError {
         move |error| RaceError::Io { path, what, error }
     }
 }
+
+#[cfg(test)]
+mod tests;

@@ -39,8 +39,6 @@ pub mod results;
 pub mod rules;
 pub mod sensors;
 mod standings;
-#[cfg(test)]
-mod tests;
 pub mod world;
 
 pub use body::Body;
@@ -53,3 +51,6 @@ pub use results::{
 pub use rules::{grid, ContactPolicy, RaceRules, RetireReason};
 pub use sensors::SensorNoise;
 pub use world::{CarSpec, SimError, World};
+
+#[cfg(test)]
+mod tests;

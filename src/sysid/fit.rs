@@ -59,9 +59,6 @@ mod bounds;
 mod lm;
 pub use bounds::{BoundsError, BoundsProblem};
 
-#[cfg(test)]
-mod tests;
-
 /// Pairs needed per identified parameter.
 pub const MIN_PAIRS_PER_PARAMETER: usize = 5;
 /// Times the noise weights are re-estimated after the starts, at most.
@@ -435,3 +432,6 @@ fn rms(e: &[[f64; 3]]) -> [f64; 3] {
 fn floored(sigma: [f64; 3], floor: &[f64; 3]) -> [f64; 3] {
     std::array::from_fn(|c| sigma[c].max(floor[c]))
 }
+
+#[cfg(test)]
+mod tests;

@@ -21,8 +21,6 @@ pub mod parse;
 mod project;
 mod resample;
 pub mod seam;
-#[cfg(test)]
-mod tests;
 
 use std::sync::OnceLock;
 
@@ -241,3 +239,6 @@ impl Track {
             .sum::<f64>()
     }
 }
+
+#[cfg(test)]
+mod tests;

@@ -575,12 +575,12 @@ pub struct Violations {
     pub rate: f64,
 }
 
-#[cfg(test)]
-mod tests;
-
 impl Violations {
     /// The largest of the four.
     pub fn max(&self) -> f64 {
         self.corridor_m.max(self.obstacle_m).max(self.vx_mps).max(self.rate).max(0.0)
     }
 }
+
+#[cfg(test)]
+mod tests;
