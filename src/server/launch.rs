@@ -109,6 +109,9 @@ struct Children {
     server: Child,
     /// Each agent process with the ids of its cars (`a` or `a,b,c`).
     agents: Vec<(String, Child)>,
+    /// The tasks that forward the children's stderr lines: awaited at the end, so that a
+    /// child's last lines (an agent's exit report) are printed before the launcher returns.
+    forwarders: Vec<tokio::task::JoinHandle<()>>,
 }
 
 impl Children {
@@ -125,6 +128,10 @@ impl Children {
                     let _ = child.kill().await;
                 }
             }
+        }
+        for forwarder in self.forwarders.drain(..) {
+            // A child that exited has closed its stderr; the wait is for its last lines.
+            let _ = tokio::time::timeout(EXIT_WITHIN, forwarder).await;
         }
     }
 }
@@ -162,9 +169,10 @@ pub async fn launch(
     // line, which the launcher prints itself after the leaderboard; its ready line starts the
     // agents.
     let (ready_tx, ready_rx) = tokio::sync::oneshot::channel();
+    let mut forwarders = Vec::new();
     if let Some(err) = server.stderr.take() {
         let race_id = l.race_id.clone();
-        tokio::spawn(async move {
+        forwarders.push(tokio::spawn(async move {
             let mut ready_tx = Some(ready_tx);
             let mut lines = BufReader::new(err).lines();
             while let Ok(Some(line)) = lines.next_line().await {
@@ -177,9 +185,9 @@ pub async fn launch(
                     }
                 }
             }
-        });
+        }));
     }
-    let mut children = Children { server, agents: Vec::new() };
+    let mut children = Children { server, agents: Vec::new(), forwarders };
     let mut shutdown = std::pin::pin!(shutdown);
     tokio::select! {
         r = ready_rx => if r.is_err() {
@@ -218,12 +226,12 @@ pub async fn launch(
         })?;
         if let Some(err) = child.stderr.take() {
             let ids = ids.clone();
-            tokio::spawn(async move {
+            children.forwarders.push(tokio::spawn(async move {
                 let mut lines = BufReader::new(err).lines();
                 while let Ok(Some(line)) = lines.next_line().await {
                     eprintln!("[{ids}] {line}");
                 }
-            });
+            }));
         }
         children.agents.push((ids, child));
     }
