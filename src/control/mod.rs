@@ -1,8 +1,20 @@
-//! The controller variants behind one interface: an observation in, a command out.
+//! What drives a car: the controller variants behind one interface, an [`Observation`] in, an
+//! [`Answer`] out.
 //!
 //! A closed set, so an enum ([`Controller`]): the paper's NMPC (reference generator of eq. (6)
-//! feeding problem (7)), the pure-pursuit baseline, and the system-identification driver. Both are built once per car and reused
-//! every tick.
+//! feeding problem (7)), the pure-pursuit baseline, and the system-identification driver. Each
+//! is built once per car and reused every tick.
+//!
+//! - [`view`]: what a car sees of the others at a tick, and its step on it: the one function
+//!   the in-process race, the agent and the benches call.
+//! - [`planner`]: the reference generator of eq. (6): `p_d` and the corridor centres `p'_k`.
+//! - [`nmpc`]: problem (7), solved by PANOC inside OpEn's ALM/penalty method; its presets.
+//! - [`pure_pursuit`]: the geometric baseline.
+//! - [`opponents`]: which other cars enter a solve, and where each will be.
+//! - [`excitation`]: the identification's programme of manoeuvres, and its driver.
+//! - [`profile`]: the values a profile file configures these with.
+//!
+//! Pure: depends on `model` and `track` only.
 
 pub mod excitation;
 pub mod nmpc;

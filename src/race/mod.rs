@@ -38,7 +38,7 @@
 //! log is dropped (and said so), and a race without `results.json` gets its results rebuilt
 //! from `events.jsonl` and `telemetry.csv`, marked aborted.
 //!
-//! Depends on `scenario`, `sim`, `control` and `runner`; knows no network.
+//! Depends on `scenario`, `sim` and `control`; knows no network.
 
 pub mod bench;
 pub mod drive;

@@ -2,7 +2,7 @@
 //! into one folder: a CA and the server's certificate ([`certs`]), one Zenoh account per car
 //! and one read-only account for viewers, the router's access-control list ([`acl`]), the
 //! server's and each agent's Zenoh configuration file ([`files`]), and a README saying which
-//! file goes to whom. `--zenoh-config FILE` ([`zenoh_file`]) reads those files back.
+//! file goes to whom. `--zenoh-config FILE` ([`crate::net::zenoh_file`]) reads those files back.
 //!
 //! Four layers, each stopping something the others do not:
 //! - TLS on the server's listener: nobody on the path reads the traffic (the session keys in

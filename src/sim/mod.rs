@@ -14,6 +14,7 @@
 //! ```
 //!
 //! - [`world`]: [`World`], [`CarSpec`], the step and the caller's reports.
+//! - `body`: [`Body`], the box a car is measured by.
 //! - [`collide`]: parry2d shapes and the continuous check over a tick.
 //! - `contacts`: the contact phase of a step, edge-triggered incidents.
 //! - [`fault`]: who was at fault in a car–car contact (rear end, blocking), and penalties.
@@ -24,7 +25,8 @@
 //! - [`results`]: [`Results`] as written to `results.json`, the ranking.
 //! - `standings`: results from the world's state; [`render`]: Markdown tables.
 //!
-//! Depends on `model`, `track`, `stats` and `drive::Body` only.
+//! Depends on `model`, `track` and `stats` only (its tests drive cars with `control`'s pure
+//! pursuit).
 
 mod body;
 pub mod collide;
