@@ -163,7 +163,7 @@ pub struct Tick {
     pub v: Version,
     /// k: commands answer with this number.
     pub tick: u64,
-    /// Race time at tick k (s), `k * Ts` in lockstep.
+    /// Race time at tick k (s): `k * Ts`, in either clock.
     pub t: f64,
     /// Every car of the race, running or not: opponents are part of what an agent sees.
     pub cars: Vec<CarTick>,
@@ -181,7 +181,7 @@ impl Message for Tick {
 #[serde(deny_unknown_fields)]
 pub struct Event {
     pub v: Version,
-    /// E.g. `lap`, `collision_started`, `retired`; from the race world.
+    /// E.g. `lap_completed`, `incident_started`, `retired`; from the race world.
     pub kind: String,
     /// Race time of the event (s).
     pub t: f64,
@@ -193,7 +193,7 @@ impl Message for Event {
     const MAX_BYTES: usize = SMALL_LIMIT;
 }
 
-/// The live leaderboard, opaque JSON from the report module.
+/// The live leaderboard, opaque JSON from the race world.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Standings {
