@@ -1,8 +1,8 @@
 //! pitwall: a race orchestrator for 1:10 autonomous racing cars.
 //!
-//! The modules are layers: each uses only the ones listed before it, never one after it, and
-//! no two use each other (the `layers` test in `tests/offline/` reads every `use crate::` and
-//! fails on a cycle).
+//! The modules are layers: each uses only the ones declared before it here, never one after
+//! it, so no two use each other. `tests/offline/layers.rs` reads every `crate::` path and fails
+//! on one that runs back up, and on an import circle between the files of one folder.
 //!
 //! The pure core (no network, no async, no files):
 //! - [`stats`]: digests, log histograms, summaries and seeded noise, shared by every layer.
