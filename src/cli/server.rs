@@ -31,6 +31,10 @@ pub struct ServerArgs {
     /// retire it (agent_lost). Keep it at least the lease (--lease-ms, default 1000 ms).
     #[arg(long, value_name = "S", default_value_t = 2.0)]
     lost_grace_s: f64,
+    /// Race with this seed instead of the scenario's `seed` (the run folder's scenario.toml
+    /// records it).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(..=i64::MAX as u64))]
+    seed: Option<u64>,
     #[command(flatten)]
     pace: PaceArgs,
     #[command(flatten)]
@@ -52,7 +56,10 @@ impl TryFrom<ServerArgs> for Hosted {
     fn try_from(args: ServerArgs) -> Result<Hosted> {
         let join_timeout = super::seconds("--join-timeout-s", args.join_timeout_s)?;
         let lost_grace = super::seconds("--lost-grace-s", args.lost_grace_s)?;
-        let scenario = super::load(args.scenario.as_deref())?;
+        let mut scenario = super::load(args.scenario.as_deref())?;
+        if let Some(seed) = args.seed {
+            scenario = scenario.with_seed(seed);
+        }
         let (id, dir) = race::run_folder(&scenario, args.race_id.as_deref(), args.out.as_deref())?;
         let listen = args.net.router_listen()?;
         let mut options = ServerOptions::new(RaceId::new(id)?, dir, args.net);

@@ -132,6 +132,17 @@ pub(super) fn credential(
 }
 
 impl Scenario {
+    /// The same race with another seed: `seed` set and written into the source text (the
+    /// scenario as run), so that the run folder records the seed the race ran with.
+    pub fn with_seed(mut self, seed: u64) -> Scenario {
+        if let Ok(mut doc) = self.source.parse::<toml_edit::DocumentMut>() {
+            doc["seed"] = toml_edit::value(seed as i64);
+            self.source = doc.to_string();
+        }
+        self.seed = seed;
+        self
+    }
+
     /// The source text with every `cars[].credential` replaced by `"<redacted>"`, comments and
     /// layout kept: the scenario as run, fit for a run folder that others will read.
     pub fn redacted_source(&self) -> String {

@@ -183,3 +183,18 @@ fn a_progress_weight_without_the_progress_cost_names_its_line() {
         _ => panic!("an NMPC profile"),
     }
 }
+
+#[test]
+fn another_seed_is_raced_and_recorded_in_the_source() {
+    let track = circle();
+    let read = files(&[("c.csv", &track), ("p.toml", "controller = \"nmpc\"")]);
+    let text =
+        "track = \"c.csv\"\nseed = 1 # the seed\n[[cars]]\nid = \"a\"\nprofile = \"p.toml\"\n";
+    let s = parse_scenario(Path::new("s.toml"), text, &read).unwrap().with_seed(42);
+    assert_eq!(s.seed, 42);
+    let again = parse_scenario(Path::new("s.toml"), &s.source, &read).unwrap();
+    assert_eq!(again.seed, 42, "{}", s.source);
+    let unseeded = "track = \"c.csv\"\n[[cars]]\nid = \"a\"\nprofile = \"p.toml\"\n";
+    let s = parse_scenario(Path::new("s.toml"), unseeded, &read).unwrap().with_seed(7);
+    assert_eq!(parse_scenario(Path::new("s.toml"), &s.source, &read).unwrap().seed, 7);
+}
