@@ -1,0 +1,103 @@
+"""A Python agent over TLS with `pitwall secure init`'s files, and a misbehaving Python agent
+whose bad commands are counted and change nothing (protocol.md §2.3, §3.3, §3.4, §4.3)."""
+
+from __future__ import annotations
+
+import importlib.util
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+import pitwall_client as pc
+from pitwall_client.launch import RaceProcesses, free_endpoint
+from pitwall_client.messages import encode_command
+
+from conftest import EXAMPLES, SCENARIOS, Agents
+
+
+def load_example(name: str):
+    spec = importlib.util.spec_from_file_location(name, EXAMPLES / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_over_tls_with_secure_init_files(tmp_path, agents, pitwall_bin):
+    endpoint = free_endpoint().replace("tcp/", "tls/")
+    sec = tmp_path / "secure"
+    subprocess.run([pitwall_bin, "secure", "init", str(SCENARIOS / "py-secure.toml"), "--out", str(sec),
+                    "--listen", endpoint, "--race", "pysec"], check=True, capture_output=True)
+    config = sec / "agent-py.json5"
+    with RaceProcesses(SCENARIOS / "py-secure.toml", out=tmp_path / "run", race_id="pysec",
+                       endpoint=endpoint, external_cars=["py"], pitwall=pitwall_bin,
+                       server_args=["--zenoh-config", str(sec / "server.json5")]) as procs:
+        # The account gets us in; the car still needs its credential (§3.3 refusals 6, 7).
+        with pc.connect("pysec", zenoh_config=config, timeout_s=20) as race:
+            assert race.info.cars[0].id == "py" and race.track.length > 100
+            with pytest.raises(pc.JoinRefused, match="car py needs a credential"):
+                race.claim("py")
+            with pytest.raises(pc.JoinRefused, match="wrong credential for car py") as e:
+                race.claim("py", credential="guess")
+            assert e.value.car == "py" and e.value.reason == "wrong credential for car py"
+        # The example agent, as a user runs it: the endpoint comes from the file.
+        bad = agents.start("pure_pursuit.py", "--race", "pysec", "--car", "py", "--zenoh-config", str(config),
+                           "--credential", "py=nope", log="bad.log")
+        assert bad.wait(60) == 1, Agents.log(bad)
+        assert "wrong credential for car py" in Agents.log(bad)
+        agent = agents.start("pure_pursuit.py", "--race", "pysec", "--car", "py", "--zenoh-config", str(config),
+                             "--credential", "py=py-s3cret")
+        assert agent.wait(120) == 0, Agents.log(agent)
+        assert procs.wait(60) == 0, procs.log_tail("server")
+        row = procs.results()["leaderboard"][0]
+        assert row["car"] == "py" and row["status"] == "finished" and row["laps"] == 1, row
+        wire = procs.wire()["cars"][0]
+        assert wire["join_refused"] == 3 and wire["accepted"] > 0, wire
+
+
+def clean_digest(tmp: Path, agents: Agents, pitwall: str) -> str:
+    with RaceProcesses(SCENARIOS / "py-alone.toml", out=tmp / "clean", race_id="pyclean",
+                       endpoint=free_endpoint(), external_cars=["py"], pitwall=pitwall) as procs:
+        agent = agents.start("pure_pursuit.py", "--race", "pyclean", "--car", "py", "--connect", procs.endpoint)
+        assert agent.wait(120) == 0, Agents.log(agent)
+        assert procs.wait(60) == 0
+        return procs.results()["digest"]
+
+
+def test_a_misbehaving_agent_is_counted_and_changes_nothing(tmp_path, agents, pitwall_bin):
+    PurePursuit = load_example("pure_pursuit").PurePursuit
+    with RaceProcesses(SCENARIOS / "py-alone.toml", out=tmp_path / "bad", race_id="pybad",
+                       endpoint=free_endpoint(), external_cars=["py"], pitwall=pitwall_bin) as procs:
+        with pc.connect("pybad", endpoint=procs.endpoint, timeout_s=20) as race:
+            pp = PurePursuit()
+            pp.setup(race)
+            car = race.claim("py")
+            race.start()
+            forged = "0" * len(car.session_key)
+            assert forged != car.session_key
+            deadline = time.monotonic() + 120
+            while race.over is None and car.out is None:
+                assert time.monotonic() < deadline, "the race did not end in 120 s"
+                tick = race.next_tick(timeout_s=1.0)
+                if tick is None:
+                    continue  # None also once the race is over
+                me = tick.cars["py"]
+                if me.status != "running":
+                    break
+                k = tick.tick
+                # Each tick: a forged proof, an out-of-range duty, a stale tick, all raw,
+                # then the real command (last, so that it is the one waiting, §4.3).
+                car.send_raw(encode_command("py", k, 0.5, 0.0, proof=forged))
+                car.send_raw(encode_command("py", k, 1.5, 0.0, proof=car.session_key, check=False))
+                if k > 0:
+                    car.send_raw(encode_command("py", k - 1, 0.5, 0.0, proof=car.session_key))
+                d, delta = pp(tick, me, {})
+                car.send(tick, d, delta)
+        assert procs.wait(60) == 0, procs.log_tail("server")
+        bad = procs.results()
+        wire = next(c for c in procs.wire()["cars"] if c["car"] == "py")
+    assert wire["bad_proof"] > 0 and wire["out_of_range"] > 0 and wire["wrong_tick"] > 0, wire
+    assert wire["malformed"] == 0, wire
+    assert bad["leaderboard"][0]["status"] == "finished"
+    assert bad["digest"] == clean_digest(tmp_path, agents, pitwall_bin)
