@@ -58,3 +58,43 @@ def test_the_agent_exits_3_when_the_server_is_killed_mid_race(tmp_path, agents, 
         assert agent.wait(15) == 3, Agents.log(agent)
         assert time.monotonic() - t0 < 5.0
         assert "server went away" in Agents.log(agent)
+
+
+def test_events_and_standings_reach_the_callbacks(tmp_path, pitwall_bin):
+    import importlib.util
+
+    import pitwall_client as pc
+    from conftest import EXAMPLES
+
+    spec = importlib.util.spec_from_file_location("pure_pursuit", EXAMPLES / "pure_pursuit.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    seen: list[pc.Event] = []
+    boards: list[dict] = []
+    with RaceProcesses(SCENARIOS / "py-alone.toml", out=tmp_path / "run", race_id="pyev",
+                       endpoint=free_endpoint(), external_cars=["py"], pitwall=pitwall_bin) as procs:
+        with pc.connect("pyev", endpoint=procs.endpoint, timeout_s=20) as race:
+            race.on_event(seen.append)
+            race.on_standings(boards.append)
+            assert race.info.race == "pyev" and race.info.laps == 1 and race.info.clock == "lockstep"
+            assert [c.id for c in race.info.cars] == ["py"] and not race.info.cars[0].taken
+            pp = mod.PurePursuit()
+            pp.setup(race)
+            car = race.claim("py")
+            race.start()
+            assert pc.drive(race, car, pp) == 0
+            assert car.out == "finished"
+            st = race.standings()
+            assert st is not None and st["data"]["leaderboard"][0]["car"] == "py"
+            deadline = time.monotonic() + 5
+            while race.over is None and time.monotonic() < deadline:
+                time.sleep(0.05)
+            assert race.over == "no_car_running"
+            polled = race.events()
+        assert procs.wait(30) == 0
+    kinds = [e.kind for e in seen]
+    assert "lap_completed" in kinds and "finished" in kinds and kinds[-1] == "race_over", kinds
+    lap = next(e for e in seen if e.kind == "lap_completed")
+    assert lap.data["car"] == "py" and lap.data["lap"] == 1 and len(lap.data["sectors_s"]) == 3
+    assert [e.kind for e in polled] == kinds
+    assert boards and boards[-1]["data"]["over"] == "no_car_running"
