@@ -2,8 +2,9 @@
 //! network`). A file is here when one of its tests opens a Zenoh session, starts `pitwall`
 //! servers, agents or views (itself, or through `pitwall race` or `pitwall sysid record`
 //! without `--in-process`), or drives another program (node and headless Chromium, in
-//! [`live_view`] and [`report_browser`]). [`report`] and [`sysid_cli`] are here for one such
-//! test each; their other tests would be offline. Everything runs on loopback, bounded in time.
+//! [`live_view`] and [`report_browser`]; pytest and Python agents, in [`python_client`]).
+//! [`report`] and [`sysid_cli`] are here for one such test each; their other tests would be
+//! offline. Everything runs on loopback, bounded in time.
 //!
 //! Helpers are modules of [`support`]: child `pitwall` processes and the browser's needs.
 //!
@@ -20,6 +21,7 @@
 mod faults;
 mod live_view;
 mod plans;
+mod python_client;
 mod race_network;
 mod report;
 mod report_browser;

@@ -5,12 +5,14 @@ returns a :class:`Car`.
 
 from __future__ import annotations
 
+import atexit
 import logging
 import math
 import os
 import sys
 import threading
 import time
+import weakref
 from typing import Callable, Iterable, Sequence
 
 import numpy as np
@@ -35,6 +37,17 @@ TAKEN = "is taken"
 """The one refusal worth retrying (protocol.md §3.3, refusal 8)."""
 
 _JSON = zenoh.Encoding.APPLICATION_JSON
+
+_OPEN: "weakref.WeakSet[Race]" = weakref.WeakSet()
+"""Every Race not closed yet: closed at interpreter exit, before Python finalizes. A Zenoh
+session left open until finalization can call a subscriber back into a dying interpreter and
+hang the exit."""
+
+
+@atexit.register
+def _close_open_races() -> None:
+    for race in list(_OPEN):
+        race.close()
 
 
 def _control_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
@@ -158,6 +171,7 @@ class Race:
         ]
         if plans:
             self._subs.append(session.declare_subscriber(self.prefix + "car/*/plan", self._on_plan))
+        _OPEN.add(self)
 
     def __enter__(self) -> "Race":
         return self
@@ -402,6 +416,7 @@ class Race:
         if self._closed:
             return
         self._closed = True
+        _OPEN.discard(self)
         for car in self.cars.values():
             car._undeclare()
         for s in self._subs:
