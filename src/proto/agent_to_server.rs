@@ -3,6 +3,7 @@
 
 use std::f64::consts::FRAC_PI_2;
 
+use schemars::{json_schema, JsonSchema, Schema, SchemaGenerator};
 use serde::{Deserialize, Serialize};
 
 use super::codec::{Message, Version, SMALL_LIMIT};
@@ -10,7 +11,7 @@ use super::keys::CarId;
 use crate::model::Input;
 
 /// Payload of the query on `join/<car>`: an agent claims a car.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct JoinRequest {
     pub v: Version,
@@ -29,7 +30,7 @@ impl Message for JoinRequest {
 
 /// How the solve that produced a command ended. The wire's own copy of
 /// [`crate::control::nmpc::SolveStatus`], so that the solver can change without a protocol change.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum SolveStatus {
     Converged,
@@ -52,12 +53,14 @@ impl From<crate::control::nmpc::SolveStatus> for SolveStatus {
 
 /// What the controller did to produce a command, for the telemetry and the solve-time figures.
 /// Controllers without a solver (pure pursuit) report `converged` and zero iterations.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SolveStats {
     pub status: SolveStatus,
     /// Wall-clock time of the controller step (ms): what has to fit in `Ts`. Reported, never
-    /// used to decide anything.
+    /// used to decide anything. Outside [0, 60000] the command still decodes, but the server
+    /// refuses it as `out_of_range`.
+    #[schemars(range(min = 0.0, max = Command::MAX_SOLVE_MS))]
     pub solve_ms: f64,
     pub inner_iterations: u64,
     pub outer_iterations: u64,
@@ -78,21 +81,46 @@ impl SolveStats {
 }
 
 /// An agent's command for tick k, published on `car/<car>/cmd`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+///
+/// Its schema states the ranges the server enforces (`input`, `stats.solve_ms`): a command
+/// outside them decodes, but the server refuses it as `out_of_range` (see [`Command::validate`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Command {
     pub v: Version,
     /// Must equal the `<car>` of the key it was published on.
     pub car: CarId,
-    /// The tick this command answers (the [`Tick::tick`](super::Tick::tick) it was computed from).
+    /// The tick this command answers: the `tick` of the Tick it was computed from.
     pub tick: u64,
-    /// `[d, delta]`: duty in [0, 1], steering angle in rad.
+    /// `[d, delta]`: duty in [0, 1], steering angle in [-π/2, π/2] rad. Outside these ranges
+    /// the command still decodes, but the server refuses it as `out_of_range`.
+    #[schemars(schema_with = "input_schema")]
     pub input: Input,
     pub stats: SolveStats,
     /// Binds the command to the join. For now the `session_key` of the accepted
     /// [`JoinReply`](super::JoinReply), verbatim; meant to become an HMAC of the command under
     /// that key, which this field can carry without a message change.
     pub proof: String,
+}
+
+/// `[d, delta]` with the ranges of [`Command::D_RANGE`] and [`Command::DELTA_RANGE`]: the
+/// derive would only say "two numbers" (the field's doc comment is its description).
+fn input_schema(_: &mut SchemaGenerator) -> Schema {
+    let ((d_lo, d_hi), (delta_lo, delta_hi)) = (Command::D_RANGE, Command::DELTA_RANGE);
+    json_schema!({
+        "type": "array",
+        "prefixItems": [
+            { "description": "d: duty", "type": "number", "minimum": d_lo, "maximum": d_hi },
+            {
+                "description": "delta: steering angle (rad)",
+                "type": "number",
+                "minimum": delta_lo,
+                "maximum": delta_hi,
+            },
+        ],
+        "items": false,
+        "minItems": 2,
+    })
 }
 
 impl Message for Command {
@@ -152,7 +180,7 @@ impl Command {
 
 /// The agent's predicted trajectory from tick k, published on `car/<car>/plan` (optional):
 /// for viewers, and for opponents that want to avoid it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Plan {
     pub v: Version,

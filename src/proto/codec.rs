@@ -8,6 +8,7 @@
 
 use std::fmt;
 
+use schemars::{json_schema, JsonSchema, Schema, SchemaGenerator};
 use serde::de::{self, DeserializeOwned, Deserializer, IgnoredAny};
 use serde::{Deserialize, Serialize, Serializer};
 
@@ -40,8 +41,28 @@ impl<'de> Deserialize<'de> for Version {
     }
 }
 
+/// Written by hand: serde reads `v` as an integer and refuses any other than
+/// [`PROTOCOL_VERSION`].
+impl JsonSchema for Version {
+    fn schema_name() -> std::borrow::Cow<'static, str> {
+        "Version".into()
+    }
+
+    fn inline_schema() -> bool {
+        true
+    }
+
+    fn json_schema(_: &mut SchemaGenerator) -> Schema {
+        json_schema!({
+            "description": "The protocol version: the integer 1 in this version of the protocol",
+            "type": "integer",
+            "const": PROTOCOL_VERSION,
+        })
+    }
+}
+
 /// A message of the wire: what it is called in errors and how large it may be.
-pub trait Message: Serialize + DeserializeOwned {
+pub trait Message: Serialize + DeserializeOwned + JsonSchema {
     /// Used in error messages ("decoding command: ...").
     const KIND: &'static str;
     /// Payloads larger than this are refused before parsing, so a hostile or broken peer

@@ -23,6 +23,7 @@
 use std::fmt;
 use std::str::FromStr;
 
+use schemars::{json_schema, JsonSchema, Schema, SchemaGenerator};
 use serde::{Deserialize, Serialize};
 
 /// The first chunk of every key: one namespace for the whole system, so that a Zenoh network
@@ -47,6 +48,24 @@ pub enum KeyError {
     BadIdChar { what: &'static str, id: String, bad: char },
     #[error("key expression {key:?} is not a pitwall key: {why}")]
     NotOurs { key: String, why: &'static str },
+}
+
+/// The id grammar of [`check_id`] as a JSON Schema `pattern` (anchored: JSON Schema patterns
+/// match anywhere in the string otherwise).
+pub const ID_PATTERN: &str = "^[A-Za-z0-9_-]{1,64}$";
+
+/// The schema of an id: a string of the grammar. `maxLength` counts characters and
+/// [`MAX_ID_LEN`] bytes, which is the same for the ASCII the pattern allows.
+fn id_schema(what: &str) -> Schema {
+    json_schema!({
+        "description": format!(
+            "A {what} id: ASCII letters, digits, '_' and '-', 1 to {MAX_ID_LEN} bytes"
+        ),
+        "type": "string",
+        "pattern": ID_PATTERN,
+        "minLength": 1,
+        "maxLength": MAX_ID_LEN,
+    })
 }
 
 /// Checks the id grammar shared by races and cars.
@@ -85,6 +104,18 @@ macro_rules! id_type {
 
             pub fn as_str(&self) -> &str {
                 &self.0
+            }
+        }
+
+        /// Written by hand: serde reads the id through `String` and [`check_id`], which the
+        /// derive cannot see.
+        impl JsonSchema for $name {
+            fn schema_name() -> std::borrow::Cow<'static, str> {
+                stringify!($name).into()
+            }
+
+            fn json_schema(_: &mut SchemaGenerator) -> Schema {
+                id_schema($what)
             }
         }
 

@@ -3,7 +3,7 @@
 //! Pure: no Zenoh, no tokio; [`crate::net`] carries these bytes. One module owns the names
 //! ([`keys`]) and the message types, named by direction ([`server_to_agent`],
 //! [`agent_to_server`]), and one encode/decode pair ([`codec`]) every byte from the network
-//! goes through. Every message carries `"v": PROTOCOL_VERSION` and refuses unknown fields, so
+//! goes through, and their JSON Schemas ([`schema`]). Every message carries `"v": PROTOCOL_VERSION` and refuses unknown fields, so
 //! mismatched builds fail at the first message with an error that names both versions.
 //!
 //! A race, seen from an agent:
@@ -16,6 +16,7 @@
 pub mod agent_to_server;
 pub mod codec;
 pub mod keys;
+pub mod schema;
 pub mod server_to_agent;
 
 pub use agent_to_server::{Command, InvalidCommand, JoinRequest, Plan, SolveStats, SolveStatus};
@@ -23,7 +24,7 @@ pub use codec::{decode, encode, DecodeError, Message, Version, PROTOCOL_VERSION}
 pub use keys::{CarId, KeyError, RaceId};
 pub use server_to_agent::{
     CarSlot, CarStatus, CarTick, ClockMode, Event, JoinOutcome, JoinReply, RaceInfo, Standings,
-    Tick, TrackInfo, REFUSED_TAKEN,
+    StandingsData, Tick, TrackInfo, REFUSED_TAKEN,
 };
 
 #[cfg(test)]

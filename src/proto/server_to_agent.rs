@@ -1,16 +1,18 @@
 //! Messages the server sends: race info and join replies (query answers), ticks, events and
 //! standings (publications).
 
+use schemars::{json_schema, JsonSchema, Schema, SchemaGenerator};
 use serde::{Deserialize, Serialize};
 
 use super::codec::{Message, Version, LARGE_LIMIT, MEDIUM_LIMIT, SMALL_LIMIT};
 use super::keys::{CarId, RaceId};
 use crate::model::State;
+use crate::sim::{OverReason, Standing};
 use crate::track::Obstacle;
 
 /// How the server's clock runs (see [`crate::scenario::Clock`]). The agent needs it to know whether a
 /// slow solve stalls the race (lockstep) or makes its command late (realtime).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum ClockMode {
     /// Tick k waits for every live car's command for tick k (or a wall-clock timeout).
@@ -20,7 +22,7 @@ pub enum ClockMode {
 }
 
 /// The track, shipped whole so that an agent on another machine needs no files.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TrackInfo {
     /// The track's name (its file stem, e.g. `track_a`).
@@ -31,7 +33,7 @@ pub struct TrackInfo {
 }
 
 /// One car of the race and whether an agent holds it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CarSlot {
     pub id: CarId,
@@ -42,7 +44,7 @@ pub struct CarSlot {
 }
 
 /// Answer of the `info` queryable: everything an agent needs before it joins.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct RaceInfo {
     /// Protocol version; the hello of the protocol.
@@ -72,7 +74,7 @@ impl Message for RaceInfo {
 }
 
 /// Whether a join was accepted.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(tag = "result", rename_all = "snake_case", deny_unknown_fields)]
 pub enum JoinOutcome {
     /// The car is the agent's. Every [`Command`](super::Command) it sends carries
@@ -88,7 +90,7 @@ pub enum JoinOutcome {
 pub const REFUSED_TAKEN: &str = "is taken";
 
 /// Answer of the `join/<car>` queryable.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct JoinReply {
     pub v: Version,
@@ -144,8 +146,47 @@ impl TryFrom<RawCarStatus> for CarStatus {
     }
 }
 
+/// Written by hand: serde reads the status through [`RawCarStatus`], which the derive would
+/// describe as one object with an optional `reason`, whatever the kind.
+impl JsonSchema for CarStatus {
+    fn schema_name() -> std::borrow::Cow<'static, str> {
+        "CarStatus".into()
+    }
+
+    fn json_schema(_: &mut SchemaGenerator) -> Schema {
+        let plain = |kind: &str, what: &str| {
+            json_schema!({
+                "description": what,
+                "type": "object",
+                "properties": { "kind": { "type": "string", "const": kind } },
+                "required": ["kind"],
+                "additionalProperties": false,
+            })
+        };
+        json_schema!({
+            "description": "Where a car is in its race, tagged by `kind`; `reason` comes with \
+                `retired` only, and is required there",
+            "oneOf": [
+                plain("running", "Racing"),
+                plain("finished", "Completed the race's laps"),
+                {
+                    "description": "Out of the race for good, with the rule or fault that \
+                        retired it",
+                    "type": "object",
+                    "properties": {
+                        "kind": { "type": "string", "const": "retired" },
+                        "reason": { "type": "string" },
+                    },
+                    "required": ["kind", "reason"],
+                    "additionalProperties": false,
+                },
+            ],
+        })
+    }
+}
+
 /// One car at a tick.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CarTick {
     pub id: CarId,
@@ -157,7 +198,7 @@ pub struct CarTick {
 }
 
 /// The world at tick k, published on `tick` before the server waits for commands for k.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Tick {
     pub v: Version,
@@ -175,9 +216,10 @@ impl Message for Tick {
 }
 
 /// A race event (lap, collision started/ended, track limits, penalty, retirement, finish).
-/// The payload is the race world's own JSON, opaque here, so that the world can grow event
-/// kinds without a protocol change.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// The payload is the race world's own JSON, not read by the decoder, so that the world can
+/// grow event kinds and fields without a protocol change. A client ignores kinds and fields it
+/// does not know.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Event {
     pub v: Version,
@@ -185,6 +227,7 @@ pub struct Event {
     pub kind: String,
     /// Race time of the event (s).
     pub t: f64,
+    /// The event's fields: the race world's event without its tag and time.
     pub data: serde_json::Value,
 }
 
@@ -193,13 +236,27 @@ impl Message for Event {
     const MAX_BYTES: usize = SMALL_LIMIT;
 }
 
+/// What the server puts in [`Standings::data`]: the world's leaderboard as it stands. Not read
+/// by the decoder (the wire keeps `data` free-form); its schema is the `data` of the
+/// standings' schema.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+pub struct StandingsData {
+    /// Ticks stepped.
+    pub ticks: u64,
+    /// Why the race ended; `null` while it is on.
+    pub over: Option<OverReason>,
+    /// One row per car, ranked.
+    pub leaderboard: Vec<Standing>,
+}
+
 /// The live leaderboard, opaque JSON from the race world.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Standings {
     pub v: Version,
     /// Race time the standings are for (s).
     pub t: f64,
+    /// The race world's leaderboard as it stands.
     pub data: serde_json::Value,
 }
 

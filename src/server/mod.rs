@@ -30,7 +30,7 @@
 //!
 //! - `referee`: the loop and the two clocks. `inputs`: what it does with each input.
 //! - `roster`: joins, session keys, presence and holds. `desk`: command checks.
-//! - `wire`: the Zenoh declarations and callbacks, per-car admission. `publish`: sim → wire
+//! - `wire`: the Zenoh declarations and callbacks, per-car admission. [`publish`]: sim → wire
 //!   messages. `limiter`: one warning per car per second.
 //! - [`launch`]: `pitwall race`'s server and agents as child processes.
 
@@ -38,7 +38,7 @@ mod desk;
 mod inputs;
 pub mod launch;
 mod limiter;
-mod publish;
+pub mod publish;
 mod referee;
 mod roster;
 mod wire;

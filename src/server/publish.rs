@@ -4,8 +4,8 @@
 use std::path::Path;
 
 use crate::proto::{
-    self, CarId, CarSlot, CarStatus, CarTick, ClockMode, RaceId, RaceInfo, Standings, Tick,
-    TrackInfo, Version,
+    self, CarId, CarSlot, CarStatus, CarTick, ClockMode, RaceId, RaceInfo, Standings,
+    StandingsData, Tick, TrackInfo, Version,
 };
 use crate::race::Snapshot;
 use crate::scenario::{Clock, Scenario};
@@ -108,12 +108,12 @@ pub fn aborted(t: f64, why: &str) -> proto::Event {
 
 /// The live standings: the world's leaderboard as it stands.
 pub fn standings(world: &sim::World) -> Standings {
-    let data = serde_json::json!({
-        "ticks": world.tick_index(),
-        "over": world.over_reason(),
-        "leaderboard": world.leaderboard(),
-    });
-    Standings { v: Version, t: world.time(), data }
+    let data = StandingsData {
+        ticks: world.tick_index(),
+        over: world.over_reason(),
+        leaderboard: world.leaderboard(),
+    };
+    Standings { v: Version, t: world.time(), data: serde_json::to_value(data).unwrap_or_default() }
 }
 
 #[cfg(test)]

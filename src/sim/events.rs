@@ -2,6 +2,7 @@
 //! race time it happened at (interpolated within the tick where that is known), and serialises
 //! flat: `{"t_s": 12.3, "event": "lap_completed", "car": "a", ...}`.
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use super::results::{IncidentKind, OverReason};
@@ -15,7 +16,7 @@ pub struct RaceEvent {
     pub kind: EventKind,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(tag = "event", rename_all = "snake_case")]
 pub enum EventKind {
     LapCompleted {

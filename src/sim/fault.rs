@@ -16,6 +16,7 @@
 //! A penalty (`[rules] rear_end_penalty_s`, `blocking_penalty_s`; 0, the default, is none)
 //! adds seconds to the at-fault car's race time in the ranking.
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use crate::model::{State, PHI, PX, PY, VX, VY};
@@ -25,7 +26,7 @@ use crate::model::{State, PHI, PX, PY, VX, VY};
 pub const BLOCK_LATERAL_MPS: f64 = 0.3;
 
 /// The kind of a car–car contact, as judged.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum FaultKind {
     RearEnd,
@@ -44,7 +45,7 @@ impl FaultKind {
 }
 
 /// The judgement of a car–car incident.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Fault {
     pub kind: FaultKind,
     /// The car behind in race order when the contact began.

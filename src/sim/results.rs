@@ -5,13 +5,14 @@
 //! the race ended, or retired) by laps, then by progress; ties keep the starting order. The
 //! gap to the leader is in seconds between finished cars, in laps otherwise.
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use super::rules::RetireReason;
 use crate::stats::Summary;
 
 /// What an incident was.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum IncidentKind {
     CarCar,
@@ -70,7 +71,7 @@ impl Incident {
 }
 
 /// Why the race ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum OverReason {
     /// Every car has finished or retired.
@@ -82,7 +83,7 @@ pub enum OverReason {
 }
 
 /// Where a car's race stands.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum RaceStatus {
     Finished,
@@ -91,7 +92,7 @@ pub enum RaceStatus {
 }
 
 /// [`Summary`] of solve times (ms), in a form that reads back from JSON.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct SolveMs {
     pub mean: f64,
     pub p50: f64,
@@ -106,7 +107,7 @@ impl From<Summary> for SolveMs {
 }
 
 /// One row of the leaderboard.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Standing {
     /// 1-based, after [`rank`].
     pub position: u32,

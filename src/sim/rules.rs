@@ -1,5 +1,6 @@
 //! The rules of a race: its length, what contact costs, when a car is out, and the grid.
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use crate::model::State;
@@ -21,7 +22,7 @@ pub enum ContactPolicy {
 }
 
 /// Why a car stopped racing.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum RetireReason {
     /// Its agent went away (liveliness lost, connection closed): reported by the caller.

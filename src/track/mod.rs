@@ -24,6 +24,7 @@ pub mod seam;
 
 use std::sync::OnceLock;
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 pub use boundary::Folds;
@@ -32,7 +33,7 @@ use resample::lerp;
 pub use seam::SeamFix;
 
 /// A static circular obstacle (the paper's parked cars): centre and physical radius R_j.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Obstacle {
     pub x: f64,
