@@ -30,6 +30,7 @@ mod common;
 mod drive;
 mod race;
 mod report;
+mod schema;
 mod secure;
 mod server;
 mod sweep;
@@ -84,6 +85,9 @@ enum Command {
     /// before the end of the race (and did not come back within --wait-for-server-s), 1 on
     /// any error.
     Agent(agent::AgentArgs),
+    /// Write the JSON Schemas (draft 2020-12) of the wire messages, one file per message, as
+    /// checked in under docs/schema/.
+    Schema(schema::SchemaArgs),
 }
 
 /// Runs the subcommand; its exit status when it did not fail.
@@ -103,6 +107,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Secure(args) => secure::run(args).map(done),
         Command::Sysid(args) => sysid::run(args).map(done),
         Command::Agent(args) => agent::run(args),
+        Command::Schema(args) => schema::run(args).map(done),
     }
 }
 
