@@ -21,5 +21,8 @@ mod nmpc_allocations;
 mod opponents;
 mod paper_scenarios;
 mod race_inprocess;
+mod schema;
+mod schema_agreement;
+mod schema_race;
 mod sweep;
 mod sysid_recovery;
