@@ -158,3 +158,16 @@ fn the_shipped_profiles_load_with_their_presets() {
         assert_eq!(p.vehicle, pitwall::model::VehicleParams::default());
     }
 }
+
+#[test]
+fn every_shipped_scenario_loads() {
+    let mut n = 0;
+    for entry in fs::read_dir("scenarios").expect("scenarios/ is readable") {
+        let path = entry.expect("a directory entry").path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            load_scenario(&path).unwrap_or_else(|e| panic!("{e}"));
+            n += 1;
+        }
+    }
+    assert!(n >= 20, "only {n} scenarios in scenarios/");
+}
