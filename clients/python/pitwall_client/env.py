@@ -493,10 +493,13 @@ class RaceEnv(ParallelEnv):
     def _info(self, agent: str, tick: Tick, events: list, status: str | None = None,
               reason: str | None = None) -> dict:
         st = tick.cars[agent]
+        # A lap completed in the race's last step has no tick after it: its event counts.
+        laps = [d["lap"] for kind, _, d in events
+                if kind == "lap_completed" and isinstance(d.get("lap"), int)]
         return {
             "tick": tick.tick,
             "t": tick.t,
-            "lap": st.laps,
+            "lap": max([st.laps, *laps]),
             "status": status or st.status,
             "reason": reason if reason is not None else st.reason,
             "incidents": [dict(data, t=t) for kind, t, data in events if kind == "incident_started"],

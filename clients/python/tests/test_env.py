@@ -146,6 +146,26 @@ def test_reward_sums_to_the_distance_driven(tmp_path):
     assert abs(info["py"]["progress_m"] - total) < 1e-6
 
 
+def test_the_finish_in_the_races_last_step_counts(tmp_path):
+    """Alone in the race, the car's finish ends the race in the same step, and no tick follows:
+    the last step still reports the finish, the lap and the progress that completed it."""
+    env = RaceEnv(SCENARIOS / "py-alone.toml", agents=["py"], out=tmp_path)
+    try:
+        obs, _ = env.reset()
+        total = 0.0
+        while env.agents:
+            obs, rew, term, trunc, info = env.step({"py": follow(obs["py"], d=0.4)})
+            total += rew["py"]
+    finally:
+        env.close()
+    assert term == {"py": True} and info["py"]["status"] == "finished", info
+    assert info["py"]["lap"] == 1, info["py"]
+    results = json.loads((env.run_dir / "results.json").read_text())
+    row = next(r for r in results["leaderboard"] if r["car"] == "py")
+    assert row["status"] == "finished" and total > 100.0, (row, total)
+    assert abs(total - row["progress_m"]) < 0.5, (total, row["progress_m"])
+
+
 def test_a_retired_car_leaves_the_agents_and_the_other_drives_on(tmp_path):
     """Two Python cars: one stands still and is retired as stuck (terminated, reason in the
     info), the other goes on alone."""
