@@ -65,11 +65,14 @@ class Car:
     """A car this client has claimed (protocol.md §3.1 steps 4-5). Made by :meth:`Race.claim`."""
 
     def __init__(self, race: "Race", car: str, session_key: str, cmd: zenoh.Publisher,
-                 plan: zenoh.Publisher | None) -> None:
+                 plan: zenoh.Publisher | None, race_id: str | None = None) -> None:
         self.race = race
+        self.race_id = race_id if race_id is not None else race.id
+        """The race the car was joined in: part of what every proof signs (protocol.md §3.4)."""
         self.id = car
         self.session_key = session_key
-        """The proof every command carries (protocol.md §3.4)."""
+        """The key of the join (protocol.md §3.4): every command's proof is a MAC under it. It
+        never goes on the wire from this side."""
         self._cmd = cmd
         self._plan = plan
         self._lock = threading.Lock()
@@ -97,14 +100,23 @@ class Car:
         [-pi/2, pi/2], finite numbers, §4.2/§8.2): nothing is sent then. The command is kept and
         re-sent unchanged if the same tick comes again (§4.7). Returns the bytes sent."""
         k = tick.tick if isinstance(tick, Tick) else tick
-        payload = m.encode_command(self.id, k, d, delta, self.session_key, solve_ms, status,
-                                   inner_iterations, outer_iterations)
+        k, d, delta, solve_ms, status, inner, outer = m.check_command(
+            k, d, delta, solve_ms, status, inner_iterations, outer_iterations)
+        proof = self.proof(k, d, delta, solve_ms, status, inner, outer)
+        payload = m.encode_command(self.id, k, d, delta, proof, solve_ms, status, inner, outer)
         with self._lock:
             if self._sent_tick != k:
                 self._sent_tick, self._sent = k, []
             self._sent = [payload]
         self._cmd.put(payload, encoding=_JSON)
         return payload
+
+    def proof(self, tick: int, d: float, delta: float, solve_ms: float = 0.0,
+              status: str = "converged", inner_iterations: int = 0, outer_iterations: int = 0) -> str:
+        """The proof of a command with these fields (protocol.md §3.4), unchecked: for
+        :meth:`send`, and for tests that send a signed but otherwise bad command raw."""
+        return m.command_proof(self.session_key, self.race_id, self.id, tick, d, delta, status,
+                               solve_ms, inner_iterations, outer_iterations)
 
     def send_raw(self, payload: bytes | str) -> None:
         """Puts ``payload`` on this car's command key as it is: no check, not kept for resends.
@@ -378,7 +390,7 @@ class Race:
 
     def standings(self, timeout_s: float = QUERY_TIMEOUT_S) -> dict | None:
         """The newest standings (protocol.md §6.4, §7.8), asked with ``get`` on the standings
-        key: the whole message, ``{"v": 1, "t": ..., "data": {"ticks", "over", "leaderboard"}}``.
+        key: the whole message, ``{"v": 2, "t": ..., "data": {"ticks", "over", "leaderboard"}}``.
         Falls back to the last one published; None if there is none."""
         try:
             st = self._query(self.prefix + "standings", decode=m.decode_standings, timeout_s=timeout_s)

@@ -1,7 +1,7 @@
 """The messages of protocol.md §7, encoded and decoded exactly as the spec says.
 
 Decoding is as strict as the server's (protocol.md §1.3, §8.1): one JSON value and nothing after
-it, ``"v": 1`` at the top level (§1.4), every field required and no unknown or duplicate field at
+it, ``"v": 2`` at the top level (§1.4), every field required and no unknown or duplicate field at
 any level, integers where the spec says *integer*, ids by the grammar of §1.2, size limits of
 §1.5 checked before parsing. Errors are :class:`~pitwall_client.errors.DecodeError` with the
 server's ``decoding <kind>: ...`` shape.
@@ -12,9 +12,12 @@ Encoding is compact JSON (no spaces), floats in their shortest round-trip form (
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import json
 import math
 import re
+import struct
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Sequence
 
@@ -22,7 +25,7 @@ import numpy as np
 
 from .errors import CommandError, DecodeError
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 """protocol.md §1.4."""
 
 SMALL_LIMIT = 65_536
@@ -137,7 +140,7 @@ def _version(kind: str, obj: Any) -> None:
     if not isinstance(obj, dict):
         raise DecodeError(kind, f"expected an object, got {type(obj).__name__}")
     if "v" not in obj:
-        raise DecodeError(kind, 'the message has no protocol version field "v" (expected v = 1)')
+        raise DecodeError(kind, f'the message has no protocol version field "v" (expected v = {PROTOCOL_VERSION})')
     v = obj["v"]
     if isinstance(v, int) and not isinstance(v, bool):
         if v != PROTOCOL_VERSION:
@@ -147,7 +150,7 @@ def _version(kind: str, obj: Any) -> None:
                 f"v = {PROTOCOL_VERSION}; run matching versions of server and agent",
             )
     else:
-        raise DecodeError(kind, f"invalid type for `v`: {v!r}, expected the integer 1")
+        raise DecodeError(kind, f"invalid type for `v`: {v!r}, expected the integer {PROTOCOL_VERSION}")
 
 
 class _Obj:
@@ -417,7 +420,7 @@ def decode_event(payload: bytes | str) -> Event:
 
 def decode_standings(payload: bytes | str) -> dict:
     """Decodes a ``Standings`` message (protocol.md §6.4, §7.8): the whole object,
-    ``{"v": 1, "t": ..., "data": {"ticks", "over", "leaderboard": [...]}}``."""
+    ``{"v": 2, "t": ..., "data": {"ticks", "over", "leaderboard": [...]}}``."""
     kind = "standings"
     obj = parse_json(kind, payload)
     _version(kind, obj)
@@ -502,6 +505,39 @@ def check_command(
             _count("inner_iterations", inner_iterations), _count("outer_iterations", outer_iterations))
 
 
+PROOF_DOMAIN = b"pitwall-command-v2"
+"""The first bytes of every command's MAC input (protocol.md §3.4)."""
+
+
+def _short(text: str) -> bytes:
+    b = text.encode("ascii")
+    if len(b) > 255:
+        raise CommandError("proof", text, "a race id, car id or status longer than 255 bytes cannot be signed (protocol.md §3.4)")
+    return struct.pack(">B", len(b)) + b
+
+
+def proof_input(race: str, car: str, tick: int, d: float, delta: float, status: str,
+                solve_ms: float, inner_iterations: int, outer_iterations: int) -> bytes:
+    """The bytes a command's proof signs (protocol.md §3.4): the domain, the race and car ids
+    (each with a one-byte length), the tick, the input, the solver status (with its length),
+    solve_ms and the two iteration counts; integers big-endian u64, floats as their IEEE-754
+    binary64 bits, big-endian."""
+    return b"".join((
+        PROOF_DOMAIN, _short(race), _short(car), struct.pack(">Qdd", tick, d, delta),
+        _short(status), struct.pack(">dQQ", solve_ms, inner_iterations, outer_iterations),
+    ))
+
+
+def command_proof(session_key: str, race: str, car: str, tick: int, d: float, delta: float,
+                  status: str, solve_ms: float, inner_iterations: int, outer_iterations: int) -> str:
+    """A command's ``proof`` (protocol.md §3.4): HMAC-SHA256 under the session key (its ASCII
+    bytes, as the join reply gave it) of :func:`proof_input`, in lowercase hex. The key itself
+    never goes on the wire again, so a proof lifted from one command signs nothing else."""
+    msg = proof_input(race, car, tick, float(d), float(delta), status, float(solve_ms),
+                      inner_iterations, outer_iterations)
+    return hmac.new(session_key.encode("ascii"), msg, hashlib.sha256).hexdigest()
+
+
 def encode_command(
     car: str,
     tick: int,
@@ -514,8 +550,9 @@ def encode_command(
     outer_iterations: int = 0,
     check: bool = True,
 ) -> bytes:
-    """A ``Command`` (protocol.md §4.2, §7.5). With ``check=False`` nothing is validated (values
-    must still be JSON-able): for tests that play a misbehaving agent."""
+    """A ``Command`` (protocol.md §4.2, §7.5) carrying ``proof`` as given (make it with
+    :func:`command_proof`; :meth:`pitwall_client.Car.send` does). With ``check=False`` nothing is
+    validated (values must still be JSON-able): for tests that play a misbehaving agent."""
     if check:
         tick, d, delta, solve_ms, status, inner_iterations, outer_iterations = check_command(
             tick, d, delta, solve_ms, status, inner_iterations, outer_iterations)

@@ -18,7 +18,7 @@ from conftest import TRACKS
 CSV = (TRACKS / "paper-track1.csv").read_text()
 
 RACE_INFO = {  # §7.1, with the whole CSV
-    "v": 1, "race": "paper-track1-obstacles-1",
+    "v": 2, "race": "paper-track1-obstacles-1",
     "track": {"name": "paper-track1", "csv": CSV},
     "obstacles": [{"x": 31.0, "y": -4.0, "radius": 1.0}, {"x": 26.65, "y": -6.65, "radius": 1.0}],
     "laps": 2, "ts": 0.033, "time_limit_s": 180.0, "clock": "lockstep",
@@ -28,16 +28,16 @@ RACE_INFO = {  # §7.1, with the whole CSV
     "plans": False,
 }
 
-TICK = """{"v": 1, "tick": 7, "t": 0.231, "cars": [
+TICK = """{"v": 2, "tick": 7, "t": 0.231, "cars": [
  {"id": "paper", "state": [1.0, 2.0, 0.5, 3.0, -0.1, 0.2], "status": {"kind": "running"}, "laps": 1},
  {"id": "strict", "state": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0], "status": {"kind": "retired", "reason": "agent_lost"}, "laps": 0},
  {"id": "pure-pursuit", "state": [14.2, -3.1, 6.9, 0.0, 0.0, 0.0], "status": {"kind": "finished"}, "laps": 2}]}"""
 
 EVENTS = [  # §7.7
-    '{ "v": 1, "kind": "lap_completed", "t": 21.187, "data": { "car": "paper", "lap": 1, "lap_time_s": 21.187, "sectors_s": [7.01, 7.42, 6.757] } }',
-    '{ "v": 1, "kind": "incident_started", "t": 33.402, "data": { "incident": 4, "kind": "car_car", "cars": ["strict", "paper"], "x": 12.31, "y": -0.42, "fault": { "kind": "rear_end", "behind": "strict", "at_fault": "strict", "penalty_s": 5.0 } } }',
-    '{ "v": 1, "kind": "retired", "t": 12.5, "data": { "car": "pure-pursuit", "reason": "agent_lost" } }',
-    '{ "v": 1, "kind": "race_over", "t": 17.358, "data": { "reason": "aborted", "why": "the server was shut down" } }',
+    '{ "v": 2, "kind": "lap_completed", "t": 21.187, "data": { "car": "paper", "lap": 1, "lap_time_s": 21.187, "sectors_s": [7.01, 7.42, 6.757] } }',
+    '{ "v": 2, "kind": "incident_started", "t": 33.402, "data": { "incident": 4, "kind": "car_car", "cars": ["strict", "paper"], "x": 12.31, "y": -0.42, "fault": { "kind": "rear_end", "behind": "strict", "at_fault": "strict", "penalty_s": 5.0 } } }',
+    '{ "v": 2, "kind": "retired", "t": 12.5, "data": { "car": "pure-pursuit", "reason": "agent_lost" } }',
+    '{ "v": 2, "kind": "race_over", "t": 17.358, "data": { "reason": "aborted", "why": "the server was shut down" } }',
 ]
 
 
@@ -54,13 +54,13 @@ def test_race_info_of_section_7_1():
 
 def test_join_request_and_replies_of_sections_7_2_and_7_3():
     assert m.encode_join_request("strict", "s3cret", "pitwall 0.1.0") == \
-        b'{"v":1,"car":"strict","credential":"s3cret","agent":"pitwall 0.1.0"}'
-    ok = m.decode_join_reply('{"v": 1, "car": "strict", "outcome": {"result": "accepted", "session_key": "9f3c2a7be01d44c58a6e0b1f2d3c4e5a"}}')
+        b'{"v":2,"car":"strict","credential":"s3cret","agent":"pitwall 0.1.0"}'
+    ok = m.decode_join_reply('{"v": 2, "car": "strict", "outcome": {"result": "accepted", "session_key": "9f3c2a7be01d44c58a6e0b1f2d3c4e5a"}}')
     assert ok.accepted and ok.session_key == "9f3c2a7be01d44c58a6e0b1f2d3c4e5a"
-    no = m.decode_join_reply('{"v": 1, "car": "strict", "outcome": {"result": "refused", "reason": "car strict is taken: another agent has joined for it"}}')
+    no = m.decode_join_reply('{"v": 2, "car": "strict", "outcome": {"result": "refused", "reason": "car strict is taken: another agent has joined for it"}}')
     assert not no.accepted and "is taken" in no.reason
     with pytest.raises(pc.DecodeError, match="unknown field `reason`"):  # exactly one field per variant
-        m.decode_join_reply('{"v":1,"car":"a","outcome":{"result":"accepted","session_key":"k","reason":"x"}}')
+        m.decode_join_reply('{"v":2,"car":"a","outcome":{"result":"accepted","session_key":"k","reason":"x"}}')
 
 
 def test_tick_of_section_7_4():
@@ -77,19 +77,48 @@ def test_tick_of_section_7_4():
             m.decode_tick(TICK.replace('{"kind": "running"}', bad))
 
 
+KEY = "9f3c2a7be01d44c58a6e0b1f2d3c4e5a"
+VECTOR = ("paper-track1-obstacles-1", "paper", 42, 0.7, -0.12, "max_iterations", 3.25, 120, 1)
+PROOF_42 = "881380c34d0109e804b4b863c5c1da1d7c8ad1d58bbec350e98677e3da9fb3cc"
+
+
+def test_the_proof_is_the_hmac_of_the_test_vector():
+    """protocol.md §3.4: the bytes signed and the MAC, as the Rust side computes them."""
+    assert m.proof_input(*VECTOR).hex() == (
+        "70697477616c6c2d636f6d6d616e642d76321870617065722d747261636b312d6f62737461636c65732d31"
+        "057061706572000000000000002a3fe6666666666666bfbeb851eb851eb80e6d61785f697465726174696f"
+        "6e73400a00000000000000000000000000780000000000000001")
+    assert m.command_proof(KEY, *VECTOR) == PROOF_42
+    race, car, _, *rest = VECTOR
+    assert m.command_proof(KEY, race, car, 43, *rest) == \
+        "13692512f826fb7352385c3aacb5e906e109e073a174f95f5a93b26138bc5165"
+    # Any other field, key or race signs something else.
+    others = [(KEY[::-1], *VECTOR), (KEY, "another-race", *VECTOR[1:]),
+              (KEY, *VECTOR[:3], 0.7000000000000001, *VECTOR[4:]), (KEY, *VECTOR[:5], "converged", *VECTOR[6:])]
+    assert all(m.command_proof(*o) != PROOF_42 for o in others)
+
+
+def test_a_sent_command_carries_the_mac_never_the_key():
+    pub = FakePublisher()
+    car = Car(race=None, car="paper", session_key=KEY, cmd=pub, plan=None, race_id=VECTOR[0])
+    sent = car.send(42, 0.7, -0.12, solve_ms=3.25, status="max_iterations", inner_iterations=120,
+                    outer_iterations=1)
+    assert json.loads(sent)["proof"] == PROOF_42 and KEY.encode() not in sent
+
+
 def test_command_of_section_7_5_is_sent_compact_and_exact():
-    raw = m.encode_command("paper", 42, 0.7, -0.12, "9f3c2a7be01d44c58a6e0b1f2d3c4e5a", solve_ms=3.25,
+    raw = m.encode_command("paper", 42, 0.7, -0.12, PROOF_42, solve_ms=3.25,
                            status="max_iterations", inner_iterations=120, outer_iterations=1)
-    assert raw == (b'{"v":1,"car":"paper","tick":42,"input":[0.7,-0.12],"stats":{"status":"max_iterations",'
+    assert raw == (b'{"v":2,"car":"paper","tick":42,"input":[0.7,-0.12],"stats":{"status":"max_iterations",'
                    b'"solve_ms":3.25,"inner_iterations":120,"outer_iterations":1},'
-                   b'"proof":"9f3c2a7be01d44c58a6e0b1f2d3c4e5a"}')
-    assert m.encode_command("a", 1, 1, 0, "k").startswith(b'{"v":1,"car":"a","tick":1,"input":[1.0,0.0]')
+                   b'"proof":"' + PROOF_42.encode() + b'"}')
+    assert m.encode_command("a", 1, 1, 0, "k").startswith(b'{"v":2,"car":"a","tick":1,"input":[1.0,0.0]')
 
 
 def test_plan_of_section_7_6():
     assert m.encode_plan("paper", 3, [[1.0, 2.0], [1.5, 2.5], [2.0, 3.0]]) == \
-        b'{"v":1,"car":"paper","tick":3,"positions":[[1.0,2.0],[1.5,2.5],[2.0,3.0]]}'
-    car, tick, pos = m.decode_plan('{ "v": 1, "car": "paper", "tick": 3, "positions": [[1.0, 2.0], [1.5, 2.5]] }')
+        b'{"v":2,"car":"paper","tick":3,"positions":[[1.0,2.0],[1.5,2.5],[2.0,3.0]]}'
+    car, tick, pos = m.decode_plan('{ "v": 2, "car": "paper", "tick": 3, "positions": [[1.0, 2.0], [1.5, 2.5]] }')
     assert (car, tick, pos.shape) == ("paper", 3, (2, 2))
     with pytest.raises(pc.CommandError, match="150"):
         m.encode_plan("paper", 3, [[0.0, 0.0]] * 151)
@@ -100,8 +129,8 @@ def test_events_and_standings_of_sections_7_7_and_7_8():
     assert evs[0] == pc.Event("lap_completed", 21.187, {"car": "paper", "lap": 1, "lap_time_s": 21.187, "sectors_s": [7.01, 7.42, 6.757]})
     assert evs[1].data["fault"]["at_fault"] == "strict"
     assert evs[3].kind == "race_over" and evs[3].data["reason"] == "aborted"
-    assert m.decode_event('{"v":1,"kind":"a_new_kind","t":1,"data":{"anything":[1,{"x":null}]}}').kind == "a_new_kind"
-    st = m.decode_standings('{"v":1,"t":12.507,"data":{"ticks":379,"over":null,"leaderboard":[]}}')
+    assert m.decode_event('{"v":2,"kind":"a_new_kind","t":1,"data":{"anything":[1,{"x":null}]}}').kind == "a_new_kind"
+    st = m.decode_standings('{"v":2,"t":12.507,"data":{"ticks":379,"over":null,"leaderboard":[]}}')
     assert st["data"]["ticks"] == 379
 
 
@@ -110,9 +139,9 @@ def test_events_and_standings_of_sections_7_7_and_7_8():
     ("  \n", "decoding tick: empty payload"),
     (TICK + "\n", "trailing bytes refused"),
     (TICK + "\x00", "trailing bytes refused"),
-    (TICK.replace('"v": 1', '"v": 2'), "protocol version mismatch: the message has v = 2, this build speaks v = 1"),
-    (TICK.replace('"v": 1, ', ''), 'the message has no protocol version field "v" (expected v = 1)'),
-    (TICK.replace('"v": 1', '"v": 1.0'), "decoding tick: invalid type for `v`"),
+    (TICK.replace('"v": 2', '"v": 1'), "protocol version mismatch: the message has v = 1, this build speaks v = 2"),
+    (TICK.replace('"v": 2, ', ''), 'the message has no protocol version field "v" (expected v = 2)'),
+    (TICK.replace('"v": 2', '"v": 2.0'), "decoding tick: invalid type for `v`"),
     (TICK.replace('"tick": 7', '"tick": 7.0'), "`tick`"),
     (TICK.replace('"tick": 7', '"tick": -1'), "`tick`"),
     (TICK.replace('"t": 0.231', '"t": 0.231, "extra": 1'), "unknown field `extra`"),
@@ -152,7 +181,7 @@ class FakePublisher:
 ])
 def test_a_bad_command_raises_command_error_and_sends_nothing(kwargs, field, text):
     pub = FakePublisher()
-    car = Car(race=None, car="py", session_key="k", cmd=pub, plan=None)
+    car = Car(race=None, car="py", session_key="k", cmd=pub, plan=None, race_id="r")
     args = {"d": 0.5, "delta": 0.0, **kwargs}
     with pytest.raises(pc.CommandError) as e:
         car.send(3, **args)
@@ -165,7 +194,7 @@ def test_a_bad_command_raises_command_error_and_sends_nothing(kwargs, field, tex
 
 def test_a_repeated_tick_resends_the_same_bytes():
     pub = FakePublisher()
-    car = Car(race=None, car="py", session_key="k", cmd=pub, plan=None)
+    car = Car(race=None, car="py", session_key="k", cmd=pub, plan=None, race_id="r")
     sent = car.send(5, 0.25, 0.1, solve_ms=1.5)
     car._resend(5)
     car._resend(4)

@@ -31,14 +31,15 @@ def errors(name: str, payload: bytes) -> list[str]:
 
 
 def test_what_the_client_encodes_validates():
-    cmd = m.encode_command("py", 7, 0.5, -0.2, "9f3c2a7be01d44c58a6e0b1f2d3c4e5a", 1.25,
-                           "max_iterations", 3, 1)
+    proof = m.command_proof("9f3c2a7be01d44c58a6e0b1f2d3c4e5a", "r", "py", 7, 0.5, -0.2,
+                            "max_iterations", 1.25, 3, 1)
+    cmd = m.encode_command("py", 7, 0.5, -0.2, proof, 1.25, "max_iterations", 3, 1)
     assert errors("command", cmd) == []
     assert errors("join-request", m.encode_join_request("py", "s3cret")) == []
     assert errors("plan", m.encode_plan("py", 7, [[1.0, 2.0], [1.5, 2.5]])) == []
     # The schema refuses what the server refuses (an input out of range), so the check above
     # could fail.
-    bad = m.encode_command("py", 7, 1.5, 0.0, "k", 0.0, "converged", 0, 0, check=False)
+    bad = m.encode_command("py", 7, 1.5, 0.0, proof, 0.0, "converged", 0, 0, check=False)
     assert errors("command", bad) != []
 
 

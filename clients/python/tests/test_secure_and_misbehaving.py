@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib.util
 import subprocess
+import json
 import time
 from pathlib import Path
 
@@ -88,10 +89,15 @@ def test_a_misbehaving_agent_is_counted_and_changes_nothing(tmp_path, agents, pi
                 k = tick.tick
                 # Each tick: a forged proof, an out-of-range duty, a stale tick, all raw,
                 # then the real command (last, so that it is the one waiting, §4.3).
+                # The out-of-range and the stale ones are signed: only the check they break
+                # refuses them (§4.3). The last real command's proof, lifted onto another
+                # input, is refused like a forged one (§3.4).
                 car.send_raw(encode_command("py", k, 0.5, 0.0, proof=forged))
-                car.send_raw(encode_command("py", k, 1.5, 0.0, proof=car.session_key, check=False))
+                car.send_raw(encode_command("py", k, 1.5, 0.0, proof=car.proof(k, 1.5, 0.0), check=False))
                 if k > 0:
-                    car.send_raw(encode_command("py", k - 1, 0.5, 0.0, proof=car.session_key))
+                    car.send_raw(encode_command("py", k - 1, 0.5, 0.0, proof=car.proof(k - 1, 0.5, 0.0)))
+                    lifted = json.loads(car._sent[-1])["proof"] if car._sent else forged
+                    car.send_raw(encode_command("py", k, 0.9, 0.3, proof=lifted))
                 d, delta = pp(tick, me, {})
                 car.send(tick, d, delta)
         assert procs.wait(60) == 0, procs.log_tail("server")
