@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 use crate::control::view::{step_car, FieldCar};
 use crate::control::Controller;
 use crate::model::{Input, State};
-use crate::proto::{CarId, Command, Plan, SolveStats, Version};
+use crate::proto::{proof, CarId, Command, Plan, RaceId, SolveStats, Version};
 use crate::scenario::Profile;
 use crate::track::{Obstacle, Track};
 
@@ -18,15 +18,18 @@ pub fn controller_from_profile(profile: &Profile, track: Arc<Track>, ts: f64) ->
     Controller::from_profile(profile, track, ts)
 }
 
-/// A car this agent drives: the controller, what it last sent, and the proof of its join.
+/// A car this agent drives: the controller, what it last sent, and the key of its join.
 pub struct JoinedCar {
     pub car: CarId,
+    /// The race joined: part of what each command's proof signs.
+    race: RaceId,
     controller: Controller,
     /// The input sent for the previous tick: the `u(t_{i-1})` the controller starts from. In
     /// lockstep it is what the server applied; in realtime it is the agent's best knowledge.
     u_prev: Input,
-    /// The session key of the accepted join, sent back as every command's proof.
-    proof: String,
+    /// The session key of the accepted join: every command's proof is a MAC under it. Never
+    /// sent (see [`crate::proto::proof`]).
+    key: String,
     /// Test knob: a deterministic busy wait added to every step (see [`super::AgentOptions`]).
     extra_compute: Duration,
     /// Commands computed so far, for the exit message.
@@ -36,8 +39,14 @@ pub struct JoinedCar {
 }
 
 impl JoinedCar {
-    pub fn new(car: CarId, controller: Controller, proof: String, extra_compute: Duration) -> Self {
-        Self { car, controller, u_prev: [0.0, 0.0], proof, extra_compute, steps: 0, last_tick: 0 }
+    pub fn new(
+        (race, car): (RaceId, CarId),
+        controller: Controller,
+        key: String,
+        extra_compute: Duration,
+    ) -> Self {
+        let u_prev = [0.0, 0.0];
+        Self { car, race, controller, u_prev, key, extra_compute, steps: 0, last_tick: 0 }
     }
 
     /// Opponent predictions so far: (from their plans, by CTRV); zeros without an NMPC.
@@ -76,13 +85,15 @@ impl JoinedCar {
         self.u_prev = c.u;
         self.steps += 1;
         self.last_tick = tick;
-        Command {
+        let mut cmd = Command {
             v: Version,
             car: self.car.clone(),
             tick,
             input: c.u,
             stats,
-            proof: self.proof.clone(),
-        }
+            proof: String::new(),
+        };
+        proof::seal(&mut cmd, &self.key, &self.race);
+        cmd
     }
 }

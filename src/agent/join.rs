@@ -78,7 +78,7 @@ pub async fn race_info(
     }
 }
 
-/// Claims `car`: the session key to prove every command with, or the server's reason.
+/// Claims `car`: the session key to sign every command with, or the server's reason.
 pub async fn claim(
     session: &Session,
     race: &RaceId,

@@ -326,10 +326,11 @@ async fn race(
         let publisher = net::control_publisher(session, keys::cmd(race, &c.car)).await?;
         net::wait_for_subscribers(&publisher, MATCH_TIMEOUT).await?;
         let until = Instant::now() + taken_for;
-        let proof =
+        let key =
             join::claim_retrying(session, race, &c.car, c.credential.as_deref(), until).await?;
         let controller = controller_from_profile(p, track.clone(), info.ts);
-        joined.push(JoinedCar::new(c.car.clone(), controller, proof, opts.extra_compute));
+        let ids = (race.clone(), c.car.clone());
+        joined.push(JoinedCar::new(ids, controller, key, opts.extra_compute));
         publishers.push(publisher);
     }
     // Held until the agent returns: dropping a token tells the server the car is gone.

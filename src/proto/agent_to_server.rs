@@ -39,6 +39,18 @@ pub enum SolveStatus {
     Failed,
 }
 
+impl SolveStatus {
+    /// The wire string (`"max_iterations"`, ...): what the JSON carries and the proof signs.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SolveStatus::Converged => "converged",
+            SolveStatus::MaxIterations => "max_iterations",
+            SolveStatus::OutOfTime => "out_of_time",
+            SolveStatus::Failed => "failed",
+        }
+    }
+}
+
 impl From<crate::control::nmpc::SolveStatus> for SolveStatus {
     fn from(s: crate::control::nmpc::SolveStatus) -> Self {
         use crate::control::nmpc::SolveStatus as S;
@@ -97,9 +109,11 @@ pub struct Command {
     #[schemars(schema_with = "input_schema")]
     pub input: Input,
     pub stats: SolveStats,
-    /// Binds the command to the join. For now the `session_key` of the accepted
-    /// [`JoinReply`](super::JoinReply), verbatim; meant to become an HMAC of the command under
-    /// that key, which this field can carry without a message change.
+    /// Binds the command to the join and to itself: HMAC-SHA256 under the `session_key` of the
+    /// accepted [`JoinReply`](super::JoinReply) over this command's race, car, tick, input and
+    /// stats, as 64 lowercase hex digits (`docs/protocol.md` §3.4). Lifted off the wire, it
+    /// proves nothing for any other command.
+    #[schemars(regex(pattern = r"^[0-9a-f]{64}$"))]
     pub proof: String,
 }
 

@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize, Serializer};
 /// The wire protocol version, carried as `"v"` in every message. Bump it on any change a peer
 /// built from an older version would misread (messages refuse unknown fields, so adding a
 /// field is such a change).
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;
 
 /// The `"v"` field of every message: serializes as [`PROTOCOL_VERSION`] and only deserializes
 /// from it, so a message value in memory is always of this version.
@@ -54,7 +54,7 @@ impl JsonSchema for Version {
 
     fn json_schema(_: &mut SchemaGenerator) -> Schema {
         json_schema!({
-            "description": "The protocol version: the integer 1 in this version of the protocol",
+            "description": "The protocol version: the integer 2 in this version of the protocol",
             "type": "integer",
             "const": PROTOCOL_VERSION,
         })

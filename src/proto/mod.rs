@@ -10,12 +10,14 @@
 //! 1. `get info` → [`RaceInfo`] (track CSV included: a remote agent needs no files);
 //! 2. `get join/<car>` with a [`JoinRequest`] → [`JoinReply`] (a session key, or a reason);
 //! 3. declare the liveliness token `agents/<car>`;
-//! 4. each [`Tick`] on `tick` → one [`Command`] on `car/<car>/cmd` (and maybe a [`Plan`]);
+//! 4. each [`Tick`] on `tick` → one [`Command`] on `car/<car>/cmd`, its proof an HMAC under
+//!    the session key ([`proof`]) (and maybe a [`Plan`]);
 //! 5. [`Event`]s and [`Standings`] along the way.
 
 pub mod agent_to_server;
 pub mod codec;
 pub mod keys;
+pub mod proof;
 pub mod schema;
 pub mod server_to_agent;
 

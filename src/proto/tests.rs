@@ -190,7 +190,7 @@ fn every_message_round_trips() {
 #[test]
 fn the_wire_form_is_plain_json_with_v() {
     let json: serde_json::Value = serde_json::from_slice(&encode(&command())).unwrap();
-    assert_eq!(json["v"], 1);
+    assert_eq!(json["v"], 2);
     assert_eq!(json["car"], "blue");
     assert_eq!(json["stats"]["status"], "max_iterations");
     let json: serde_json::Value = serde_json::from_slice(&encode(&tick())).unwrap();
@@ -234,15 +234,20 @@ fn oversized_payloads_are_refused_before_parsing() {
 
 #[test]
 fn a_wrong_version_names_both_versions() {
-    let json = String::from_utf8(encode(&command())).unwrap().replace("\"v\":1", "\"v\":2");
+    assert_eq!(PROTOCOL_VERSION, 2);
+    // A command of version 1 (its proof was the session key itself) is refused as such.
+    let json = String::from_utf8(encode(&command())).unwrap().replace("\"v\":2", "\"v\":1");
     let err = decode::<Command>(json.as_bytes()).unwrap_err();
-    assert!(matches!(err, DecodeError::Version { got: 2, expected: 1, .. }), "{err:?}");
+    assert!(matches!(err, DecodeError::Version { got: 1, expected: 2, .. }), "{err:?}");
     let msg = err.to_string();
-    assert!(msg.contains("v = 2") && msg.contains("v = 1"), "{msg}");
+    assert!(
+        msg.contains("protocol version mismatch: the message has v = 1, this build speaks v = 2"),
+        "{msg}"
+    );
     // A message of a future version with fields this build does not know is still reported
     // as a version mismatch, not as an unknown field.
-    let future = br#"{"v":2,"car":"blue","tick":1,"input":[0,0],"throttle_map":"x"}"#;
-    assert!(matches!(decode::<Command>(future), Err(DecodeError::Version { got: 2, .. })));
+    let future = br#"{"v":3,"car":"blue","tick":1,"input":[0,0],"throttle_map":"x"}"#;
+    assert!(matches!(decode::<Command>(future), Err(DecodeError::Version { got: 3, .. })));
     let none = br#"{"car":"blue","tick":1}"#;
     assert!(matches!(decode::<Command>(none), Err(DecodeError::MissingVersion { .. })));
 }
@@ -293,7 +298,7 @@ fn a_non_finite_state_does_not_survive_the_wire() {
 fn empty_and_garbage_payloads_are_errors() {
     assert!(matches!(decode::<Command>(b""), Err(DecodeError::Empty { .. })));
     assert!(matches!(decode::<Command>(b"   "), Err(DecodeError::Empty { .. })));
-    for bad in [&b"null"[..], b"[]", b"\"hi\"", b"{", b"\xff\xfe", b"{\"v\":1}"] {
+    for bad in [&b"null"[..], b"[]", b"\"hi\"", b"{", b"\xff\xfe", b"{\"v\":2}"] {
         assert!(decode::<Command>(bad).is_err(), "{bad:?}");
     }
 }

@@ -5,7 +5,8 @@
 //! (`oversize`, counted without being read), does not decode (malformed JSON, unknown fields,
 //! wrong types, numbers JSON cannot hold such as `NaN` or `1e999`, trailing bytes; or another
 //! protocol version), names another car
-//! than its key, carries a proof that is not the car's session key, has inputs outside the
+//! than its key, carries a proof that is not its MAC under the car's session key (a proof
+//! lifted from another command, a replay for another tick, an old key), has inputs outside the
 //! protocol's box (see [`Command::validate`]: rejected, not clamped), or answers a tick it
 //! cannot answer (lockstep: any but the tick being waited for; realtime: a future tick, or one
 //! older than a command already taken). Nothing here panics on any input.
@@ -13,7 +14,7 @@
 use serde::Serialize;
 
 use super::roster::Roster;
-use crate::proto::{decode, CarId, Command, DecodeError, Message, SolveStatus};
+use crate::proto::{decode, CarId, Command, DecodeError, Message};
 use crate::race::CarCommand;
 use crate::scenario::Clock;
 
@@ -26,7 +27,7 @@ pub struct WireCounts {
     pub malformed: u64,
     /// Spoke another protocol version.
     pub wrong_version: u64,
-    /// Proof was not the car's session key (or the car is not claimed).
+    /// Proof was not the command's MAC under the car's session key (or the car is not claimed).
     pub bad_proof: u64,
     /// Inputs or solve time outside the protocol's ranges.
     pub out_of_range: u64,
@@ -53,12 +54,6 @@ impl WireCounts {
             + self.oversize
             + self.overflow
     }
-}
-
-/// Whether a command dropped for `kind` carried the car's session key: only the agent that
-/// joined can send one, so it is a sign of life even when the command itself is refused.
-pub fn proved(kind: &str) -> bool {
-    matches!(kind, "out_of_range" | "wrong_tick")
 }
 
 /// A good command, waiting for its tick.
@@ -143,9 +138,16 @@ impl Desk {
                 format!("a command for car {} on the key of {key_car}", cmd.car),
             ));
         }
-        if !roster.proves(i, &cmd.proof) {
+        if !roster.proves(i, &cmd) {
             c.bad_proof += 1;
-            return Err(("bad_proof", format!("car {key_car}: the proof is not the session key")));
+            return Err((
+                "bad_proof",
+                format!(
+                    "car {key_car}: the proof of the command for tick {} is not its MAC under \
+                     the session key",
+                    cmd.tick
+                ),
+            ));
         }
         if let Err(e) = cmd.validate() {
             c.out_of_range += 1;
@@ -175,7 +177,7 @@ impl Desk {
             tick: cmd.tick,
             input: cmd.input,
             solve_ms: cmd.stats.solve_ms,
-            status: status_name(cmd.stats.status),
+            status: cmd.stats.status.as_str(),
         });
         Ok(())
     }
@@ -209,20 +211,10 @@ impl Desk {
     }
 }
 
-/// The solver status as the telemetry writes it (the solver's own names).
-fn status_name(s: SolveStatus) -> &'static str {
-    match s {
-        SolveStatus::Converged => "converged",
-        SolveStatus::MaxIterations => "max_iterations",
-        SolveStatus::OutOfTime => "out_of_time",
-        SolveStatus::Failed => "failed",
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::proto::{encode, RaceId, SolveStats, Version};
+    use crate::proto::{encode, proof, RaceId, SolveStats, SolveStatus, Version};
 
     fn setup(clock: Clock) -> (Desk, Roster, CarId, String) {
         let car = CarId::new("a").unwrap();
@@ -233,25 +225,33 @@ mod tests {
             credential: String::new(),
             agent: "t".into(),
         };
-        let key = roster.join(&car, &ask, super::super::roster::Phase::Racing, true).unwrap();
+        let now = std::time::Instant::now();
+        let key = roster.join(&car, &ask, super::super::roster::Phase::Racing, true, now).unwrap();
         (Desk::new(clock, 1), roster, car, key)
     }
 
-    fn cmd(car: &CarId, tick: u64, proof: &str, d: f64) -> Vec<u8> {
+    /// A command of race `r` for `[d, delta]`, signed with `key`.
+    fn signed(car: &CarId, tick: u64, key: &str, [d, delta]: [f64; 2]) -> Vec<u8> {
         let stats = SolveStats {
             status: SolveStatus::Converged,
             solve_ms: 1.5,
             inner_iterations: 3,
             outer_iterations: 1,
         };
-        encode(&Command {
+        let mut c = Command {
             v: Version,
             car: car.clone(),
             tick,
-            input: [d, 0.1],
+            input: [d, delta],
             stats,
-            proof: proof.into(),
-        })
+            proof: "".into(),
+        };
+        proof::seal(&mut c, key, &RaceId::new("r").unwrap());
+        encode(&c)
+    }
+
+    fn cmd(car: &CarId, tick: u64, key: &str, d: f64) -> Vec<u8> {
+        signed(car, tick, key, [d, 0.1])
     }
 
     #[test]
@@ -295,15 +295,22 @@ mod tests {
         assert_eq!((desk.counts(0).oversize, desk.counts(0).rejected()), (1, 1));
     }
 
+    /// One hostile message on a car's key: bytes as they are, or a command signed with the
+    /// car's own key (known only once the roster has drawn it).
+    #[derive(Debug, Clone)]
+    enum Hostile {
+        Bytes(Vec<u8>),
+        Signed(u64, [f64; 2]),
+    }
+
     /// Hostile input on one car's key, in any order: random bytes, valid commands with a
-    /// byte changed or cut short, and commands with the car's own key for any tick and any
-    /// finite inputs.
-    fn hostile(key: String) -> impl proptest::strategy::Strategy<Value = Vec<u8>> {
+    /// byte changed or cut short, and commands signed with the car's own key for any tick
+    /// and any inputs.
+    fn hostile() -> impl proptest::strategy::Strategy<Value = Hostile> {
         use proptest::prelude::*;
-        let a = CarId::new("a").unwrap();
-        let (a1, a2) = (a.clone(), a.clone());
+        let a1 = CarId::new("a").unwrap();
         prop_oneof![
-            proptest::collection::vec(any::<u8>(), 0..300),
+            proptest::collection::vec(any::<u8>(), 0..300).prop_map(Hostile::Bytes),
             (
                 any::<u64>(),
                 any::<f64>(),
@@ -319,14 +326,10 @@ mod tests {
                     } else {
                         b[i] = byte;
                     }
-                    b
+                    Hostile::Bytes(b)
                 }),
-            (0u64..4, any::<f64>(), any::<f64>()).prop_map(move |(tick, d, delta)| {
-                let mut b = cmd(&a2, tick, &key, d);
-                let text = String::from_utf8(b.clone()).unwrap();
-                b = text.replacen("0.1]", &format!("{delta:e}]"), 1).into_bytes();
-                b
-            }),
+            (0u64..4, any::<f64>(), any::<f64>())
+                .prop_map(|(tick, d, delta)| Hostile::Signed(tick, [d, delta])),
         ]
     }
 
@@ -336,21 +339,23 @@ mod tests {
         /// and the other car is untouched.
         #[test]
         fn hostile_commands_are_counted_and_never_reach_another_car(
-            msgs in proptest::collection::vec(hostile("K".repeat(32)), 1..60),
+            msgs in proptest::collection::vec(hostile(), 1..60),
         ) {
             let (a, b) = (CarId::new("a").unwrap(), CarId::new("b").unwrap());
             let mut roster = Roster::new(RaceId::new("r").unwrap(), vec![(a.clone(), None), (b.clone(), None)]);
             let ask = |car: &CarId| crate::proto::JoinRequest {
                 v: Version, car: car.clone(), credential: String::new(), agent: "t".into(),
             };
-            let phase = super::super::roster::Phase::Racing;
-            let ka = roster.join(&a, &ask(&a), phase, true).unwrap();
-            let kb = roster.join(&b, &ask(&b), phase, true).unwrap();
+            let (phase, now) = (super::super::roster::Phase::Racing, std::time::Instant::now());
+            let ka = roster.join(&a, &ask(&a), phase, true, now).unwrap();
+            let kb = roster.join(&b, &ask(&b), phase, true, now).unwrap();
             let mut desk = Desk::new(Clock::Lockstep, 2);
             desk.receive(1, &b, &cmd(&b, 2, &kb, 0.25), &roster, 2).unwrap();
             for m in &msgs {
-                // The strategy's stand-in key becomes the real one.
-                let m = String::from_utf8_lossy(m).replace(&"K".repeat(32), &ka).into_bytes();
+                let m = match m {
+                    Hostile::Bytes(b) => b.clone(),
+                    Hostile::Signed(tick, input) => signed(&a, *tick, &ka, *input),
+                };
                 let _ = desk.receive(0, &a, &m, &roster, 2);
             }
             let c = desk.counts(0);

@@ -5,7 +5,6 @@
 use std::sync::atomic::Ordering;
 use std::time::Instant;
 
-use super::desk;
 use super::publish;
 use super::referee::Referee;
 use super::roster::Phase;
@@ -33,7 +32,7 @@ impl Referee<'_> {
                         let running = self.roster.index(&car).is_none_or(|i| {
                             self.session.observations().cars[i].status == RaceStatus::Running
                         });
-                        self.roster.join(&car, &req, self.phase, running)
+                        self.roster.join(&car, &req, self.phase, running, Instant::now())
                     }
                 };
                 let outcome = match outcome {
@@ -51,8 +50,9 @@ impl Referee<'_> {
         }
     }
 
-    /// A sample on car `i`'s command key: to the desk; a sign of life if it carries the
-    /// car's session key; a rate-limited warning if it is dropped.
+    /// A sample on car `i`'s command key: to the desk; a sign of life if it is accepted (a
+    /// refused command, even one with a valid proof, may be a replay of an old one); a
+    /// rate-limited warning if it is dropped.
     fn command(&mut self, i: usize, payload: Payload) {
         let car = self.ids[i].clone();
         let current = self.session.observations().tick;
@@ -61,11 +61,7 @@ impl Referee<'_> {
             Payload::Bytes(bytes) => self.desk.receive(i, &car, &bytes, &self.roster, current),
         };
         let now = Instant::now();
-        let proved = match &outcome {
-            Ok(()) => true,
-            Err((kind, _)) => desk::proved(kind),
-        };
-        if proved {
+        if outcome.is_ok() {
             self.roster.heard(i, now);
         }
         let overflow = self.wire.dropped.cars[i].overflow.load(Ordering::Relaxed);

@@ -15,11 +15,12 @@
 //!    scenario has one) and its agent's liveliness token is alive, or the join timeout —
 //!    then the cars without an agent are retired (`agent_lost`);
 //! 3. race under the scenario's clock (`referee`): lockstep or realtime;
-//! 4. a car whose token disappears is held until [`ServerOptions::lost_grace`] after its agent
-//!    was last heard from (a new agent may take it over meanwhile, with the car's credential
-//!    and a new session key), then retired `agent_lost`: a killed agent's token goes at once,
-//!    a hung one's when the lease expires, and either way a lockstep clock waits no longer
-//!    than the grace (see `roster`);
+//! 4. a car whose agent shows no sign of life (a valid signed command) for
+//!    [`ServerOptions::lost_grace`] is retired `agent_lost`, whether or not a token
+//!    `agents/<car>` stands (anyone may declare one); a car whose token disappears is held
+//!    meanwhile (a new agent may take it over, with the car's credential and a new session
+//!    key): a killed agent's token goes at once, a hung one's when the lease expires, and
+//!    either way a lockstep clock waits no longer than the grace (see `roster`);
 //! 5. at the end: final standings, the `race_over` event (the world's, or one saying the race
 //!    was aborted), the run folder finished, `wire.json` written, and a bounded wait for the
 //!    agents to leave.

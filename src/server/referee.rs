@@ -173,8 +173,9 @@ impl<'a> Referee<'a> {
 
     /// Lockstep: publish tick k, wait until every running car's command for k is in (or its
     /// wait is over: `tick_timeout_ms` for a present agent, the end of the hold for one whose
-    /// token is gone: the grace after its last sign of life, so a dead agent stalls the clock
-    /// for at most the grace, however the timeout and the lease compare), step. While it waits, tick k is published again every
+    /// token is gone; and for either, at the latest, the grace after its last sign of life,
+    /// when it is retired `agent_lost`: so a dead agent stalls the clock for at most the
+    /// grace, however the timeout and the lease compare, and whoever declares its token), step. While it waits, tick k is published again every
     /// [`REPUBLISH_EVERY`]: ticks and commands go with congestion control `Drop`, and a lost
     /// one would otherwise cost a whole timeout and a miss (agents answer a repeated tick with
     /// the command they already sent), which would make the race depend on the network.
@@ -182,12 +183,19 @@ impl<'a> Referee<'a> {
         let timeout = Duration::from_millis(self.scenario.rules.tick_timeout_ms);
         let grace = self.opts.lost_grace;
         let started = Instant::now();
+        // The cars whose command for the last tick was applied: waiting on the server, not
+        // silent, until the next tick is out.
+        let mut answered = vec![false; self.ids.len()];
         while !self.session.is_over() {
             let k = self.session.observations().tick;
             if self.pace(started).await {
                 return Ok(Flow::Shutdown);
             }
             self.publish_tick().await;
+            let now = Instant::now();
+            for i in (0..self.ids.len()).filter(|&i| answered[i]) {
+                self.roster.heard(i, now);
+            }
             let mut tick_deadline = Instant::now() + timeout;
             let mut republish_at = Instant::now() + REPUBLISH_EVERY;
             let mut extended = false;
@@ -208,7 +216,10 @@ impl<'a> Referee<'a> {
                 }
                 let until = (0..self.ids.len())
                     .filter(|&i| self.running(i) && !self.desk.has(i, k))
-                    .map(|i| self.roster.hold_ends(i, grace).unwrap_or(tick_deadline))
+                    .map(|i| {
+                        let lost = self.roster.lost_after(i, grace).unwrap_or(tick_deadline);
+                        self.roster.hold_ends(i, grace).unwrap_or(tick_deadline.min(lost))
+                    })
                     .filter(|&d| d > now)
                     .min();
                 let Some(until) = until else { break };
@@ -217,9 +228,10 @@ impl<'a> Referee<'a> {
                     return Ok(Flow::Shutdown);
                 }
             }
-            self.retire_lost().await?;
+            self.retire_lost(|desk, i| !desk.has(i, k)).await?;
             let commands: Vec<CarCommand> =
                 (0..self.ids.len()).map(|i| self.desk.take(i, k, true)).collect();
+            answered = commands.iter().map(|c| c.input.is_some()).collect();
             self.step(&commands).await?;
         }
         Ok(Flow::Over)
@@ -266,7 +278,7 @@ impl<'a> Referee<'a> {
                     continue;
                 }
             }
-            self.retire_lost().await?;
+            self.retire_lost(|_, _| true).await?;
             let k = self.session.observations().tick;
             let commands: Vec<CarCommand> = (0..self.ids.len())
                 .map(|i| {
@@ -288,12 +300,17 @@ impl<'a> Referee<'a> {
         Ok(Flow::Over)
     }
 
-    /// Retires the running cars whose hold has ended.
-    async fn retire_lost(&mut self) -> Result<(), ServerError> {
+    /// Retires the running cars the server is `waiting` on (lockstep: whose command for the
+    /// tick is not in) that have shown no sign of life for the grace, held or not: their
+    /// token, if one stands, is no sign of life (see `roster`).
+    async fn retire_lost(
+        &mut self,
+        waiting: impl Fn(&Desk, usize) -> bool,
+    ) -> Result<(), ServerError> {
         let now = Instant::now();
         for i in 0..self.ids.len() {
-            let ended = self.roster.hold_ends(i, self.opts.lost_grace).is_some_and(|t| t <= now);
-            if ended && self.running(i) {
+            let lost = self.roster.lost_after(i, self.opts.lost_grace).is_some_and(|t| t <= now);
+            if lost && waiting(&self.desk, i) && self.running(i) {
                 tracing::warn!(car = %self.ids[i], "agent lost: retired after the grace");
                 let events = self.session.retire(self.ids[i].as_str(), RetireReason::AgentLost)?;
                 self.publish_events(&events).await;

@@ -2,20 +2,21 @@
 //! and the hold a car is in when its agent's token disappears. Pure: the caller passes the
 //! time and the car's race status, so every rule here is a unit test.
 //!
-//! The hold counts from the agent's last sign of life, not from the moment its token is seen
-//! to go: a killed agent's token goes within milliseconds, but a hung (SIGSTOPped) one's only
-//! when the Zenoh lease expires, and counting the grace from there would stall a lockstep race
-//! for lease + grace. Signs of life are the accepted join, the token appearing, and every
-//! command carrying the car's session key (see [`Roster::heard`]); the race start resets them,
-//! since agents send nothing while the grid fills. The bound on a stall is then the grace,
-//! provided the grace is at least the lease (else the lease: the token is all that says an
-//! agent is gone).
+//! A car is retired `agent_lost` the grace after its agent's last sign of life, and the signs
+//! of life are only what a hostile peer cannot make: the accepted join and every accepted
+//! command (its proof an HMAC under the session key, see [`crate::proto::proof`]); the race
+//! start resets them, since agents send nothing while the grid fills, and so does a tick the
+//! server starts waiting on after the car answered the last one (see [`Roster::heard`]).
+//! The token is a hint only: anyone who reaches the router can declare `agents/<car>`, so it
+//! keeps no car alive. Its end puts the car in a hold (lockstep waits for a held car instead
+//! of counting misses), its return ends the hold (a takeover's agent is in), but neither
+//! moves the deadline. A killed agent's token goes within milliseconds, a hung (SIGSTOPped)
+//! one's only when the Zenoh lease expires; either way the car goes the grace after its last
+//! command, so a dead agent stalls a lockstep race for at most the grace.
 
-use std::collections::hash_map::RandomState;
-use std::hash::BuildHasher;
 use std::time::{Duration, Instant};
 
-use crate::proto::{CarId, JoinRequest, RaceId, REFUSED_TAKEN};
+use crate::proto::{proof, CarId, Command, JoinRequest, RaceId, REFUSED_TAKEN};
 use crate::scenario::Scenario;
 
 /// One car's seat.
@@ -24,12 +25,12 @@ struct Seat {
     car: CarId,
     /// The scenario's credential for the car, if it has one.
     credential: Option<String>,
-    /// The session key of the accepted join: every command must carry it as its proof.
+    /// The session key of the accepted join: every command's proof is a MAC under it.
     claim: Option<String>,
     /// The agent's liveliness token is alive.
     present: bool,
-    /// When the car's agent was last heard from, for a claimed car whose token was once alive
-    /// and is gone: the start of the hold.
+    /// When the car's token was seen to go, for a claimed car whose token was once alive: a
+    /// new agent may take the car over from then on.
     lost_at: Option<Instant>,
     /// The agent's last sign of life (see the module documentation).
     heard: Option<Instant>,
@@ -49,9 +50,6 @@ pub enum Phase {
 pub struct Roster {
     race: RaceId,
     seats: Vec<Seat>,
-    /// Seeded from the OS once per server: session keys no other process can predict.
-    keys: RandomState,
-    issued: u64,
 }
 
 impl Roster {
@@ -67,7 +65,7 @@ impl Roster {
                 heard: None,
             })
             .collect();
-        Self { race, seats, keys: RandomState::new(), issued: 0 }
+        Self { race, seats }
     }
 
     /// The roster of a scenario's cars. Car ids were checked by the scenario with the wire's
@@ -112,22 +110,30 @@ impl Roster {
         (0..self.seats.len()).all(|i| self.is_ready(i))
     }
 
-    /// When the car's hold ends: its agent's token is gone, the agent was last heard from at
-    /// `lost_at`, and after `grace` without it coming back the car is retired. None for a car
-    /// that is not held.
-    pub fn hold_ends(&self, i: usize, grace: Duration) -> Option<Instant> {
+    /// When the car is retired `agent_lost` unless its agent shows a sign of life first: the
+    /// grace after the last one, token or no token. None for a car without a claim or before
+    /// the race starts.
+    pub fn lost_after(&self, i: usize, grace: Duration) -> Option<Instant> {
         let s = &self.seats[i];
-        if s.present {
-            return None;
-        }
-        s.lost_at.map(|t| t + grace)
+        s.claim.as_ref()?;
+        s.heard.map(|t| t + grace)
     }
 
-    /// Whether `proof` is the session key of the car's current claim. Compared in constant
-    /// time, so that the time of a refusal says nothing about how much of a guess was right.
-    pub fn proves(&self, i: usize, proof: &str) -> bool {
+    /// When the car's hold ends, for a car in a hold (claimed, its token seen to go and not
+    /// back): [`Self::lost_after`]. None for a car that is not held.
+    pub fn hold_ends(&self, i: usize, grace: Duration) -> Option<Instant> {
+        let s = &self.seats[i];
+        if s.present || s.lost_at.is_none() {
+            return None;
+        }
+        self.lost_after(i, grace)
+    }
+
+    /// Whether `cmd`'s proof is its MAC under the session key of the car's current claim, in
+    /// this race (compared in constant time: see [`proof::verifies`]).
+    pub fn proves(&self, i: usize, cmd: &Command) -> bool {
         match &self.seats[i].claim {
-            Some(key) => constant_time_eq(key.as_bytes(), proof.as_bytes()),
+            Some(key) => proof::verifies(key, &self.race, cmd),
             None => false,
         }
     }
@@ -140,6 +146,7 @@ impl Roster {
         request: &JoinRequest,
         phase: Phase,
         running: bool,
+        now: Instant,
     ) -> Result<String, String> {
         let Some(i) = self.index(key_car) else {
             let cars: Vec<&str> = self.seats.iter().map(|s| s.car.as_str()).collect();
@@ -177,14 +184,15 @@ impl Roster {
         if seat.claim.is_some() && (seat.present || seat.lost_at.is_none()) {
             return Err(format!("car {key_car} {REFUSED_TAKEN}: another agent has joined for it"));
         }
-        self.issued += 1;
-        let key = self.session_key(i);
+        let key = session_key()?;
         let seat = &mut self.seats[i];
-        (seat.claim, seat.lost_at) = (Some(key.clone()), None);
+        (seat.claim, seat.lost_at, seat.heard) = (Some(key.clone()), None, Some(now));
         Ok(key)
     }
 
-    /// Car `i`'s agent showed a sign of life at `now` (a command with its session key).
+    /// Car `i`'s agent showed a sign of life at `now` (an accepted command), or the server
+    /// starts waiting on it at `now` (the tick after one it answered: the time the server
+    /// itself took is no silence of the agent's).
     pub fn heard(&mut self, i: usize, now: Instant) {
         self.seats[i].heard = Some(now);
     }
@@ -197,34 +205,35 @@ impl Roster {
     }
 
     /// The car's token appeared (`alive`) or disappeared at `now`. Returns whether anything
-    /// changed. A token without a claim is only noted: presence alone drives no car.
+    /// changed. A hint, not a sign of life: it starts or ends a hold but moves no deadline
+    /// (see the module documentation), and presence alone drives no car.
     pub fn presence(&mut self, i: usize, alive: bool, now: Instant) -> bool {
         let s = &mut self.seats[i];
         match (alive, s.present) {
             (true, false) => {
-                (s.present, s.lost_at, s.heard) = (true, None, Some(now));
+                (s.present, s.lost_at) = (true, None);
                 true
             }
             (false, true) => {
                 s.present = false;
                 if s.claim.is_some() {
-                    s.lost_at = Some(s.heard.map_or(now, |h| h.min(now)));
+                    s.lost_at = Some(now);
                 }
                 true
             }
             _ => false,
         }
     }
+}
 
-    /// 128 bits from two SipHash outputs under the roster's random key: unguessable to a peer
-    /// that cannot read the join reply. Not a MAC: the proof travels as sent (see
-    /// [`crate::proto::Command::proof`]); TLS on the Zenoh link is what protects it in transit.
-    fn session_key(&self, i: usize) -> String {
-        let car = self.seats[i].car.as_str();
-        let a = self.keys.hash_one((car, self.issued, 0u8));
-        let b = self.keys.hash_one((car, self.issued, 1u8));
-        format!("{a:016x}{b:016x}")
-    }
+/// 128 bits from the OS's generator, as 32 lowercase hex digits: the key of the commands'
+/// MACs, unguessable to a peer that cannot read the join reply (which goes to the querier
+/// only, and travels once).
+fn session_key() -> Result<String, String> {
+    let mut bytes = [0u8; 16];
+    getrandom::getrandom(&mut bytes)
+        .map_err(|e| format!("the server could not draw a session key: {e}"))?;
+    Ok(bytes.iter().map(|b| format!("{b:02x}")).collect())
 }
 
 fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
@@ -237,7 +246,7 @@ fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::proto::Version;
+    use crate::proto::{SolveStats, SolveStatus, Version};
 
     fn car(id: &str) -> CarId {
         CarId::new(id).unwrap()
@@ -252,67 +261,101 @@ mod tests {
         JoinRequest { v: Version, car: car(id), credential: credential.into(), agent: "t".into() }
     }
 
+    /// A command of car `id` signed with `key` in race `r`.
+    fn signed(id: &str, key: &str) -> Command {
+        let stats = SolveStats {
+            status: SolveStatus::Converged,
+            solve_ms: 1.0,
+            inner_iterations: 0,
+            outer_iterations: 0,
+        };
+        let mut c = Command {
+            v: Version,
+            car: car(id),
+            tick: 3,
+            input: [0.5, 0.0],
+            stats,
+            proof: "".into(),
+        };
+        proof::seal(&mut c, key, &RaceId::new("r").unwrap());
+        c
+    }
+
     #[test]
     fn unknown_cars_and_second_claims_are_refused_with_their_reasons() {
-        let mut r = roster();
-        let err = r.join(&car("ghost"), &ask("ghost", ""), Phase::Gathering, true).unwrap_err();
+        let (mut r, t0) = (roster(), Instant::now());
+        let err = r.join(&car("ghost"), &ask("ghost", ""), Phase::Gathering, true, t0).unwrap_err();
         assert!(err.contains("no car ghost") && err.contains("a, b"), "{err}");
-        let key = r.join(&car("a"), &ask("a", ""), Phase::Gathering, true).unwrap();
+        let key = r.join(&car("a"), &ask("a", ""), Phase::Gathering, true, t0).unwrap();
         assert_eq!(key.len(), 32);
-        assert!(r.proves(0, &key) && !r.proves(0, "x") && !r.proves(1, &key));
-        let err = r.join(&car("a"), &ask("a", ""), Phase::Gathering, true).unwrap_err();
+        assert!(r.proves(0, &signed("a", &key)) && !r.proves(0, &signed("a", "x")));
+        assert!(!r.proves(1, &signed("b", &key)), "car b has no claim");
+        let mut bare = signed("a", &key);
+        bare.proof = key.clone();
+        assert!(!r.proves(0, &bare), "the key itself is no proof");
+        let err = r.join(&car("a"), &ask("a", ""), Phase::Gathering, true, t0).unwrap_err();
         assert!(err.contains("taken"), "{err}");
     }
 
     #[test]
     fn credentials_are_checked_and_payloads_must_match_their_key() {
-        let mut r = roster();
-        let err = r.join(&car("b"), &ask("b", "guess"), Phase::Gathering, true).unwrap_err();
+        let (mut r, t0) = (roster(), Instant::now());
+        let err = r.join(&car("b"), &ask("b", "guess"), Phase::Gathering, true, t0).unwrap_err();
         assert!(err.contains("wrong credential"), "{err}");
-        let err = r.join(&car("b"), &ask("a", "s3cret"), Phase::Gathering, true).unwrap_err();
+        let err = r.join(&car("b"), &ask("a", "s3cret"), Phase::Gathering, true, t0).unwrap_err();
         assert!(err.contains("names car a"), "{err}");
-        assert!(r.join(&car("b"), &ask("b", "s3cret"), Phase::Gathering, true).is_ok());
+        assert!(r.join(&car("b"), &ask("b", "s3cret"), Phase::Gathering, true, t0).is_ok());
     }
 
     #[test]
     fn a_lost_agent_s_car_is_held_and_may_be_taken_over() {
         let (mut r, t0) = (roster(), Instant::now());
-        let first = r.join(&car("a"), &ask("a", ""), Phase::Racing, true).unwrap();
+        let grace = Duration::from_secs(2);
+        let first = r.join(&car("a"), &ask("a", ""), Phase::Racing, true, t0).unwrap();
         assert!(!r.is_ready(0));
         assert!(r.presence(0, true, t0) && r.is_ready(0));
-        assert_eq!(r.hold_ends(0, Duration::from_secs(2)), None);
+        assert_eq!(r.hold_ends(0, grace), None);
         assert!(r.presence(0, false, t0));
-        assert_eq!(r.hold_ends(0, Duration::from_secs(2)), Some(t0 + Duration::from_secs(2)));
-        let second = r.join(&car("a"), &ask("a", ""), Phase::Racing, true).unwrap();
+        assert_eq!(r.hold_ends(0, grace), Some(t0 + grace));
+        let t1 = t0 + Duration::from_secs(1);
+        let second = r.join(&car("a"), &ask("a", ""), Phase::Racing, true, t1).unwrap();
         assert_ne!(first, second);
-        assert!(!r.proves(0, &first) && r.proves(0, &second));
-        assert_eq!(r.hold_ends(0, Duration::from_secs(2)), None);
+        assert!(!r.proves(0, &signed("a", &first)) && r.proves(0, &signed("a", &second)));
+        assert_eq!(r.hold_ends(0, grace), None);
+        // The join is a sign of life: the new agent has the whole grace.
+        assert_eq!(r.lost_after(0, grace), Some(t1 + grace));
     }
 
     #[test]
-    fn the_hold_counts_from_the_last_sign_of_life_not_from_the_token_s_end() {
+    fn the_deadline_counts_from_the_last_sign_of_life_and_the_token_never_moves_it() {
         let (mut r, t0) = (roster(), Instant::now());
-        let grace = Duration::from_secs(2);
-        r.join(&car("a"), &ask("a", ""), Phase::Gathering, true).unwrap();
+        let s = Duration::from_secs;
+        let grace = s(2);
+        r.join(&car("a"), &ask("a", ""), Phase::Gathering, true, t0).unwrap();
         r.presence(0, true, t0);
-        r.start(t0 + Duration::from_secs(5));
-        r.heard(0, t0 + Duration::from_secs(6));
+        r.start(t0 + s(5));
+        r.heard(0, t0 + s(6));
+        assert_eq!(r.lost_after(0, grace), Some(t0 + s(8)));
         // A hung agent: its token goes only when the lease (here 1 s) expires.
-        r.presence(0, false, t0 + Duration::from_secs(7));
-        assert_eq!(r.hold_ends(0, grace), Some(t0 + Duration::from_secs(8)));
-        // Back (a network blip): no hold; a later loss counts from the return.
-        r.presence(0, true, t0 + Duration::from_secs(9));
+        r.presence(0, false, t0 + s(7));
+        assert_eq!(r.hold_ends(0, grace), Some(t0 + s(8)));
+        // A token again (a network blip, or anyone declaring it): no hold, but the same
+        // deadline: only a command moves it.
+        r.presence(0, true, t0 + s(9));
         assert_eq!(r.hold_ends(0, grace), None);
-        r.presence(0, false, t0 + Duration::from_secs(10));
-        assert_eq!(r.hold_ends(0, grace), Some(t0 + Duration::from_secs(11)));
+        assert_eq!(r.lost_after(0, grace), Some(t0 + s(8)));
+        r.heard(0, t0 + s(10));
+        r.presence(0, false, t0 + s(11));
+        assert_eq!(r.hold_ends(0, grace), Some(t0 + s(12)));
+        assert_eq!(r.lost_after(1, grace), None, "car b has no claim");
     }
 
     #[test]
     fn no_joins_for_cars_out_of_the_race_or_after_it() {
-        let mut r = roster();
-        let err = r.join(&car("a"), &ask("a", ""), Phase::Racing, false).unwrap_err();
+        let (mut r, t0) = (roster(), Instant::now());
+        let err = r.join(&car("a"), &ask("a", ""), Phase::Racing, false, t0).unwrap_err();
         assert!(err.contains("out of the race"), "{err}");
-        let err = r.join(&car("a"), &ask("a", ""), Phase::Over, true).unwrap_err();
+        let err = r.join(&car("a"), &ask("a", ""), Phase::Over, true, t0).unwrap_err();
         assert!(err.contains("over"), "{err}");
     }
 }

@@ -225,8 +225,8 @@ async fn a_reclaimed_car_gets_a_new_session_key_and_the_old_one_stops_working() 
         let config = NetArgs::loopback_client(port).config(Mode::Client).unwrap();
         net::open_with_retry(config, Instant::now() + limit).await.unwrap()
     };
-    let command = |proof: &str| {
-        proto::encode(&proto::Command {
+    let command = |key: &str| {
+        let mut c = proto::Command {
             v: proto::Version,
             car: a.clone(),
             tick: 0,
@@ -237,8 +237,10 @@ async fn a_reclaimed_car_gets_a_new_session_key_and_the_old_one_stops_working() 
                 inner_iterations: 1,
                 outer_iterations: 1,
             },
-            proof: proof.to_owned(),
-        })
+            proof: String::new(),
+        };
+        proto::proof::seal(&mut c, key, &r);
+        proto::encode(&c)
     };
 
     let first = open().await;

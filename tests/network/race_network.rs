@@ -256,7 +256,7 @@ async fn joins_for_an_unknown_car_or_a_taken_car_are_refused_with_their_reasons(
     assert!(reason.contains("wrong credential"), "{reason}");
     agent::claim(&session, &r, &id("b"), Some("s3cret")).await.expect("the right credential");
 
-    // A command with a forged proof, and bytes that are no command: dropped and counted. The
+    // A command with the session key itself as its proof (what protocol v1 sent), and bytes that are no command: dropped and counted. The
     // info query after them, on the same link at the same priority, arrives after them.
     let publisher = session.declare_publisher(keys::cmd(&r, &id("a"))).await.unwrap();
     net::wait_for_subscribers(&publisher, LIMIT).await.unwrap();
@@ -271,10 +271,10 @@ async fn joins_for_an_unknown_car_or_a_taken_car_are_refused_with_their_reasons(
             inner_iterations: 1,
             outer_iterations: 1,
         },
-        proof: format!("{key}x"),
+        proof: key.clone(),
     };
     publisher.put(proto::encode(&forged)).await.unwrap();
-    publisher.put(b"{\"v\": 1, \"car\": \"a\", \"tick\": }".to_vec()).await.unwrap();
+    publisher.put(b"{\"v\": 2, \"car\": \"a\", \"tick\": }".to_vec()).await.unwrap();
     let again = agent::race_info(&session, &r, Instant::now() + LIMIT).await.unwrap();
     assert!(again.cars.iter().all(|c| c.taken), "{:?}", again.cars);
     drop(publisher);

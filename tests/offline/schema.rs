@@ -171,8 +171,9 @@ fn every_variant_of_the_tagged_enums_validates() {
         let input = if i % 2 == 0 { [d.0, delta.0] } else { [d.1, delta.1] };
         let solve_ms = if i % 2 == 0 { 0.0 } else { Command::MAX_SOLVE_MS };
         let stats = SolveStats { status, solve_ms, inner_iterations: 7, outer_iterations: 1 };
-        let c =
-            Command { v: proto::Version, car: car("a"), tick: 1, input, stats, proof: "p".into() };
+        let mut c =
+            Command { v: proto::Version, car: car("a"), tick: 1, input, stats, proof: "".into() };
+        proto::proof::seal(&mut c, "k", &proto::RaceId::new("r").unwrap());
         check(&command, "command", &c);
     }
     let info = validator("race-info");

@@ -47,12 +47,17 @@ pub async fn puppet(session: Session, race: RaceId, evil: bool) -> Puppet {
         .await
         .unwrap();
     net::wait_for_subscribers(&publisher, LIMIT).await.unwrap();
-    let proof = agent::claim(&session, &race, &car, None).await.unwrap();
+    let key = agent::claim(&session, &race, &car, None).await.unwrap();
+    // A command signed with the car's own key: it passes the proof check.
+    let signed = |mut c: proto::Command| {
+        proto::proof::seal(&mut c, &key, &race);
+        proto::encode(&c)
+    };
     let token = session.liveliness().declare_token(keys::agent_token(&race, &car)).await.unwrap();
     let mut driver = JoinedCar::new(
-        car.clone(),
+        (race.clone(), car.clone()),
         controller_from_profile(&profile, track, info.ts),
-        proof.clone(),
+        key.clone(),
         Duration::ZERO,
     );
     let mut done = Puppet::default();
@@ -92,12 +97,12 @@ pub async fn puppet(session: Session, race: RaceId, evil: bool) -> Puppet {
                 if evil {
                     let k = t.tick;
                     let bad: [(Vec<u8>, &'static str); 6] = [
-                        (proto::encode(&command(PUPPET, k, [1.5, 0.0], 1.0, &proof)), "out_of_range"),
-                        (proto::encode(&command(PUPPET, k, [0.5, -3.0], 1.0, &proof)), "out_of_range"),
-                        (proto::encode(&command(PUPPET, k, [0.5, 0.0], 1e9, &proof)), "out_of_range"),
+                        (signed(command(PUPPET, k, [1.5, 0.0], 1.0, "")), "out_of_range"),
+                        (signed(command(PUPPET, k, [0.5, -3.0], 1.0, "")), "out_of_range"),
+                        (signed(command(PUPPET, k, [0.5, 0.0], 1e9, "")), "out_of_range"),
                         // Never the next tick: that one can become current before this arrives.
-                        (proto::encode(&command(PUPPET, k + 2, c.input, 1.0, &proof)), "wrong_tick"),
-                        (proto::encode(&command(PUPPET, k.checked_sub(1).unwrap_or(u64::MAX), c.input, 1.0, &proof)), "wrong_tick"),
+                        (signed(command(PUPPET, k + 2, c.input, 1.0, "")), "wrong_tick"),
+                        (signed(command(PUPPET, k.checked_sub(1).unwrap_or(u64::MAX), c.input, 1.0, "")), "wrong_tick"),
                         (String::from_utf8(proto::encode(&c)).unwrap().replacen("\"input\":[", "\"input\":[NaN,", 1).into_bytes(), "malformed"),
                     ];
                     for (b, kind) in bad {
