@@ -9,7 +9,8 @@
 //! Helpers are modules of [`support`]: child `pitwall` processes and the browser's needs.
 //!
 //! One machine for all of them: every test holds a turn, [`support::alone`] for the fault
-//! races (their leases and graces are timed in wall time, and starve beside another race) and
+//! races and the attacks (their leases and graces are timed in wall time, and starve beside
+//! another race) and
 //! the wire fuzzer (whose flood must end before its race does), [`support::shared`] for every
 //! other, which runs beside other shared ones, as the tests of one file always did. The turn
 //! is held across awaits in the `#[tokio::test]`s on purpose: only test threads wait for it,
@@ -18,6 +19,7 @@
 // The turns above, held for a whole `#[tokio::test]`.
 #![allow(clippy::await_holding_lock)]
 
+mod attacks;
 mod faults;
 mod live_view;
 mod plans;
