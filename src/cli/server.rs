@@ -90,6 +90,13 @@ pub fn run(args: ServerArgs) -> Result<()> {
         scenario.clock.name(),
         listen.join(", ")
     );
+    for endpoint in pitwall::net::exposure::plain_and_reachable(&listen) {
+        tracing::warn!(
+            "listening on {endpoint} without TLS: anyone who reaches it can watch the race, \
+             publish fake ticks or events and answer `info` (commands stay signed); \
+             `pitwall secure init` sets up TLS and access control"
+        );
+    }
     let results =
         super::runtime()?.block_on(server::run(&scenario, options, super::stop_signal()))?;
     say!("{}", race::results::leaderboard_page(&results));

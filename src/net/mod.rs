@@ -12,6 +12,7 @@
 //! - A hung peer is noticed only after the transport lease (10 s by default):
 //!   [`FAST_LEASE_MS`] brings that to about a second.
 
+pub mod exposure;
 pub mod zenoh_file;
 
 use std::future::IntoFuture;
