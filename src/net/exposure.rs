@@ -1,6 +1,6 @@
 //! Which endpoints a router listens on that another machine can reach without TLS: there,
 //! anyone can publish ticks and events, answer `info`, or read every message of the race
-//! (see `docs/protocol.md` §3.7). Pure: endpoints as Zenoh writes them
+//! (see `docs/protocol.md` §2.4). Pure: endpoints as Zenoh writes them
 //! (`tcp/127.0.0.1:7447`, `tls/[::]:7447`, `unixsock-stream/path`).
 
 use std::net::IpAddr;
