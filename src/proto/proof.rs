@@ -148,12 +148,15 @@ mod tests {
         assert!(verifies(KEY, &race(), &back));
     }
 
+    /// A named change to a signed command.
+    type Change = (&'static str, Box<dyn Fn(&mut Command)>);
+
     #[test]
     fn a_proof_for_one_command_proves_no_other() {
         let mut signed = command();
         seal(&mut signed, KEY, &race());
         assert!(verifies(KEY, &race(), &signed));
-        let changed: Vec<(&str, Box<dyn Fn(&mut Command)>)> = vec![
+        let changed: Vec<Change> = vec![
             ("tick 43", Box::new(|c| c.tick = 43)),
             ("another d", Box::new(|c| c.input[0] = 0.0)),
             ("another delta", Box::new(|c| c.input[1] = 0.12)),
