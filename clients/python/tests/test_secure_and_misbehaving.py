@@ -86,10 +86,10 @@ def test_a_misbehaving_agent_is_counted_and_changes_nothing(tmp_path, agents, pi
                 if me.status != "running":
                     break
                 k = tick.tick
-                # Each tick: a forged proof, an out-of-range duty, a stale tick, all raw,
+                # Each tick: an out-of-range duty, a forged proof, a stale tick, all raw,
                 # then the real command (last, so that it is the one waiting, §4.3).
-                car.send_raw(encode_command("py", k, 0.5, 0.0, proof=forged))
                 car.send_raw(encode_command("py", k, 1.5, 0.0, proof=car.session_key, check=False))
+                car.send_raw(encode_command("py", k, 0.5, 0.0, proof=forged))
                 if k > 0:
                     car.send_raw(encode_command("py", k - 1, 0.5, 0.0, proof=car.session_key))
                 d, delta = pp(tick, me, {})
@@ -97,7 +97,14 @@ def test_a_misbehaving_agent_is_counted_and_changes_nothing(tmp_path, agents, pi
         assert procs.wait(60) == 0, procs.log_tail("server")
         bad = procs.results()
         wire = next(c for c in procs.wire()["cars"] if c["car"] == "py")
+        log = procs.log_path("server").read_text()
     assert wire["bad_proof"] > 0 and wire["out_of_range"] > 0 and wire["wrong_tick"] > 0, wire
+    # The server's side of the bad input: a warning that names the car and what was wrong
+    # (protocol.md §4.3, §8.2). At most one a second per car, naming the first drop since the
+    # last; the race's very first drop is the out-of-range duty of tick 0.
+    warnings = [line for line in log.splitlines() if "car py: dropping commands" in line]
+    assert warnings and "(out_of_range: command of car py for tick 0: d = 1.5 is outside [0, 1])" \
+        in warnings[0], warnings[:3]
     assert wire["malformed"] == 0, wire
     assert bad["leaderboard"][0]["status"] == "finished"
     assert bad["digest"] == clean_digest(tmp_path, agents, pitwall_bin)
