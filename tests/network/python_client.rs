@@ -31,10 +31,7 @@ fn python(client: &Path) -> Option<PathBuf> {
          clients/python/.venv/bin/pip install './clients/python[env,test]')",
         python.display()
     );
-    if std::env::var("PITWALL_REQUIRE_PYTHON").is_ok_and(|v| v == "1") {
-        panic!("{msg}; PITWALL_REQUIRE_PYTHON=1 says they must run (.ci/run makes it)");
-    }
-    eprintln!("SKIPPED: {msg}");
+    support::lacking("PITWALL_REQUIRE_PYTHON", &msg);
     None
 }
 

@@ -36,9 +36,6 @@ pub fn browser_dir() -> Option<PathBuf> {
         return Some(dir);
     }
     let msg = format!("the browser test needs {}", lacking.join(", "));
-    if std::env::var("PITWALL_REQUIRE_BROWSER").is_ok_and(|v| v == "1") {
-        panic!("{msg}; PITWALL_REQUIRE_BROWSER=1 says it must run (.ci/run installs them)");
-    }
-    eprintln!("SKIPPED: {msg}");
+    super::lacking("PITWALL_REQUIRE_BROWSER", &msg);
     None
 }

@@ -28,3 +28,13 @@ pub fn alone() -> RwLockWriteGuard<'static, ()> {
 pub fn shared() -> RwLockReadGuard<'static, ()> {
     MACHINE.read().unwrap_or_else(|p| p.into_inner())
 }
+
+/// A test that needs what this machine lacks (`msg` says what and how to install it): a panic
+/// when the environment variable `require` is `1` (`.ci/run` sets it, having installed it),
+/// else `SKIPPED` and a pass.
+pub fn lacking(require: &str, msg: &str) {
+    if std::env::var(require).is_ok_and(|v| v == "1") {
+        panic!("{msg}; {require}=1 says it must run (.ci/run installs it)");
+    }
+    eprintln!("SKIPPED: {msg}");
+}
