@@ -11,6 +11,8 @@
 //! cannot answer (lockstep: any but the tick being waited for; realtime: a future tick, or one
 //! older than a command already taken). Nothing here panics on any input.
 
+use std::time::Instant;
+
 use serde::Serialize;
 
 use super::roster::Roster;
@@ -107,15 +109,17 @@ impl Desk {
         ("oversize", why)
     }
 
-    /// Checks the bytes received on car `i`'s command key (`key_car`) while tick `current`
-    /// is the one published; keeps the command or says why it was dropped.
+    /// Checks the bytes received at `now` on car `i`'s command key (`key_car`) while tick
+    /// `current` is the one published; keeps the command or says why it was dropped. A
+    /// verified proof is recorded in the roster as a sign of life ([`Roster::check_proof`]).
     pub fn receive(
         &mut self,
         i: usize,
         key_car: &CarId,
         bytes: &[u8],
-        roster: &Roster,
+        roster: &mut Roster,
         current: u64,
+        now: Instant,
     ) -> Result<(), Dropped> {
         let clock = self.clock;
         let slot = &mut self.slots[i];
@@ -138,7 +142,7 @@ impl Desk {
                 format!("a command for car {} on the key of {key_car}", cmd.car),
             ));
         }
-        if !roster.proves(i, &cmd) {
+        if !roster.check_proof(i, &cmd, now) {
             c.bad_proof += 1;
             return Err((
                 "bad_proof",
@@ -256,7 +260,7 @@ mod tests {
 
     #[test]
     fn bad_commands_are_dropped_and_counted_by_kind() {
-        let (mut desk, roster, car, key) = setup(Clock::Lockstep);
+        let (mut desk, mut roster, car, key) = setup(Clock::Lockstep);
         let other = CarId::new("b").unwrap();
         let bad: Vec<(Vec<u8>, &str)> = vec![
             (b"{not json".to_vec(), "malformed"),
@@ -269,7 +273,7 @@ mod tests {
             (cmd(&car, 1, &key, 0.5), "wrong_tick"),
         ];
         for (bytes, kind) in &bad {
-            let err = desk.receive(0, &car, bytes, &roster, 0).unwrap_err();
+            let err = desk.receive(0, &car, bytes, &mut roster, 0, Instant::now()).unwrap_err();
             assert_eq!(err.0, *kind, "{}", err.1);
         }
         let c = desk.counts(0);
@@ -279,7 +283,7 @@ mod tests {
         );
         assert!(!desk.has(0, 0));
         assert!(desk.take(0, 0, true).missed);
-        desk.receive(0, &car, &cmd(&car, 0, &key, 0.5), &roster, 0).unwrap();
+        desk.receive(0, &car, &cmd(&car, 0, &key, 0.5), &mut roster, 0, Instant::now()).unwrap();
         assert!(desk.has(0, 0));
         let got = desk.take(0, 0, true);
         assert_eq!((got.input, got.missed, got.late), (Some([0.5, 0.1]), false, false));
@@ -350,13 +354,13 @@ mod tests {
             let ka = roster.join(&a, &ask(&a), phase, true, now).unwrap();
             let kb = roster.join(&b, &ask(&b), phase, true, now).unwrap();
             let mut desk = Desk::new(Clock::Lockstep, 2);
-            desk.receive(1, &b, &cmd(&b, 2, &kb, 0.25), &roster, 2).unwrap();
+            desk.receive(1, &b, &cmd(&b, 2, &kb, 0.25), &mut roster, 2, Instant::now()).unwrap();
             for m in &msgs {
                 let m = match m {
                     Hostile::Bytes(b) => b.clone(),
                     Hostile::Signed(tick, input) => signed(&a, *tick, &ka, *input),
                 };
-                let _ = desk.receive(0, &a, &m, &roster, 2);
+                let _ = desk.receive(0, &a, &m, &mut roster, 2, Instant::now());
             }
             let c = desk.counts(0);
             proptest::prop_assert_eq!(c.accepted + c.rejected(), msgs.len() as u64);
@@ -373,21 +377,25 @@ mod tests {
 
     #[test]
     fn realtime_applies_a_late_command_at_the_next_tick_and_refuses_stale_ones() {
-        let (mut desk, roster, car, key) = setup(Clock::Realtime);
+        let (mut desk, mut roster, car, key) = setup(Clock::Realtime);
         assert!(desk.take(0, 0, true).missed);
-        desk.receive(0, &car, &cmd(&car, 0, &key, 0.5), &roster, 1).unwrap();
+        desk.receive(0, &car, &cmd(&car, 0, &key, 0.5), &mut roster, 1, Instant::now()).unwrap();
         let got = desk.take(0, 1, true);
         assert!(got.late && !got.missed && got.input.is_some());
         // Tick 0 was applied: another answer to it is stale; a future tick is refused too.
         assert_eq!(
-            desk.receive(0, &car, &cmd(&car, 0, &key, 0.4), &roster, 2).unwrap_err().0,
+            desk.receive(0, &car, &cmd(&car, 0, &key, 0.4), &mut roster, 2, Instant::now())
+                .unwrap_err()
+                .0,
             "wrong_tick"
         );
         assert_eq!(
-            desk.receive(0, &car, &cmd(&car, 3, &key, 0.4), &roster, 2).unwrap_err().0,
+            desk.receive(0, &car, &cmd(&car, 3, &key, 0.4), &mut roster, 2, Instant::now())
+                .unwrap_err()
+                .0,
             "wrong_tick"
         );
-        desk.receive(0, &car, &cmd(&car, 2, &key, 0.4), &roster, 2).unwrap();
+        desk.receive(0, &car, &cmd(&car, 2, &key, 0.4), &mut roster, 2, Instant::now()).unwrap();
         let got = desk.take(0, 2, true);
         assert!(!got.late && !got.missed);
         assert!(!desk.take(0, 3, false).missed);

@@ -50,20 +50,18 @@ impl Referee<'_> {
         }
     }
 
-    /// A sample on car `i`'s command key: to the desk; a sign of life if it is accepted (a
-    /// refused command, even one with a valid proof, may be a replay of an old one); a
-    /// rate-limited warning if it is dropped.
+    /// A sample on car `i`'s command key: to the desk (whose proof check records the sign of
+    /// life, see `roster`); a rate-limited warning if it is dropped.
     fn command(&mut self, i: usize, payload: Payload) {
         let car = self.ids[i].clone();
         let current = self.session.observations().tick;
+        let now = Instant::now();
         let outcome = match payload {
             Payload::TooLarge(len) => Err(self.desk.too_large(i, &car, len)),
-            Payload::Bytes(bytes) => self.desk.receive(i, &car, &bytes, &self.roster, current),
+            Payload::Bytes(bytes) => {
+                self.desk.receive(i, &car, &bytes, &mut self.roster, current, now)
+            }
         };
-        let now = Instant::now();
-        if outcome.is_ok() {
-            self.roster.heard(i, now);
-        }
         let overflow = self.wire.dropped.cars[i].overflow.load(Ordering::Relaxed);
         let flooded = overflow - std::mem::replace(&mut self.overflow_seen[i], overflow);
         // Stale ticks are routine (a late realtime answer, a command sent twice after a

@@ -173,15 +173,18 @@ impl<'a> Referee<'a> {
 
     /// Lockstep: publish tick k, wait until every running car's command for k is in (or its
     /// wait is over: `tick_timeout_ms` for a present agent, the end of the hold for one whose
-    /// token is gone; and for either, at the latest, the grace after its last sign of life,
-    /// when it is retired `agent_lost`: so a dead agent stalls the clock for at most the
-    /// grace, however the timeout and the lease compare, and whoever declares its token), step. While it waits, tick k is published again every
-    /// [`REPUBLISH_EVERY`]: ticks and commands go with congestion control `Drop`, and a lost
-    /// one would otherwise cost a whole timeout and a miss (agents answer a repeated tick with
-    /// the command they already sent), which would make the race depend on the network.
+    /// token is gone; and for either, at the latest, the allowance after its last sign of
+    /// life, when it is retired `agent_lost`), step. The allowance is the grace, or the tick
+    /// timeout if that is longer: a scenario that gives its agents a long timeout keeps a
+    /// slow agent's car for it. So a dead agent stalls the clock for at most the allowance,
+    /// however the lease compares, and whoever declares its token. While it waits, tick k is
+    /// published again every [`REPUBLISH_EVERY`]: ticks and commands go with congestion
+    /// control `Drop`, and a lost one would otherwise cost a whole timeout and a miss (agents
+    /// answer a repeated tick with the command they already sent), which would make the race
+    /// depend on the network.
     pub async fn lockstep(&mut self) -> Result<Flow, ServerError> {
         let timeout = Duration::from_millis(self.scenario.rules.tick_timeout_ms);
-        let grace = self.opts.lost_grace;
+        let grace = self.opts.lost_grace.max(timeout);
         let started = Instant::now();
         // The cars whose command for the last tick was applied: waiting on the server, not
         // silent, until the next tick is out.
@@ -228,7 +231,7 @@ impl<'a> Referee<'a> {
                     return Ok(Flow::Shutdown);
                 }
             }
-            self.retire_lost(|desk, i| !desk.has(i, k)).await?;
+            self.retire_lost(grace, |desk, i| !desk.has(i, k)).await?;
             let commands: Vec<CarCommand> =
                 (0..self.ids.len()).map(|i| self.desk.take(i, k, true)).collect();
             answered = commands.iter().map(|c| c.input.is_some()).collect();
@@ -278,7 +281,7 @@ impl<'a> Referee<'a> {
                     continue;
                 }
             }
-            self.retire_lost(|_, _| true).await?;
+            self.retire_lost(grace, |_, _| true).await?;
             let k = self.session.observations().tick;
             let commands: Vec<CarCommand> = (0..self.ids.len())
                 .map(|i| {
@@ -301,17 +304,19 @@ impl<'a> Referee<'a> {
     }
 
     /// Retires the running cars the server is `waiting` on (lockstep: whose command for the
-    /// tick is not in) that have shown no sign of life for the grace, held or not: their
+    /// tick is not in) that have shown no sign of life for `allowance`, held or not: their
     /// token, if one stands, is no sign of life (see `roster`).
     async fn retire_lost(
         &mut self,
+        allowance: Duration,
         waiting: impl Fn(&Desk, usize) -> bool,
     ) -> Result<(), ServerError> {
         let now = Instant::now();
         for i in 0..self.ids.len() {
-            let lost = self.roster.lost_after(i, self.opts.lost_grace).is_some_and(|t| t <= now);
+            let lost = self.roster.lost_after(i, allowance).is_some_and(|t| t <= now);
             if lost && waiting(&self.desk, i) && self.running(i) {
-                tracing::warn!(car = %self.ids[i], "agent lost: retired after the grace");
+                let silent = allowance.as_secs_f64();
+                tracing::warn!(car = %self.ids[i], "agent lost: no signed command for {silent} s");
                 let events = self.session.retire(self.ids[i].as_str(), RetireReason::AgentLost)?;
                 self.publish_events(&events).await;
             }

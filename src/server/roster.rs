@@ -3,10 +3,13 @@
 //! time and the car's race status, so every rule here is a unit test.
 //!
 //! A car is retired `agent_lost` the grace after its agent's last sign of life, and the signs
-//! of life are only what a hostile peer cannot make: the accepted join and every accepted
-//! command (its proof an HMAC under the session key, see [`crate::proto::proof`]); the race
-//! start resets them, since agents send nothing while the grid fills, and so does a tick the
-//! server starts waiting on after the car answered the last one (see [`Roster::heard`]).
+//! of life are only what a hostile peer cannot make: the accepted join, and every command
+//! whose proof is its MAC under the session key (see [`crate::proto::proof`]) for a tick
+//! newer than any such command before it — late or out of range, it still comes from the key's
+//! holder, while a replay of a captured command is never newer (see [`Roster::check_proof`]).
+//! The race start resets them, since agents send nothing while the grid fills, and so does a
+//! tick the server starts waiting on after the car answered the last one (see
+//! [`Roster::heard`]).
 //! The token is a hint only: anyone who reaches the router can declare `agents/<car>`, so it
 //! keeps no car alive. Its end puts the car in a hold (lockstep waits for a held car instead
 //! of counting misses), its return ends the hold (a takeover's agent is in), but neither
@@ -34,6 +37,8 @@ struct Seat {
     lost_at: Option<Instant>,
     /// The agent's last sign of life (see the module documentation).
     heard: Option<Instant>,
+    /// The newest tick of a command of this claim whose proof verified.
+    newest: Option<u64>,
 }
 
 /// Where the race is, for the join rules.
@@ -63,6 +68,7 @@ impl Roster {
                 present: false,
                 lost_at: None,
                 heard: None,
+                newest: None,
             })
             .collect();
         Self { race, seats }
@@ -130,12 +136,21 @@ impl Roster {
     }
 
     /// Whether `cmd`'s proof is its MAC under the session key of the car's current claim, in
-    /// this race (compared in constant time: see [`proof::verifies`]).
-    pub fn proves(&self, i: usize, cmd: &Command) -> bool {
-        match &self.seats[i].claim {
-            Some(key) => proof::verifies(key, &self.race, cmd),
-            None => false,
+    /// this race (compared in constant time: see [`proof::verifies`]). A verified command for
+    /// a tick newer than any before it is the agent's sign of life at `now`, accepted or not:
+    /// only the key's holder can sign a new tick, and a replay is never newer.
+    pub fn check_proof(&mut self, i: usize, cmd: &Command, now: Instant) -> bool {
+        let s = &mut self.seats[i];
+        let Some(key) = &s.claim else {
+            return false;
+        };
+        if !proof::verifies(key, &self.race, cmd) {
+            return false;
         }
+        if s.newest.is_none_or(|t| cmd.tick > t) {
+            (s.newest, s.heard) = (Some(cmd.tick), Some(now));
+        }
+        true
     }
 
     /// Decides a join for the car of the key `key_car`: the session key, or why not.
@@ -186,13 +201,13 @@ impl Roster {
         }
         let key = session_key()?;
         let seat = &mut self.seats[i];
-        (seat.claim, seat.lost_at, seat.heard) = (Some(key.clone()), None, Some(now));
+        (seat.claim, seat.lost_at, seat.heard, seat.newest) =
+            (Some(key.clone()), None, Some(now), None);
         Ok(key)
     }
 
-    /// Car `i`'s agent showed a sign of life at `now` (an accepted command), or the server
-    /// starts waiting on it at `now` (the tick after one it answered: the time the server
-    /// itself took is no silence of the agent's).
+    /// The server starts waiting on car `i` at `now`, in the tick after one the car answered:
+    /// the time the server itself took is no silence of the agent's.
     pub fn heard(&mut self, i: usize, now: Instant) {
         self.seats[i].heard = Some(now);
     }
@@ -261,22 +276,21 @@ mod tests {
         JoinRequest { v: Version, car: car(id), credential: credential.into(), agent: "t".into() }
     }
 
-    /// A command of car `id` signed with `key` in race `r`.
+    /// A command of car `id` for tick 3 signed with `key` in race `r`.
     fn signed(id: &str, key: &str) -> Command {
+        signed_for(id, 3, key)
+    }
+
+    /// A command of car `id` for tick `tick` signed with `key` in race `r`.
+    fn signed_for(id: &str, tick: u64, key: &str) -> Command {
         let stats = SolveStats {
             status: SolveStatus::Converged,
             solve_ms: 1.0,
             inner_iterations: 0,
             outer_iterations: 0,
         };
-        let mut c = Command {
-            v: Version,
-            car: car(id),
-            tick: 3,
-            input: [0.5, 0.0],
-            stats,
-            proof: "".into(),
-        };
+        let mut c =
+            Command { v: Version, car: car(id), tick, input: [0.5, 0.0], stats, proof: "".into() };
         proof::seal(&mut c, key, &RaceId::new("r").unwrap());
         c
     }
@@ -288,11 +302,12 @@ mod tests {
         assert!(err.contains("no car ghost") && err.contains("a, b"), "{err}");
         let key = r.join(&car("a"), &ask("a", ""), Phase::Gathering, true, t0).unwrap();
         assert_eq!(key.len(), 32);
-        assert!(r.proves(0, &signed("a", &key)) && !r.proves(0, &signed("a", "x")));
-        assert!(!r.proves(1, &signed("b", &key)), "car b has no claim");
+        assert!(r.check_proof(0, &signed("a", &key), t0));
+        assert!(!r.check_proof(0, &signed("a", "x"), t0));
+        assert!(!r.check_proof(1, &signed("b", &key), t0), "car b has no claim");
         let mut bare = signed("a", &key);
         bare.proof = key.clone();
-        assert!(!r.proves(0, &bare), "the key itself is no proof");
+        assert!(!r.check_proof(0, &bare, t0), "the key itself is no proof");
         let err = r.join(&car("a"), &ask("a", ""), Phase::Gathering, true, t0).unwrap_err();
         assert!(err.contains("taken"), "{err}");
     }
@@ -320,7 +335,8 @@ mod tests {
         let t1 = t0 + Duration::from_secs(1);
         let second = r.join(&car("a"), &ask("a", ""), Phase::Racing, true, t1).unwrap();
         assert_ne!(first, second);
-        assert!(!r.proves(0, &signed("a", &first)) && r.proves(0, &signed("a", &second)));
+        assert!(!r.check_proof(0, &signed("a", &first), t1));
+        assert!(r.check_proof(0, &signed("a", &second), t1));
         assert_eq!(r.hold_ends(0, grace), None);
         // The join is a sign of life: the new agent has the whole grace.
         assert_eq!(r.lost_after(0, grace), Some(t1 + grace));
@@ -348,6 +364,33 @@ mod tests {
         r.presence(0, false, t0 + s(11));
         assert_eq!(r.hold_ends(0, grace), Some(t0 + s(12)));
         assert_eq!(r.lost_after(1, grace), None, "car b has no claim");
+    }
+
+    #[test]
+    fn a_verified_proof_for_a_newer_tick_is_a_sign_of_life_and_a_replay_is_not() {
+        let (mut r, t0) = (roster(), Instant::now());
+        let s = Duration::from_secs;
+        let grace = s(2);
+        let key = r.join(&car("a"), &ask("a", ""), Phase::Gathering, true, t0).unwrap();
+        r.start(t0);
+        assert!(r.check_proof(0, &signed_for("a", 5, &key), t0 + s(1)));
+        assert_eq!(r.lost_after(0, grace), Some(t0 + s(3)));
+        // The same command again, or an older one (a bystander's replays): verified, no sign.
+        assert!(r.check_proof(0, &signed_for("a", 5, &key), t0 + s(2)));
+        assert!(r.check_proof(0, &signed_for("a", 4, &key), t0 + s(2)));
+        assert_eq!(r.lost_after(0, grace), Some(t0 + s(3)));
+        // A forged proof for a newer tick: no sign either.
+        assert!(!r.check_proof(0, &signed_for("a", 9, "guess"), t0 + s(2)));
+        assert_eq!(r.lost_after(0, grace), Some(t0 + s(3)));
+        // A newer tick from the key's holder (late for its tick, maybe): a sign of life.
+        assert!(r.check_proof(0, &signed_for("a", 6, &key), t0 + s(2)));
+        assert_eq!(r.lost_after(0, grace), Some(t0 + s(4)));
+        // A takeover's agent starts from no tick: its first command is a sign of life.
+        r.presence(0, true, t0);
+        r.presence(0, false, t0 + s(3));
+        let next = r.join(&car("a"), &ask("a", ""), Phase::Racing, true, t0 + s(3)).unwrap();
+        assert!(r.check_proof(0, &signed_for("a", 0, &next), t0 + s(4)));
+        assert_eq!(r.lost_after(0, grace), Some(t0 + s(6)));
     }
 
     #[test]

@@ -28,6 +28,7 @@ mod race_network;
 mod report;
 mod report_browser;
 mod secure;
+mod slow_agent;
 mod support;
 mod sysid_cli;
 mod tls_link;
