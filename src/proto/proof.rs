@@ -59,8 +59,14 @@ fn mac(key: &str, race: &RaceId, cmd: &Command) -> HmacSha256 {
 
 /// The proof of `cmd` under session key `key`: 64 lowercase hex characters.
 pub fn sign(key: &str, race: &RaceId, cmd: &Command) -> String {
+    const DIGITS: &[u8; 16] = b"0123456789abcdef";
     let tag = mac(key, race, cmd).finalize().into_bytes();
-    tag.iter().map(|byte| format!("{byte:02x}")).collect()
+    let mut hex = String::with_capacity(PROOF_LEN);
+    for byte in tag {
+        hex.push(char::from(DIGITS[usize::from(byte >> 4)]));
+        hex.push(char::from(DIGITS[usize::from(byte & 0xf)]));
+    }
+    hex
 }
 
 /// Sets `cmd.proof` to its proof under `key`: the last thing done to a command before it is
