@@ -16,12 +16,12 @@
 //!    then the cars without an agent are retired (`agent_lost`);
 //! 3. race under the scenario's clock (`referee`): lockstep or realtime;
 //! 4. a car whose agent shows no sign of life (a valid signed command for a newer tick) for
-//!    [`ServerOptions::lost_grace`] (lockstep: the tick timeout if longer) is retired
-//!    `agent_lost`, whether or not a token `agents/<car>` stands (anyone may declare one); a
-//!    car whose token disappears is held meanwhile (a new agent may take it over, with the
-//!    car's credential and a new session key): a killed agent's token goes at once, a hung
-//!    one's when the lease expires, and either way a lockstep clock waits no longer than that
-//!    allowance (see `roster`);
+//!    [`ServerOptions::lost_grace`] (while a token stands, in lockstep: the tick timeout if
+//!    longer) is retired `agent_lost`, whether or not a token `agents/<car>` stands (anyone
+//!    may declare one); a car whose token disappears is held meanwhile (a new agent may take
+//!    it over, with the car's credential and a new session key): a killed agent's token goes
+//!    at once, a hung one's when the lease expires, and either way a lockstep clock waits no
+//!    longer than that (see `roster`);
 //! 5. at the end: final standings, the `race_over` event (the world's, or one saying the race
 //!    was aborted), the run folder finished, `wire.json` written, and a bounded wait for the
 //!    agents to leave.
@@ -89,9 +89,9 @@ pub struct ServerOptions {
     pub net: NetArgs,
     pub join_timeout: Duration,
     /// How long a car's agent may show no sign of life (a signed command for a newer tick)
-    /// before the car is retired `agent_lost`, token or no token; in lockstep the scenario's
-    /// tick timeout if that is longer. Should be at least the lease, which is how long a hung
-    /// agent's token lasts.
+    /// before the car is retired `agent_lost`, token or no token; while a token stands, in
+    /// lockstep, the scenario's tick timeout if that is longer. Should be at least the lease,
+    /// which is how long a hung agent's token lasts.
     pub lost_grace: Duration,
     pub standings_every: Duration,
     /// Lockstep only: race time may run at most this many times as fast as wall time (1.0:

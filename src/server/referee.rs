@@ -173,18 +173,20 @@ impl<'a> Referee<'a> {
 
     /// Lockstep: publish tick k, wait until every running car's command for k is in (or its
     /// wait is over: `tick_timeout_ms` for a present agent, the end of the hold for one whose
-    /// token is gone; and for either, at the latest, the allowance after its last sign of
-    /// life, when it is retired `agent_lost`), step. The allowance is the grace, or the tick
-    /// timeout if that is longer: a scenario that gives its agents a long timeout keeps a
-    /// slow agent's car for it. So a dead agent stalls the clock for at most the allowance,
-    /// however the lease compares, and whoever declares its token. While it waits, tick k is
+    /// token is gone, the grace after its last sign of life; and for a present one, at the
+    /// latest, the allowance after it, when it is retired `agent_lost`), step. The allowance
+    /// is the grace, or the tick timeout if that is longer: a scenario that gives its agents
+    /// a long timeout keeps a slow agent's car for it, token or no token (anyone may declare
+    /// one). So a dead agent stalls the clock for at most the grace once its token is gone,
+    /// and the allowance while someone else's stands. While it waits, tick k is
     /// published again every [`REPUBLISH_EVERY`]: ticks and commands go with congestion
     /// control `Drop`, and a lost one would otherwise cost a whole timeout and a miss (agents
     /// answer a repeated tick with the command they already sent), which would make the race
     /// depend on the network.
     pub async fn lockstep(&mut self) -> Result<Flow, ServerError> {
         let timeout = Duration::from_millis(self.scenario.rules.tick_timeout_ms);
-        let grace = self.opts.lost_grace.max(timeout);
+        let grace = self.opts.lost_grace;
+        let allowance = grace.max(timeout);
         let started = Instant::now();
         // The cars whose command for the last tick was applied: waiting on the server, not
         // silent, until the next tick is out.
@@ -220,7 +222,7 @@ impl<'a> Referee<'a> {
                 let until = (0..self.ids.len())
                     .filter(|&i| self.running(i) && !self.desk.has(i, k))
                     .map(|i| {
-                        let lost = self.roster.lost_after(i, grace).unwrap_or(tick_deadline);
+                        let lost = self.roster.lost_after(i, allowance).unwrap_or(tick_deadline);
                         self.roster.hold_ends(i, grace).unwrap_or(tick_deadline.min(lost))
                     })
                     .filter(|&d| d > now)
@@ -231,7 +233,7 @@ impl<'a> Referee<'a> {
                     return Ok(Flow::Shutdown);
                 }
             }
-            self.retire_lost(grace, |desk, i| !desk.has(i, k)).await?;
+            self.retire_lost(allowance, |desk, i| !desk.has(i, k)).await?;
             let commands: Vec<CarCommand> =
                 (0..self.ids.len()).map(|i| self.desk.take(i, k, true)).collect();
             answered = commands.iter().map(|c| c.input.is_some()).collect();
@@ -304,8 +306,8 @@ impl<'a> Referee<'a> {
     }
 
     /// Retires the running cars the server is `waiting` on (lockstep: whose command for the
-    /// tick is not in) that have shown no sign of life for `allowance`, held or not: their
-    /// token, if one stands, is no sign of life (see `roster`).
+    /// tick is not in) that have shown no sign of life for the grace once held, or for
+    /// `allowance` while a token stands: the token is no sign of life (see `roster`).
     async fn retire_lost(
         &mut self,
         allowance: Duration,
@@ -313,9 +315,11 @@ impl<'a> Referee<'a> {
     ) -> Result<(), ServerError> {
         let now = Instant::now();
         for i in 0..self.ids.len() {
-            let lost = self.roster.lost_after(i, allowance).is_some_and(|t| t <= now);
+            let grace = self.opts.lost_grace;
+            let silent = if self.roster.hold_ends(i, grace).is_some() { grace } else { allowance };
+            let lost = self.roster.lost_after(i, silent).is_some_and(|t| t <= now);
             if lost && waiting(&self.desk, i) && self.running(i) {
-                let silent = allowance.as_secs_f64();
+                let silent = silent.as_secs_f64();
                 tracing::warn!(car = %self.ids[i], "agent lost: no signed command for {silent} s");
                 let events = self.session.retire(self.ids[i].as_str(), RetireReason::AgentLost)?;
                 self.publish_events(&events).await;

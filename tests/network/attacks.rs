@@ -191,13 +191,15 @@ async fn a_bystander_that_lifts_proofs_and_replays_commands_changes_nothing() {
     assert!(attack.leaks.is_empty(), "{:?}", attack.leaks);
 }
 
-/// A dead agent's car is retired `agent_lost` within the grace while a hostile token for it
-/// stands: declared again right after the kill, so that the server sees the token come back.
+/// A dead agent's car is retired `agent_lost` within the allowance while a hostile token for
+/// it stands: declared again right after the kill, so that the server sees the token come
+/// back. The scenario's tick timeout is the grace, so the allowance is the grace (§3.6).
 #[tokio::test(flavor = "multi_thread")]
 async fn a_hostile_token_does_not_keep_a_dead_agent_s_car_alive() {
     let _alone = alone();
     let tmp = tempfile::tempdir().unwrap();
-    let path = scenario(tmp.path(), "token", "laps = 1\ntime_limit_s = 60", &CARS);
+    let keys = "laps = 1\ntime_limit_s = 60\n[rules]\ntick_timeout_ms = 1000";
+    let path = scenario(tmp.path(), "token", keys, &CARS);
     let (race, out) = ("token", tmp.path().join("run"));
     let port = free_loopback_port().unwrap();
     let endpoint = loopback_endpoint(port);
