@@ -1,6 +1,6 @@
-//! `pitwall secure init`: the CA, the server's certificate, the Zenoh accounts, the access
-//! control and every party's Zenoh configuration for one race, in one folder (see
-//! `pitwall::secure`).
+//! `pitwall secure init`: the CA, the server's certificate, the Zenoh accounts (passwords, or
+//! client certificates), the access control and every party's Zenoh configuration for one
+//! race, in one folder (see `pitwall::secure`).
 
 use std::path::PathBuf;
 
@@ -9,7 +9,7 @@ use anyhow::{Context, Result};
 use pitwall::proto::{CarId, KeyError, RaceId};
 use pitwall::race::run_dir::default_race_id;
 use pitwall::scenario::load_scenario;
-use pitwall::secure::{self, InitOptions, DEFAULT_HOSTS, DEFAULT_LISTEN};
+use pitwall::secure::{self, Auth, InitOptions, DEFAULT_HOSTS, DEFAULT_LISTEN};
 
 /// The flags of `pitwall secure`.
 #[derive(clap::Args)]
@@ -20,9 +20,10 @@ pub struct SecureArgs {
 
 #[derive(clap::Subcommand)]
 enum SecureCommand {
-    /// Write a race's TLS certificates, Zenoh accounts (one per car, one read-only viewer),
-    /// access control, server.json5, one agent-<car>.json5 per car and a README.txt saying
-    /// which file goes to whom. Secrets are written 0600; the CA's key is never written.
+    /// Write a race's TLS certificates, Zenoh accounts (one per car, one read-only viewer;
+    /// passwords or client certificates), access control, server.json5, one agent-<car>.json5
+    /// per car and a README.txt saying which file goes to whom. Secrets are written 0600; the
+    /// CA's key is never written.
     Init(InitArgs),
 }
 
@@ -45,6 +46,10 @@ struct InitArgs {
     /// (or, for 0.0.0.0 or [::], to the first --host).
     #[arg(long, value_name = "ENDPOINT", default_value = DEFAULT_LISTEN)]
     listen: String,
+    /// How each account proves itself: a Zenoh user/password, or a client certificate signed
+    /// by the race's CA (mutual TLS; no passwords at all).
+    #[arg(long, value_enum, value_name = "MODE", default_value_t = Auth::Password)]
+    auth: Auth,
 }
 
 /// The flags, with the scenario loaded for its cars and its default race id.
@@ -66,7 +71,7 @@ impl TryFrom<&InitArgs> for InitOptions {
             args.hosts.clone()
         };
         let (listen, scenario) = (args.listen.clone(), args.scenario.clone());
-        Ok(InitOptions { race, cars, hosts, listen, scenario })
+        Ok(InitOptions { race, cars, hosts, listen, scenario, auth: args.auth })
     }
 }
 

@@ -1,8 +1,11 @@
 //! The Zenoh accounts of a race and the router's access-control list (`access_control` in
 //! `server.json5`): who may send what under `pitwall/<race>/`.
 //!
-//! Zenoh's ACL filters messages per remote session, matched to a subject by the user name it
-//! authenticated with (user/password). The list is default-deny: a message of a type and key
+//! Zenoh's ACL filters messages per remote session, matched to a subject by the name it
+//! authenticated with: its user name (`--auth password`, Zenoh's user/password) or the common
+//! name of its client certificate (`--auth certificate`, mutual TLS). An account has the same
+//! name, and exactly the same rules, either way; only the subject's field differs
+//! (`usernames` or `cert_common_names`). The list is default-deny: a message of a type and key
 //! no rule allows is dropped by the router before any application sees it. Only what clients
 //! send (`ingress`) is narrowed per account; what the router sends them (`egress`) is allowed
 //! for the whole race, since it only ever carries what a client was allowed to ask for.
@@ -16,14 +19,16 @@
 
 use serde_json::{json, Value};
 
+use super::Auth;
 use crate::proto::{keys, CarId, RaceId};
 
-/// The Zenoh user name of the account that drives `car`.
+/// The name of the account that drives `car`: its Zenoh user name, or its certificate's
+/// common name.
 pub fn car_user(car: &CarId) -> String {
     format!("car-{car}")
 }
 
-/// The Zenoh user name of the read-only account.
+/// The name of the read-only account (user name, or certificate common name).
 pub const VIEWER_USER: &str = "viewer";
 
 /// Every message type Zenoh's ACL knows, for the egress rule.
@@ -49,8 +54,18 @@ fn rule(id: &str, messages: &[&str], flow: &str, key_exprs: &[String]) -> Value 
     })
 }
 
-/// The `access_control` section for `race` and its `cars`.
-pub fn access_control(race: &RaceId, cars: &[CarId]) -> Value {
+/// A subject: the sessions that authenticated as account `name`, by `auth`'s means.
+fn subject(name: &str, auth: Auth) -> Value {
+    let field = match auth {
+        Auth::Password => "usernames",
+        Auth::Certificate => "cert_common_names",
+    };
+    json!({ "id": name, field: [name] })
+}
+
+/// The `access_control` section for `race` and its `cars`, its subjects named as `auth`
+/// authenticates them.
+pub fn access_control(race: &RaceId, cars: &[CarId], auth: Auth) -> Value {
     let race_all = keys::race_all(race);
     let watched =
         [keys::tick(race), keys::events(race), keys::standings(race), keys::plan_all(race)];
@@ -66,7 +81,7 @@ pub fn access_control(race: &RaceId, cars: &[CarId]) -> Value {
             &[keys::agents_all(race)],
         ),
     ];
-    let mut subjects = vec![json!({ "id": VIEWER_USER, "usernames": [VIEWER_USER] })];
+    let mut subjects = vec![subject(VIEWER_USER, auth)];
     let mut everyone = vec![VIEWER_USER.to_owned()];
     let mut policies = Vec::new();
     for car in cars {
@@ -77,7 +92,7 @@ pub fn access_control(race: &RaceId, cars: &[CarId]) -> Value {
         rules.push(rule(&drive, &["put"], "ingress", &[own]));
         rules.push(rule(&token, &["liveliness_token"], "ingress", &[keys::agent_token(race, car)]));
         rules.push(rule(&join, &["query"], "ingress", &[keys::join(race, car)]));
-        subjects.push(json!({ "id": user, "usernames": [user] }));
+        subjects.push(subject(&user, auth));
         policies.push(json!({ "id": user, "rules": [drive, token, join], "subjects": [user] }));
         everyone.push(user);
     }
@@ -103,7 +118,7 @@ mod tests {
     fn each_car_account_may_put_only_under_its_own_car() {
         let race = RaceId::new("r").unwrap();
         let cars = [CarId::new("a").unwrap(), CarId::new("b").unwrap()];
-        let acl = access_control(&race, &cars);
+        let acl = access_control(&race, &cars, Auth::Password);
         assert_eq!(acl["default_permission"], "deny");
         let rules = acl["rules"].as_array().unwrap();
         let puts: Vec<&Value> = rules
@@ -129,6 +144,25 @@ mod tests {
         }
         // Zenoh accepts it.
         let text = json!({ "access_control": acl }).to_string();
+        zenoh::Config::from_json5(&text).unwrap();
+    }
+
+    #[test]
+    fn with_certificates_the_same_rules_name_subjects_by_common_name() {
+        let race = RaceId::new("r").unwrap();
+        let cars = [CarId::new("a").unwrap(), CarId::new("b").unwrap()];
+        let by_password = access_control(&race, &cars, Auth::Password);
+        let by_cert = access_control(&race, &cars, Auth::Certificate);
+        for part in ["enabled", "default_permission", "rules", "policies"] {
+            assert_eq!(by_cert[part], by_password[part], "{part}");
+        }
+        let subjects = by_cert["subjects"].as_array().unwrap();
+        let want = [("viewer", "viewer"), ("car-a", "car-a"), ("car-b", "car-b")];
+        assert_eq!(subjects.len(), want.len());
+        for (s, (id, cn)) in subjects.iter().zip(want) {
+            assert_eq!(s, &json!({ "id": id, "cert_common_names": [cn] }));
+        }
+        let text = json!({ "access_control": by_cert }).to_string();
         zenoh::Config::from_json5(&text).unwrap();
     }
 }

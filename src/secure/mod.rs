@@ -7,9 +7,12 @@
 //! Four layers, each stopping something the others do not:
 //! - TLS on the server's listener: nobody on the path reads the traffic (the session keys in
 //!   commands among it) or poses as the server; an agent trusts only the race's CA.
-//! - Zenoh user/password (challenge–response, under TLS): who may open a session at all.
+//! - The account, [`Auth`]: who may open a session at all. Either a Zenoh user/password
+//!   (challenge–response, under TLS; `--auth password`, the default), or a client certificate
+//!   signed by the race's CA, whose common name is the account's name (mutual TLS: the server
+//!   asks for it in the handshake and trusts only that CA; `--auth certificate`).
 //! - The ACL: which keys an account may publish, declare or query; a car's account can only
-//!   ever publish on its own car's keys.
+//!   ever publish on its own car's keys. The same rules in both modes.
 //! - The pitwall credential (scenario `cars[].credential`) and the session key of each join,
 //!   checked by the server: which agent drives the car, also among holders of its account.
 
@@ -47,6 +50,17 @@ pub enum SecureError {
     Random(String),
 }
 
+/// How a client proves which account it is (`pitwall secure init --auth`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Auth {
+    /// A Zenoh user and password per account, checked by the router (users.txt).
+    #[default]
+    Password,
+    /// A client certificate per account, signed by the race's CA, whose common name is the
+    /// account's name; the server's listener asks for it (mutual TLS).
+    Certificate,
+}
+
 /// What to secure: the race and its cars, where the server listens, and for which names.
 #[derive(Debug, Clone)]
 pub struct InitOptions {
@@ -59,13 +73,22 @@ pub struct InitOptions {
     pub listen: String,
     /// The scenario, as the user named it (for the README's commands).
     pub scenario: PathBuf,
+    /// How clients prove their account.
+    pub auth: Auth,
 }
 
-/// One Zenoh account.
-#[derive(Debug, Clone)]
+/// One Zenoh account: its name (`car-<car>`, `viewer`) and what proves it.
 pub struct Account {
-    pub user: String,
-    pub password: String,
+    pub name: String,
+    pub proof: Proof,
+}
+
+/// What a client presents to be taken for its account.
+pub enum Proof {
+    /// Its password, with its name as the Zenoh user.
+    Password(String),
+    /// Its certificate (common name: the account's name) and private key.
+    Certificate(certs::KeyedCert),
 }
 
 /// What `init` wrote: each file with who gets it.
@@ -78,7 +101,8 @@ pub struct Written {
 }
 
 /// Writes everything for `opts` into `dir` (created if missing; refused if not empty).
-/// Secrets (keys, passwords) are written 0600, in a 0700 folder.
+/// Secrets (keys, passwords, and the files holding either) are written 0600, in a 0700
+/// folder.
 pub fn init(opts: &InitOptions, dir: &Path) -> Result<Written, SecureError> {
     for h in &opts.hosts {
         check_host(h)?;
@@ -100,34 +124,55 @@ pub fn init(opts: &InitOptions, dir: &Path) -> Result<Written, SecureError> {
     let connect = format!("tls/{}:{port}", bracket(&connect_host));
 
     files::prepare_dir(dir)?;
-    let issued = certs::issue(opts.race.as_str(), &hosts)?;
-    let cars: Vec<(CarId, Account)> = opts
-        .cars
-        .iter()
-        .map(|(car, _)| {
-            Ok((car.clone(), Account { user: acl::car_user(car), password: password()? }))
-        })
-        .collect::<Result<_, SecureError>>()?;
-    let viewer = Account { user: acl::VIEWER_USER.to_owned(), password: password()? };
+    let names: Vec<String> = (opts.cars.iter().map(|(car, _)| acl::car_user(car)))
+        .chain([acl::VIEWER_USER.to_owned()])
+        .collect();
+    let clients: &[String] = match opts.auth {
+        Auth::Password => &[],
+        Auth::Certificate => &names,
+    };
+    let issued = certs::issue(opts.race.as_str(), &hosts, clients)?;
+    let mut accounts: Vec<Account> = match opts.auth {
+        Auth::Password => names
+            .into_iter()
+            .map(|name| Ok(Account { name, proof: Proof::Password(password()?) }))
+            .collect::<Result<_, SecureError>>()?,
+        Auth::Certificate => (issued.clients.into_iter())
+            .map(|(name, cert)| Account { name, proof: Proof::Certificate(cert) })
+            .collect(),
+    };
+    let viewer = accounts.pop().expect("the viewer's account is the last");
+    let cars: Vec<(CarId, Account)> =
+        opts.cars.iter().map(|(car, _)| car.clone()).zip(accounts).collect();
+
     let mut w = files::Writer::new(dir);
     w.public(
         "ca.pem",
         &issued.ca_pem,
         "everyone (public; already inside every agent and viewer file)",
     )?;
-    w.public("server.pem", &issued.server_pem, "the server")?;
-    w.secret("server-key.pem", &issued.server_key_pem, "the server (secret)")?;
-    let dictionary: String = cars
-        .iter()
-        .map(|(_, a)| a)
-        .chain([&viewer])
-        .map(|a| format!("{}:{}\n", a.user, a.password))
-        .collect();
-    w.secret("users.txt", &dictionary, "the server (secret)")?;
+    w.public("server.pem", &issued.server.cert_pem, "the server")?;
+    w.secret("server-key.pem", &issued.server.key_pem, "the server (secret)")?;
+    // Each account's proof: a line of the server's dictionary, or its certificate and key.
+    let to_car = "the driver of that car (secret; already inside its agent file)";
+    let to_viewer = "viewers (secret; already inside viewer.json5)";
+    let mut dictionary = String::new();
+    for (a, to) in cars.iter().map(|(_, a)| (a, to_car)).chain([(&viewer, to_viewer)]) {
+        match &a.proof {
+            Proof::Password(p) => dictionary += &format!("{}:{p}\n", a.name),
+            Proof::Certificate(c) => {
+                w.secret(&format!("{}.pem", a.name), &c.cert_pem, to)?;
+                w.secret(&format!("{}-key.pem", a.name), &c.key_pem, to)?;
+            }
+        }
+    }
+    if opts.auth == Auth::Password {
+        w.secret("users.txt", &dictionary, "the server (secret)")?;
+    }
     let car_ids: Vec<CarId> = cars.iter().map(|(c, _)| c.clone()).collect();
     w.public(
         "server.json5",
-        &files::server_json5(&opts.race, &car_ids, &opts.listen),
+        &files::server_json5(&opts.race, &car_ids, &opts.listen, opts.auth),
         "the server",
     )?;
     for (car, account) in &cars {

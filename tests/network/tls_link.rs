@@ -47,7 +47,7 @@ async fn open(config: Config) -> Session {
 async fn router_and_client(dir: &Path) -> (Session, Session) {
     let port = free_loopback_port().expect("a free port");
     let endpoint = format!("tls/127.0.0.1:{port}");
-    let issued = certs::issue("tls-link", &["127.0.0.1".to_string()]).expect("certificates");
+    let issued = certs::issue("tls-link", &["127.0.0.1".to_string()], &[]).expect("certificates");
     let pem = |name: &str, text: &str| {
         let path = dir.join(name);
         std::fs::write(&path, text).expect("writing a PEM file");
@@ -59,8 +59,8 @@ async fn router_and_client(dir: &Path) -> (Session, Session) {
         "listen": { "endpoints": [endpoint] },
         "scouting": scouting,
         "transport": { "link": { "tls": {
-            "listen_certificate": pem("server.pem", &issued.server_pem),
-            "listen_private_key": pem("server-key.pem", &issued.server_key_pem),
+            "listen_certificate": pem("server.pem", &issued.server.cert_pem),
+            "listen_private_key": pem("server-key.pem", &issued.server.key_pem),
         } } },
     }));
     let client = config(json!({
