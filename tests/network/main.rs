@@ -28,6 +28,8 @@ mod race_network;
 mod report;
 mod report_browser;
 mod secure;
+mod secure_files;
+mod secure_mtls;
 mod support;
 mod sysid_cli;
 mod tls_link;

@@ -14,6 +14,9 @@
 //! Readiness comes from the processes' lines and Zenoh's matching status; the rogues flush
 //! with a `standings` query, whose reply the race loop sends after it took everything sent
 //! before on the same link (as in `wire_fuzz.rs`).
+//!
+//! The race, its rogues and the files are made here for both of `secure init`'s modes;
+//! [`crate::secure_mtls`] races with client certificates (`--auth certificate`).
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -22,25 +25,26 @@ use pitwall::net::{self, free_loopback_port, Mode, NetArgs};
 use pitwall::proto::{
     self, keys, CarId, Command, RaceId, SolveStats, SolveStatus, Standings, Version,
 };
+use pitwall::secure::Auth;
 use zenoh::qos::CongestionControl;
 use zenoh::{Config, Session};
 
 use crate::support::procs::{self, json, repo, strings, Proc, LIMIT};
 use crate::support::shared;
 
-const RACE: &str = "secure";
+pub(crate) const RACE: &str = "secure";
 const CREDENTIALS: [(&str, &str, &str); 2] = [
     ("a", "nmpc-paper.toml", "pitwall-cred-a-5b1e"),
     ("b", "pure-pursuit.toml", "pitwall-cred-b-93c0"),
 ];
 /// Forged commands per publisher per round, and rounds: a round stays below the server's
 /// per-car queue (64), so that every message that reaches the server is counted.
-const ROUND: u64 = 32;
-const ROUNDS: u64 = 3;
+pub(crate) const ROUND: u64 = 32;
+pub(crate) const ROUNDS: u64 = 3;
 /// How long a refused session may take to fail (Zenoh's open timeout is 10 s).
-const OPEN_LIMIT: Duration = Duration::from_secs(30);
+pub(crate) const OPEN_LIMIT: Duration = Duration::from_secs(30);
 
-fn scenario(dir: &Path) -> PathBuf {
+pub(crate) fn scenario(dir: &Path) -> PathBuf {
     let mut text = format!(
         "name = \"secure\"\ntrack = {:?}\nseed = 7\nlaps = 3\ntime_limit_s = 150\n",
         repo("tracks/paper-track1.csv")
@@ -57,18 +61,23 @@ fn scenario(dir: &Path) -> PathBuf {
 }
 
 /// `pitwall secure init SCENARIO --out KEYS` with `extra` flags.
-fn spawn_init(name: &str, scenario: &Path, keys: &Path, extra: &[&str]) -> Proc {
+pub(crate) fn spawn_init(name: &str, scenario: &Path, keys: &Path, extra: &[&str]) -> Proc {
     let (scenario, keys) = (scenario.display().to_string(), keys.display().to_string());
     let mut args = strings(&["secure", "init", &scenario, "--out", &keys]);
     args.extend(strings(extra));
     Proc::spawn(name, &args)
 }
 
-/// `pitwall secure init` into `dir/keys` for a TLS listener on `port`.
-fn init(dir: &Path, scenario: &Path, port: u16) -> PathBuf {
+/// `pitwall secure init --auth AUTH` into `dir/keys` for a TLS listener on `port`.
+pub(crate) fn init(dir: &Path, scenario: &Path, port: u16, auth: Auth) -> PathBuf {
     let keys = dir.join("keys");
     let listen = format!("tls/127.0.0.1:{port}");
-    spawn_init("secure init", scenario, &keys, &["--race", RACE, "--listen", &listen]).succeeds();
+    let auth = match auth {
+        Auth::Password => "password",
+        Auth::Certificate => "certificate",
+    };
+    let flags = ["--race", RACE, "--listen", &listen, "--auth", auth];
+    spawn_init("secure init", scenario, &keys, &flags).succeeds();
     keys
 }
 
@@ -121,7 +130,7 @@ fn agents(keys: &Path, port: u16) -> Vec<Proc> {
 }
 
 /// The client configuration of a file `secure init` wrote.
-fn client(keys: &Path, file: &str) -> Config {
+pub(crate) fn client(keys: &Path, file: &str) -> Config {
     let args = NetArgs {
         zenoh_config: Some(keys.join(file)),
         no_multicast_scouting: true,
@@ -131,12 +140,12 @@ fn client(keys: &Path, file: &str) -> Config {
     args.config(Mode::Client).unwrap()
 }
 
-async fn open(config: Config) -> Session {
+pub(crate) async fn open(config: Config) -> Session {
     net::open_with_retry(config, Instant::now() + LIMIT).await.unwrap()
 }
 
 /// One attempt to open a session that must fail (an error, or no session within the limit).
-async fn refused(what: &str, config: Config) {
+pub(crate) async fn refused(what: &str, config: Config) {
     match tokio::time::timeout(OPEN_LIMIT, zenoh::open(config)).await {
         Ok(Ok(_)) => panic!("{what}: the session opened"),
         Ok(Err(e)) => eprintln!("{what}: refused: {e}"),
@@ -151,7 +160,7 @@ fn password(keys: &Path, user: &str) -> String {
     line.split_once(':').unwrap().1.to_owned()
 }
 
-/// Cases 1 and 2, against the live TLS server on `port`.
+/// Cases 1 and 2, against the live TLS server on `port`, with passwords.
 async fn strangers_cannot_connect(keys: &Path, port: u16) {
     let pw = password(keys, "viewer");
     let tls = format!("tls/127.0.0.1:{port}");
@@ -269,13 +278,13 @@ async fn forge_commands(rogues: &[(&str, &Session)], race: &RaceId) -> u64 {
     ROUNDS * ROUND
 }
 
-fn count(wire: &serde_json::Value, car: &str, kind: &str) -> u64 {
+pub(crate) fn count(wire: &serde_json::Value, car: &str, kind: &str) -> u64 {
     let c = wire["cars"].as_array().unwrap().iter().find(|c| c["car"] == car).unwrap();
     c[kind].as_u64().unwrap_or_else(|| panic!("no {kind} in {c}"))
 }
 
 /// Car `car`'s trajectory in a run folder's telemetry: tick, time, state and inputs.
-fn trajectory(run: &Path, car: &str) -> Vec<String> {
+pub(crate) fn trajectory(run: &Path, car: &str) -> Vec<String> {
     let text = std::fs::read_to_string(run.join("telemetry.csv")).unwrap();
     text.lines()
         .skip(1)
@@ -284,24 +293,32 @@ fn trajectory(run: &Path, car: &str) -> Vec<String> {
         .collect()
 }
 
-struct Race {
-    run: PathBuf,
-    digest: String,
-    wire: serde_json::Value,
-    log: String,
+/// A finished race: its run folder, digest, `wire.json` and the server's log.
+pub(crate) struct Race {
+    pub(crate) run: PathBuf,
+    pub(crate) digest: String,
+    pub(crate) wire: serde_json::Value,
+    pub(crate) log: String,
 }
 
-async fn race(dir: &Path, name: &str, attacked: bool) -> Race {
+/// A race secured by `secure init --auth AUTH` in `dir/name`; `attacked`, with the strangers
+/// (cases 1 and 2, or their client-certificate counterparts) and the rogues (cases 3, 4).
+pub(crate) async fn race(dir: &Path, name: &str, auth: Auth, attacked: bool) -> Race {
     let port = free_loopback_port().unwrap();
     let scenario = scenario(dir);
-    let keys = init(&dir.join(name), &scenario, port);
+    let keys = init(&dir.join(name), &scenario, port, auth);
     let run = dir.join(name).join("run");
     let (s, k, r) = (scenario.clone(), keys.clone(), run.clone());
     let mut srv = tokio::task::spawn_blocking(move || server(&s, &k, &r)).await.unwrap();
     let race = RaceId::new(RACE).unwrap();
     let mut forged_each = 0;
     let agents = if attacked {
-        strangers_cannot_connect(&keys, port).await;
+        match auth {
+            Auth::Password => strangers_cannot_connect(&keys, port).await,
+            Auth::Certificate => {
+                crate::secure_mtls::strangers_cannot_connect(&scenario, &keys, port).await
+            }
+        }
         let rogue_a = open(client(&keys, "agent-a.json5")).await;
         let rogue_b = open(client(&keys, "agent-b.json5")).await;
         let viewer = open(client(&keys, "viewer.json5")).await;
@@ -342,10 +359,14 @@ async fn race(dir: &Path, name: &str, attacked: bool) -> Race {
 async fn over_tls_only_the_right_account_and_credential_move_a_car() {
     let _turn = shared();
     let tmp = tempfile::tempdir().unwrap();
-    let clean = race(tmp.path(), "clean", false).await;
-    let attacked = race(tmp.path(), "attacked", true).await;
-    let sent = ROUNDS * ROUND;
+    let clean = race(tmp.path(), "clean", Auth::Password, false).await;
+    let attacked = race(tmp.path(), "attacked", Auth::Password, true).await;
+    the_rogues_changed_nothing(&clean, &attacked);
+}
 
+/// Cases 3 and 4 asserted on a race with rogues and one without (in either mode).
+pub(crate) fn the_rogues_changed_nothing(clean: &Race, attacked: &Race) {
+    let sent = ROUNDS * ROUND;
     // 3: car b's and the viewer's forgeries on car a's key never reached the server; car a's
     // bad proofs are exactly car a's own account's (case 4), car b's exactly car b's account's.
     assert_eq!(count(&attacked.wire, "a", "bad_proof"), sent, "{}", attacked.wire);
@@ -374,51 +395,4 @@ async fn over_tls_only_the_right_account_and_credential_move_a_car() {
         );
     }
     assert!(!attacked.log.contains("panicked"), "{}", attacked.log);
-}
-
-#[test]
-fn init_writes_secrets_private_and_never_overwrites() {
-    let _turn = shared();
-    let tmp = tempfile::tempdir().unwrap();
-    let scenario = scenario(tmp.path());
-    let keys = init(tmp.path(), &scenario, 7447);
-    let mut names: Vec<String> = std::fs::read_dir(&keys)
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .collect();
-    names.sort();
-    let want = [
-        "README.txt",
-        "agent-a.json5",
-        "agent-b.json5",
-        "ca.pem",
-        "server-key.pem",
-        "server.json5",
-        "server.pem",
-        "users.txt",
-        "viewer.json5",
-    ];
-    assert_eq!(names, want);
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        for secret in
-            ["server-key.pem", "users.txt", "agent-a.json5", "agent-b.json5", "viewer.json5"]
-        {
-            let mode = std::fs::metadata(keys.join(secret)).unwrap().permissions().mode() & 0o777;
-            assert_eq!(mode, 0o600, "{secret}");
-        }
-    }
-    let users = std::fs::read_to_string(keys.join("users.txt")).unwrap();
-    let accounts: Vec<&str> = users.lines().map(|l| l.split(':').next().unwrap()).collect();
-    assert_eq!(accounts, ["car-a", "car-b", "viewer"]);
-    let readme = std::fs::read_to_string(keys.join("README.txt")).unwrap();
-    assert!(
-        readme.contains("--zenoh-config agent-a.json5") && readme.contains("--credential a=SECRET"),
-        "{readme}"
-    );
-    // A second init into the same folder is refused, and names the folder.
-    let mut p = spawn_init("second init", &scenario, &keys, &[]);
-    assert!(!p.exit().success());
-    assert!(p.log().contains("not empty") && p.log().contains("keys"), "{}", p.log());
 }
