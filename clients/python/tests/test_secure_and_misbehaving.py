@@ -1,5 +1,6 @@
-"""A Python agent over TLS with `pitwall secure init`'s files, and a misbehaving Python agent
-whose bad commands are counted and change nothing (protocol.md §2.3, §3.3, §3.4, §4.3)."""
+"""A Python agent over TLS with `pitwall secure init`'s files (a password, or a client
+certificate: mutual TLS), and a misbehaving Python agent whose bad commands are counted and
+change nothing (protocol.md §2.3, §2.4, §3.3, §3.4, §4.3)."""
 
 from __future__ import annotations
 
@@ -55,6 +56,35 @@ def test_over_tls_with_secure_init_files(tmp_path, agents, pitwall_bin):
         assert row["car"] == "py" and row["status"] == "finished" and row["laps"] == 1, row
         wire = procs.wire()["cars"][0]
         assert wire["join_refused"] == 3 and wire["accepted"] > 0, wire
+
+
+def test_over_mutual_tls_with_a_client_certificate(tmp_path, agents, pitwall_bin):
+    """The same race with `secure init --auth certificate`: eclipse-zenoh reads the agent's
+    file as pitwall does, and presents the car's certificate from it; no password anywhere."""
+    endpoint = free_endpoint().replace("tcp/", "tls/")
+    sec = tmp_path / "secure"
+    subprocess.run([pitwall_bin, "secure", "init", str(SCENARIOS / "py-secure.toml"), "--out", str(sec),
+                    "--listen", endpoint, "--race", "pymtls", "--auth", "certificate"],
+                   check=True, capture_output=True)
+    config = sec / "agent-py.json5"
+    assert "connect_certificate_base64" in config.read_text() and not (sec / "users.txt").exists()
+    with RaceProcesses(SCENARIOS / "py-secure.toml", out=tmp_path / "run", race_id="pymtls",
+                       endpoint=endpoint, external_cars=["py"], pitwall=pitwall_bin,
+                       server_args=["--zenoh-config", str(sec / "server.json5")]) as procs:
+        # The certificate gets us in (the ACL lets car-py ask for car py); the car still
+        # needs its credential.
+        with pc.connect("pymtls", zenoh_config=config, timeout_s=20) as race:
+            assert race.info.cars[0].id == "py"
+            with pytest.raises(pc.JoinRefused, match="car py needs a credential"):
+                race.claim("py")
+        agent = agents.start("pure_pursuit.py", "--race", "pymtls", "--car", "py", "--zenoh-config", str(config),
+                             "--credential", "py=py-s3cret")
+        assert agent.wait(120) == 0, Agents.log(agent)
+        assert procs.wait(60) == 0, procs.log_tail("server")
+        row = procs.results()["leaderboard"][0]
+        assert row["car"] == "py" and row["status"] == "finished" and row["laps"] == 1, row
+        wire = procs.wire()["cars"][0]
+        assert wire["join_refused"] == 1 and wire["accepted"] > 0 and wire["bad_proof"] == 0, wire
 
 
 def clean_digest(tmp: Path, agents: Agents, pitwall: str) -> str:
