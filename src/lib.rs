@@ -31,7 +31,8 @@
 //! - [`proto`]: the wire's key expressions and versioned JSON messages (pure).
 //! - [`net`]: Zenoh flags, session configuration (and `--zenoh-config` files), open with
 //!   retry, readiness.
-//! - [`secure`]: `pitwall secure init`: TLS certificates, Zenoh accounts, access control.
+//! - [`secure`]: `pitwall secure init`: TLS certificates, Zenoh accounts (passwords or client
+//!   certificates), access control.
 //! - [`server`]: the race server: one task owns the race session and the clock (lockstep or
 //!   realtime); Zenoh queryables and subscribers feed it.
 //! - [`agent`]: a car agent: joins a race, turns each tick into a controller step and a

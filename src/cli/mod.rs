@@ -75,7 +75,8 @@ enum Command {
     /// Watch a running race in the browser: serves a live view (cars on the track, plans,
     /// leaderboard, incidents) on 127.0.0.1 until the race is over, then a few seconds more.
     View(view::ViewArgs),
-    /// Transport security for a race over Zenoh: TLS, user/password accounts, access control.
+    /// Transport security for a race over Zenoh: TLS, accounts (passwords or client
+    /// certificates), access control.
     Secure(secure::SecureArgs),
     /// System identification, the paper's section II-B: record an experiment on the race
     /// server, fit the tyre and drivetrain parameters to it.

@@ -129,10 +129,10 @@ pub struct NetArgs {
     /// [Zenoh's default: 10000].
     #[arg(long, value_name = "MS", value_parser = clap::value_parser!(u64).range(100..))]
     pub lease_ms: Option<u64>,
-    /// Zenoh's own JSON5 configuration file as the base (TLS, user/password, access control:
-    /// see `pitwall secure init`); the flags above are applied on top of it. Relative file
-    /// names in it are taken from the file's folder. A file that sets listen (or connect)
-    /// endpoints keeps them unless --listen (or --connect) is given.
+    /// Zenoh's own JSON5 configuration file as the base (TLS, user/password or client
+    /// certificates, access control: see `pitwall secure init`); the flags above are applied
+    /// on top of it. Relative file names in it are taken from the file's folder. A file that
+    /// sets listen (or connect) endpoints keeps them unless --listen (or --connect) is given.
     #[arg(long, value_name = "FILE")]
     pub zenoh_config: Option<PathBuf>,
 }
@@ -182,14 +182,14 @@ impl NetArgs {
 
     /// The Zenoh configuration these flags describe.
     ///
-    /// The base is `--zenoh-config` (Zenoh's own JSON5 file: TLS, user/password, access
-    /// control), else Zenoh's defaults; the flags are applied on top. The mode is always set
-    /// (the flag, else the command's role). Always writes `listen/endpoints` (Zenoh's default
-    /// binds 7447 on every interface), unless the file sets them and no `--listen` is given:
-    /// the `--listen` endpoints, else [`DEFAULT_ROUTER_LISTEN`] for a router and nothing for a
-    /// peer or client. `--no-multicast-scouting` turns off gossip scouting as well, so that
-    /// the session talks only to the endpoints given. Refuses a client with nothing to connect
-    /// to.
+    /// The base is `--zenoh-config` (Zenoh's own JSON5 file: TLS, user/password or client
+    /// certificates, access control), else Zenoh's defaults; the flags are applied on top.
+    /// The mode is always set (the flag, else the command's role). Always writes
+    /// `listen/endpoints` (Zenoh's default binds 7447 on every interface), unless the file sets
+    /// them and no `--listen` is given: the `--listen` endpoints, else
+    /// [`DEFAULT_ROUTER_LISTEN`] for a router and nothing for a peer or client.
+    /// `--no-multicast-scouting` turns off gossip scouting as well, so that the session talks
+    /// only to the endpoints given. Refuses a client with nothing to connect to.
     pub fn config(&self, default_mode: Mode) -> Result<Config, NetError> {
         let mode = self.mode_or(default_mode);
         let (mut config, file) = match &self.zenoh_config {
