@@ -8,7 +8,8 @@ use zenoh::Session;
 use super::AgentError;
 use crate::net::{self, NetError};
 use crate::proto::{
-    keys, CarId, JoinOutcome, JoinReply, JoinRequest, RaceId, RaceInfo, Version, REFUSED_TAKEN,
+    keys, CarId, JoinOutcome, JoinReply, JoinRequest, RaceId, RaceInfo, Version,
+    REFUSED_RATE_LIMITED, REFUSED_TAKEN,
 };
 
 /// How long one `info` or `join` query waits for its reply. Loopback answers in about a
@@ -65,8 +66,11 @@ pub async fn race_info(
                     info.race.as_str()
                 )))
             }
-            // A reply that does not decode will not decode next time either.
-            Err(e @ NetError::Decode { .. }) => return Err(e.into()),
+            // A reply that does not decode will not decode next time either, and a rogue
+            // queryable that answers beside the server will answer next time too.
+            Err(e @ (NetError::Decode { .. } | NetError::TwoAnswers { .. })) => {
+                return Err(e.into())
+            }
             Err(e) => {
                 if Instant::now() + RETRY_PAUSE >= deadline {
                     return Err(AgentError::NoServer { race: race.clone(), last: e.to_string() });
@@ -105,10 +109,12 @@ pub async fn claim(
     }
 }
 
-/// [`claim`], asked again every [`RETRY_PAUSE`] while the server says the car is taken, until
-/// `until`: an agent restarted after a crash or a hang comes back while the server still sees
-/// its predecessor (a hung agent's token only goes when its lease expires). Any other refusal,
-/// or the car still taken at `until`, is final.
+/// [`claim`], asked again every [`RETRY_PAUSE`] while the server says the car is taken, or
+/// that its budget of wrong credentials is spent, until `until`: an agent restarted after a
+/// crash or a hang comes back while the server still sees its predecessor (a hung agent's
+/// token only goes when its lease expires), and a guesser may have spent the budget just
+/// before the agent asks (the server then refuses unread; the refusal names the wait). Any
+/// other refusal, or the car still refused at `until`, is final.
 pub async fn claim_retrying(
     session: &Session,
     race: &RaceId,
@@ -119,9 +125,10 @@ pub async fn claim_retrying(
     loop {
         match claim(session, race, car, credential).await {
             Err(AgentError::Refused { reason, .. })
-                if reason.contains(REFUSED_TAKEN) && Instant::now() + RETRY_PAUSE < until =>
+                if (reason.contains(REFUSED_TAKEN) || reason.contains(REFUSED_RATE_LIMITED))
+                    && Instant::now() + RETRY_PAUSE < until =>
             {
-                tracing::debug!(car = %car, %reason, "car taken; asking again");
+                tracing::debug!(car = %car, %reason, "join refused for now; asking again");
                 tokio::time::sleep(RETRY_PAUSE).await;
             }
             other => return other,

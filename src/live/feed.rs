@@ -164,7 +164,10 @@ async fn race_info(
         let timeout = QUERY_TIMEOUT.min(left).max(Duration::from_millis(100));
         match net::query_json::<RaceInfo>(session, key, timeout).await {
             Ok(info) => return Ok(info),
-            Err(e @ (NetError::Decode { .. } | NetError::Reply { .. })) => return Err(e),
+            Err(
+                e
+                @ (NetError::Decode { .. } | NetError::Reply { .. } | NetError::TwoAnswers { .. }),
+            ) => return Err(e),
             Err(e) if Instant::now() + RETRY_PAUSE >= deadline => return Err(e),
             Err(e) => {
                 tracing::debug!(race = %race, error = %e, "no race info yet, asking again");

@@ -24,7 +24,7 @@ use zenoh::handlers::FifoChannelHandler;
 use zenoh::matching::{MatchingListener, MatchingStatus};
 use zenoh::pubsub::Publisher;
 use zenoh::qos::{CongestionControl, Priority};
-use zenoh::query::Query;
+use zenoh::query::{ConsolidationMode, Query, QueryTarget};
 use zenoh::sample::{Sample, SampleKind};
 use zenoh::{Config, Session};
 
@@ -74,6 +74,13 @@ pub enum NetError {
     Reply { key: String, reason: String },
     #[error("query on {key}: no reply within {after:?} (is the server up and on this race?)")]
     NoReply { key: String, after: Duration },
+    /// Two answers to one query that differ: someone besides the server answers the key.
+    #[error(
+        "query on {key}: two different answers, so someone besides the server answers this \
+         key, and neither can be trusted (protocol.md §2.4; in a race secured with `pitwall \
+         secure init` only the server may answer): {first} | {second}"
+    )]
+    TwoAnswers { key: String, first: String, second: String },
     #[error("{what}: {source}")]
     Io {
         what: String,
@@ -419,7 +426,7 @@ pub fn decode_query<T: Message>(query: &Query) -> Result<T, DecodeError> {
     }
 }
 
-/// Queries `key` and decodes the first good reply: `get info`.
+/// Queries `key` and decodes its answer: `get info`. See [`query_json_with`].
 pub async fn query_json<Resp: Message>(
     session: &Session,
     key: &str,
@@ -428,7 +435,13 @@ pub async fn query_json<Resp: Message>(
     query_inner(session, key, None, timeout).await
 }
 
-/// Queries `key` with `request` as payload and decodes the first good reply: `get join/<car>`.
+/// Queries `key` with `request` as payload and decodes its answer: `get join/<car>`.
+///
+/// Every queryable on the key is asked (`QueryTarget::All`), and every reply is kept
+/// (no consolidation, which would keep one per key expression): one server gives one answer,
+/// so two that differ in any byte, or an answer beside an error reply, mean that a rogue
+/// queryable answers the key too ([`NetError::TwoAnswers`]), and the query fails rather than
+/// take either (protocol.md §2.4).
 pub async fn query_json_with<Req: Message, Resp: Message>(
     session: &Session,
     key: &str,
@@ -438,40 +451,65 @@ pub async fn query_json_with<Req: Message, Resp: Message>(
     query_inner(session, key, Some(encode(request)), timeout).await
 }
 
+/// An answer as the [`NetError::TwoAnswers`] message shows it: its text, cut at 120 bytes.
+fn shown(bytes: &[u8]) -> String {
+    let text = String::from_utf8_lossy(&bytes[..bytes.len().min(120)]).into_owned();
+    if bytes.len() > 120 {
+        format!("{text}...")
+    } else {
+        text
+    }
+}
+
 async fn query_inner<Resp: Message>(
     session: &Session,
     key: &str,
     payload: Option<Vec<u8>>,
     timeout: Duration,
 ) -> Result<Resp, NetError> {
-    let mut get = session.get(key).timeout(timeout);
+    let mut get = session
+        .get(key)
+        .target(QueryTarget::All)
+        .consolidation(ConsolidationMode::None)
+        .timeout(timeout);
     if let Some(p) = payload {
         get = get.payload(p).encoding(Encoding::APPLICATION_JSON);
     }
     let replies = get.await.map_err(zerr(format!("sending the query on {key}")))?;
-    // Zenoh ends the reply channel at its own timeout; ours is a backstop with some slack.
+    // Zenoh ends the reply channel once every queryable has answered, or at its own timeout;
+    // ours is a backstop with some slack.
     let replies_done = timeout + Duration::from_secs(1);
-    let mut reply_error = None;
+    // Each answer as bytes: `Ok` a reply's payload, `Err` an error reply's text.
+    let mut answers: Vec<Result<Vec<u8>, String>> = Vec::new();
     loop {
         let reply = match tokio::time::timeout(replies_done, replies.recv_async()).await {
             Ok(Ok(reply)) => reply,
             Ok(Err(_)) | Err(_) => break,
         };
-        match reply.result() {
-            Ok(sample) => {
-                return decode_sample(sample).map_err(|source| NetError::Decode {
-                    what: format!("reply from {key}"),
-                    source,
-                })
-            }
-            Err(e) => {
-                let text = e.payload().try_to_string().map(|s| s.into_owned());
-                reply_error = Some(text.unwrap_or_else(|_| "(binary error payload)".into()));
+        let answer = match reply.result() {
+            Ok(sample) => Ok(sample.payload().to_bytes().into_owned()),
+            Err(e) => Err(e
+                .payload()
+                .try_to_string()
+                .map(|s| s.into_owned())
+                .unwrap_or_else(|_| "(binary error payload)".into())),
+        };
+        if let Some(first) = answers.first() {
+            if *first != answer {
+                let show = |a: &Result<Vec<u8>, String>| match a {
+                    Ok(bytes) => shown(bytes),
+                    Err(text) => format!("error reply {}", shown(text.as_bytes())),
+                };
+                let (first, second) = (show(first), show(&answer));
+                return Err(NetError::TwoAnswers { key: key.to_string(), first, second });
             }
         }
+        answers.push(answer);
     }
-    match reply_error {
-        Some(reason) => Err(NetError::Reply { key: key.to_string(), reason }),
+    match answers.into_iter().next() {
+        Some(Ok(bytes)) => decode(&bytes)
+            .map_err(|source| NetError::Decode { what: format!("reply from {key}"), source }),
+        Some(Err(reason)) => Err(NetError::Reply { key: key.to_string(), reason }),
         None => Err(NetError::NoReply { key: key.to_string(), after: timeout }),
     }
 }
