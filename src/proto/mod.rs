@@ -26,7 +26,7 @@ pub use codec::{decode, encode, DecodeError, Message, Version, PROTOCOL_VERSION}
 pub use keys::{CarId, KeyError, RaceId};
 pub use server_to_agent::{
     CarSlot, CarStatus, CarTick, ClockMode, Event, JoinOutcome, JoinReply, RaceInfo, Standings,
-    StandingsData, Tick, TrackInfo, REFUSED_TAKEN,
+    StandingsData, Tick, TrackInfo, REFUSED_RATE_LIMITED, REFUSED_TAKEN,
 };
 
 #[cfg(test)]

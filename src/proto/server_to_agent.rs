@@ -89,6 +89,10 @@ pub enum JoinOutcome {
 /// lease expires) or just killed (its token's end not yet seen by the server).
 pub const REFUSED_TAKEN: &str = "is taken";
 
+/// What every refusal of a join beyond the car's budget of wrong credentials says (the
+/// credential was not read). Agents ask again after the time it names.
+pub const REFUSED_RATE_LIMITED: &str = "too many wrong credentials";
+
 /// Answer of the `join/<car>` queryable.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]

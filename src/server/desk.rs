@@ -43,6 +43,9 @@ pub struct WireCounts {
     /// Joins for the car that were refused (no or a wrong credential, the car taken, the race
     /// over): not commands, so not in [`WireCounts::rejected`]; security events all the same.
     pub join_refused: u64,
+    /// Joins refused unread because the car's budget of wrong credentials was spent (a
+    /// guesser; see `join_limit`). Not in `join_refused`.
+    pub join_rate_limited: u64,
 }
 
 impl WireCounts {
@@ -94,9 +97,13 @@ impl Desk {
         self.slots[i].counts
     }
 
-    /// Counts a refused join for car `i`.
-    pub fn join_refused(&mut self, i: usize) {
-        self.slots[i].counts.join_refused += 1;
+    /// Counts a refused join for car `i`, and says which count it went to.
+    pub fn join_refused(&mut self, i: usize, rate_limited: bool) -> &'static str {
+        let c = &mut self.slots[i].counts;
+        match rate_limited {
+            true => (c.join_rate_limited += 1, "join_rate_limited").1,
+            false => (c.join_refused += 1, "join_refused").1,
+        }
     }
 
     /// Counts a payload of `len` bytes on car `i`'s key that was too large to read.

@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use super::publish;
 use super::referee::Referee;
-use super::roster::Phase;
+use super::roster::{Phase, Refused};
 use super::wire::{Input, Payload, Presence};
 use crate::net;
 use crate::proto::{CarId, JoinOutcome, JoinReply, JoinRequest, Version};
@@ -27,7 +27,7 @@ impl Referee<'_> {
             }
             Input::Join { car, query } => {
                 let outcome = match net::decode_query::<JoinRequest>(&query) {
-                    Err(e) => Err(format!("the join request does not decode: {e}")),
+                    Err(e) => Err(Refused::from(format!("the join request does not decode: {e}"))),
                     Ok(req) => {
                         let running = self.roster.index(&car).is_none_or(|i| {
                             self.session.observations().cars[i].status == RaceStatus::Running
@@ -38,11 +38,14 @@ impl Referee<'_> {
                 let outcome = match outcome {
                     Ok(session_key) => {
                         tracing::info!(car = %car, "join accepted");
+                        if let Some(i) = self.roster.index(&car) {
+                            self.wire.dropped.cars[i].claimed(&session_key);
+                        }
                         JoinOutcome::Accepted { session_key }
                     }
-                    Err(reason) => {
-                        self.join_refused(&car, &reason);
-                        JoinOutcome::Refused { reason }
+                    Err(refused) => {
+                        self.join_refused(&car, &refused);
+                        JoinOutcome::Refused { reason: refused.reason }
                     }
                 };
                 self.wire.reply(&query, &JoinReply { v: Version, car, outcome }).await;
@@ -87,18 +90,20 @@ impl Referee<'_> {
         }
     }
 
-    /// A refused join: counted against the car in `wire.json` and warned of at the rate limit
-    /// (a join for a car the race does not have is only logged: it has no count to go to).
-    fn join_refused(&mut self, car: &CarId, reason: &str) {
+    /// A refused join: counted against the car in `wire.json` (`join_rate_limited` if it was
+    /// refused unread, else `join_refused`) and warned of at the rate limit (a join for a car
+    /// the race does not have is only logged: it has no count to go to).
+    fn join_refused(&mut self, car: &CarId, refused: &Refused) {
+        let reason = &refused.reason;
         let Some(i) = self.roster.index(car) else {
             tracing::info!(car = %car, %reason, "join refused");
             return;
         };
-        self.desk.join_refused(i);
+        let count = self.desk.join_refused(i, refused.rate_limited);
         if let Some(more) = self.join_warnings.note(i, 1, Instant::now()) {
             tracing::warn!(
                 "car {car}: join refused ({reason}); {more} more refused since the last warning \
-                 (join_refused in wire.json)"
+                 ({count} in wire.json)"
             );
         }
     }

@@ -38,6 +38,7 @@
 
 mod desk;
 mod inputs;
+mod join_limit;
 pub mod launch;
 mod limiter;
 pub mod publish;

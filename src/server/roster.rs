@@ -19,7 +19,10 @@
 
 use std::time::{Duration, Instant};
 
-use crate::proto::{proof, CarId, Command, JoinRequest, RaceId, REFUSED_TAKEN};
+use super::join_limit::{self, Budget};
+use crate::proto::{
+    proof, CarId, Command, JoinRequest, RaceId, REFUSED_RATE_LIMITED, REFUSED_TAKEN,
+};
 use crate::scenario::Scenario;
 
 /// One car's seat.
@@ -39,6 +42,23 @@ struct Seat {
     heard: Option<Instant>,
     /// The newest tick of a command of this claim whose proof verified.
     newest: Option<u64>,
+    /// Wrong credentials the car still takes (see `join_limit`).
+    guesses: Budget,
+}
+
+/// A join the roster refused: the reason the querier is told, and whether it was refused
+/// unread because the car's budget of wrong credentials was spent (`join_rate_limited` in
+/// `wire.json`, not `join_refused`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Refused {
+    pub reason: String,
+    pub rate_limited: bool,
+}
+
+impl From<String> for Refused {
+    fn from(reason: String) -> Self {
+        Self { reason, rate_limited: false }
+    }
 }
 
 /// Where the race is, for the join rules.
@@ -69,6 +89,7 @@ impl Roster {
                 lost_at: None,
                 heard: None,
                 newest: None,
+                guesses: Budget::default(),
             })
             .collect();
         Self { race, seats }
@@ -155,6 +176,7 @@ impl Roster {
 
     /// Decides a join for the car of the key `key_car`: the session key, or why not.
     /// `running` is the car's race status (a finished or retired car takes no new agent).
+    /// A car with a credential checks it only while its budget of wrong ones lasts.
     pub fn join(
         &mut self,
         key_car: &CarId,
@@ -162,44 +184,62 @@ impl Roster {
         phase: Phase,
         running: bool,
         now: Instant,
-    ) -> Result<String, String> {
+    ) -> Result<String, Refused> {
         let Some(i) = self.index(key_car) else {
             let cars: Vec<&str> = self.seats.iter().map(|s| s.car.as_str()).collect();
             return Err(format!(
                 "no car {key_car} in race {}: its cars are {}",
                 self.race,
                 cars.join(", ")
-            ));
+            )
+            .into());
         };
         if &request.car != key_car {
             return Err(format!(
                 "the request names car {} but was sent on the join key of car {key_car}",
                 request.car
-            ));
+            )
+            .into());
         }
         if phase == Phase::Over {
-            return Err(format!("race {} is over", self.race));
+            return Err(format!("race {} is over", self.race).into());
         }
         if !running {
-            return Err(format!("car {key_car} is out of the race (finished or retired)"));
+            return Err(format!("car {key_car} is out of the race (finished or retired)").into());
         }
-        let seat = &self.seats[i];
+        let seat = &mut self.seats[i];
         if let Some(expected) = &seat.credential {
+            if let Err(wait) = seat.guesses.check(now) {
+                let reason = format!(
+                    "car {key_car}: {REFUSED_RATE_LIMITED} ({} at once, {} a second); retry in \
+                     {} ms",
+                    join_limit::BURST,
+                    join_limit::PER_SECOND,
+                    wait.as_millis().max(1)
+                );
+                return Err(Refused { reason, rate_limited: true });
+            }
             if request.credential.is_empty() {
+                seat.guesses.spend(now);
                 return Err(format!(
                     "car {key_car} needs a credential: give the agent --credential {key_car}=SECRET"
-                ));
+                )
+                .into());
             }
             if !constant_time_eq(expected.as_bytes(), request.credential.as_bytes()) {
-                return Err(format!("wrong credential for car {key_car}"));
+                seat.guesses.spend(now);
+                return Err(format!("wrong credential for car {key_car}").into());
             }
         }
+        let seat = &self.seats[i];
         // A claimed car is taken until its agent's token is seen to go: then (during the
         // hold) a new agent may take over, and the old session key stops proving anything.
         if seat.claim.is_some() && (seat.present || seat.lost_at.is_none()) {
-            return Err(format!("car {key_car} {REFUSED_TAKEN}: another agent has joined for it"));
+            return Err(
+                format!("car {key_car} {REFUSED_TAKEN}: another agent has joined for it").into()
+            );
         }
-        let key = session_key()?;
+        let key = session_key().map_err(Refused::from)?;
         let seat = &mut self.seats[i];
         (seat.claim, seat.lost_at, seat.heard, seat.newest) =
             (Some(key.clone()), None, Some(now), None);
@@ -298,7 +338,10 @@ mod tests {
     #[test]
     fn unknown_cars_and_second_claims_are_refused_with_their_reasons() {
         let (mut r, t0) = (roster(), Instant::now());
-        let err = r.join(&car("ghost"), &ask("ghost", ""), Phase::Gathering, true, t0).unwrap_err();
+        let err = r
+            .join(&car("ghost"), &ask("ghost", ""), Phase::Gathering, true, t0)
+            .unwrap_err()
+            .reason;
         assert!(err.contains("no car ghost") && err.contains("a, b"), "{err}");
         let key = r.join(&car("a"), &ask("a", ""), Phase::Gathering, true, t0).unwrap();
         assert_eq!(key.len(), 32);
@@ -308,16 +351,40 @@ mod tests {
         let mut bare = signed("a", &key);
         bare.proof = key.clone();
         assert!(!r.check_proof(0, &bare, t0), "the key itself is no proof");
-        let err = r.join(&car("a"), &ask("a", ""), Phase::Gathering, true, t0).unwrap_err();
+        let err = r.join(&car("a"), &ask("a", ""), Phase::Gathering, true, t0).unwrap_err().reason;
         assert!(err.contains("taken"), "{err}");
+    }
+
+    #[test]
+    fn a_guesser_gets_five_wrong_credentials_at_once_and_then_waits() {
+        let (mut r, t0) = (roster(), Instant::now());
+        for _ in 0..5 {
+            let err = r.join(&car("b"), &ask("b", "guess"), Phase::Gathering, true, t0);
+            assert_eq!(err.unwrap_err(), Refused::from("wrong credential for car b".to_owned()));
+        }
+        // Refused unread: even the right credential waits for the budget.
+        let err = r.join(&car("b"), &ask("b", "s3cret"), Phase::Gathering, true, t0).unwrap_err();
+        assert!(err.rate_limited, "{err:?}");
+        assert!(err.reason.contains(REFUSED_RATE_LIMITED), "{}", err.reason);
+        assert!(err.reason.contains("retry in 200 ms"), "{}", err.reason);
+        // A car without a credential has nothing to guess, and no budget.
+        assert!(r.join(&car("a"), &ask("a", "x"), Phase::Gathering, true, t0).is_ok());
+        for _ in 0..10 {
+            let err = r.join(&car("a"), &ask("a", "x"), Phase::Gathering, true, t0).unwrap_err();
+            assert!(!err.rate_limited && err.reason.contains(REFUSED_TAKEN), "{err:?}");
+        }
+        let t1 = t0 + Duration::from_millis(200);
+        assert!(r.join(&car("b"), &ask("b", "s3cret"), Phase::Gathering, true, t1).is_ok());
     }
 
     #[test]
     fn credentials_are_checked_and_payloads_must_match_their_key() {
         let (mut r, t0) = (roster(), Instant::now());
-        let err = r.join(&car("b"), &ask("b", "guess"), Phase::Gathering, true, t0).unwrap_err();
+        let err =
+            r.join(&car("b"), &ask("b", "guess"), Phase::Gathering, true, t0).unwrap_err().reason;
         assert!(err.contains("wrong credential"), "{err}");
-        let err = r.join(&car("b"), &ask("a", "s3cret"), Phase::Gathering, true, t0).unwrap_err();
+        let err =
+            r.join(&car("b"), &ask("a", "s3cret"), Phase::Gathering, true, t0).unwrap_err().reason;
         assert!(err.contains("names car a"), "{err}");
         assert!(r.join(&car("b"), &ask("b", "s3cret"), Phase::Gathering, true, t0).is_ok());
     }
@@ -396,9 +463,9 @@ mod tests {
     #[test]
     fn no_joins_for_cars_out_of_the_race_or_after_it() {
         let (mut r, t0) = (roster(), Instant::now());
-        let err = r.join(&car("a"), &ask("a", ""), Phase::Racing, false, t0).unwrap_err();
+        let err = r.join(&car("a"), &ask("a", ""), Phase::Racing, false, t0).unwrap_err().reason;
         assert!(err.contains("out of the race"), "{err}");
-        let err = r.join(&car("a"), &ask("a", ""), Phase::Over, true, t0).unwrap_err();
+        let err = r.join(&car("a"), &ask("a", ""), Phase::Over, true, t0).unwrap_err().reason;
         assert!(err.contains("over"), "{err}");
     }
 }

@@ -6,14 +6,19 @@
 //! have at most [`PER_CAR_QUEUE`] commands waiting for the loop, and all queries together
 //! [`QUERY_QUEUE`]; the channel holds exactly what admission allows, so a flood on one car's
 //! key (or of queries) is dropped and counted against that car (or as `overflow`) and can
-//! never crowd another car's commands out of the queue. A payload larger than a command may
-//! be is not copied: only its size goes to the loop, to be counted and logged there.
+//! never crowd another car's commands out of the queue. Nor can it crowd out the car's own
+//! agent: past a full queue, a command whose proof verifies under the car's session key, for
+//! a tick newer than any let in that way before, still gets one of [`PROVEN_HEADROOM`] more
+//! places (a flood of forgeries fails the proof, and a flood of replays is never newer). Only
+//! a flooded car pays for that check, one decode and one MAC per message past its full queue.
+//! A payload larger than a command may be is not copied: only its size goes to the loop, to
+//! be counted and logged there.
 //! Presence changes go on their own unbounded channel, because losing one would leave a car
 //! held or running forever; only the scenario's cars pass the filter, so it is bounded by
 //! what those few tokens do.
 
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, RwLock};
 
 use tokio::sync::mpsc;
 use zenoh::pubsub::{Publisher, Subscriber};
@@ -22,7 +27,7 @@ use zenoh::sample::{Sample, SampleKind};
 use zenoh::Session;
 
 use crate::net::{self, NetError};
-use crate::proto::{keys, CarId, Message, RaceId};
+use crate::proto::{decode, keys, proof, CarId, Command, Message, RaceId};
 
 /// Commands of one car waiting for the race loop. A well-behaved agent has one or two in
 /// flight (lockstep: one per tick, plus a repeat after a republished tick); 64 is seconds of
@@ -31,6 +36,9 @@ use crate::proto::{keys, CarId, Message, RaceId};
 pub const PER_CAR_QUEUE: usize = 64;
 /// `info`, `standings` and `join` queries waiting for the race loop, all together.
 pub const QUERY_QUEUE: usize = 256;
+/// Places past a car's full queue for its agent's own commands (see the module
+/// documentation): a tick's answer and a few more while the loop works through a flood.
+pub const PROVEN_HEADROOM: usize = 8;
 
 /// What arrived on a car's command key.
 pub enum Payload {
@@ -65,8 +73,36 @@ pub struct Presence {
 #[derive(Debug, Default)]
 pub struct Gate {
     queued: AtomicUsize,
-    /// Commands dropped because the car already had [`PER_CAR_QUEUE`] waiting.
+    /// Commands dropped because the car already had [`PER_CAR_QUEUE`] waiting (and were not
+    /// its agent's own new ones).
     pub overflow: AtomicU64,
+    /// The session key of the car's claim, set by the loop at each accepted join.
+    key: RwLock<Option<String>>,
+    /// One more than the newest tick let in past the full queue (0: none yet).
+    proven_after: AtomicU64,
+}
+
+impl Gate {
+    /// The loop accepted a join for the car: its commands are proven under `key` from now on.
+    pub fn claimed(&self, key: &str) {
+        *self.key.write().unwrap_or_else(|p| p.into_inner()) = Some(key.to_owned());
+        self.proven_after.store(0, Ordering::Release);
+    }
+
+    /// Whether `bytes`, arriving while the car's queue is full, are a command of the car's
+    /// agent for a tick newer than any let in this way before (and mark that tick).
+    fn proven_new(&self, race: &RaceId, bytes: &[u8]) -> bool {
+        let Ok(cmd) = decode::<Command>(bytes) else {
+            return false;
+        };
+        let key = self.key.read().unwrap_or_else(|p| p.into_inner());
+        let Some(key) = key.as_deref() else {
+            return false;
+        };
+        let next = cmd.tick.saturating_add(1);
+        proof::verifies(key, race, &cmd)
+            && self.proven_after.fetch_max(next, Ordering::AcqRel) < next
+    }
 }
 
 /// Counted in the callbacks, read by the loop and at the end.
@@ -128,7 +164,8 @@ impl Wire {
         cars: Vec<CarId>,
     ) -> Result<(Wire, mpsc::Receiver<Input>, mpsc::UnboundedReceiver<Presence>), NetError> {
         // Exactly what admission lets in: `try_send` cannot fail while the loop runs.
-        let (tx, inputs) = mpsc::channel(cars.len() * PER_CAR_QUEUE + QUERY_QUEUE);
+        let (tx, inputs) =
+            mpsc::channel(cars.len() * (PER_CAR_QUEUE + PROVEN_HEADROOM) + QUERY_QUEUE);
         let (ptx, presence) = mpsc::unbounded_channel();
         let dropped = Arc::new(Dropped {
             cars: cars.iter().map(|_| Gate::default()).collect(),
@@ -160,13 +197,17 @@ impl Wire {
                     return;
                 };
                 let gate = &d.cars[i];
-                if !Dropped::admit(&gate.queued, PER_CAR_QUEUE) {
+                let len = sample.payload().len();
+                let admitted = Dropped::admit(&gate.queued, PER_CAR_QUEUE)
+                    || len <= Command::MAX_BYTES
+                        && gate.proven_new(&r, &sample.payload().to_bytes())
+                        && Dropped::admit(&gate.queued, PER_CAR_QUEUE + PROVEN_HEADROOM);
+                if !admitted {
                     gate.overflow.fetch_add(1, Ordering::Relaxed);
                     return;
                 }
                 // Size-checked before the copy, so an oversized payload is never copied.
-                let len = sample.payload().len();
-                let payload = if len > crate::proto::Command::MAX_BYTES {
+                let payload = if len > Command::MAX_BYTES {
                     Payload::TooLarge(len)
                 } else {
                     Payload::Bytes(sample.payload().to_bytes().into_owned())
@@ -260,5 +301,41 @@ impl Wire {
         if let Err(e) = net::reply_json(query, msg).await {
             tracing::debug!(error = %e, "reply failed");
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::proto::{encode, SolveStats, SolveStatus, Version};
+
+    fn command(race: &RaceId, tick: u64, key: &str) -> Vec<u8> {
+        let stats = SolveStats {
+            status: SolveStatus::Converged,
+            solve_ms: 1.0,
+            inner_iterations: 0,
+            outer_iterations: 0,
+        };
+        let car = CarId::new("a").unwrap();
+        let mut c = Command { v: Version, car, tick, input: [0.5, 0.0], stats, proof: "".into() };
+        proof::seal(&mut c, key, race);
+        encode(&c)
+    }
+
+    #[test]
+    fn past_a_full_queue_only_the_agent_s_new_commands_pass() {
+        let (race, gate) = (RaceId::new("r").unwrap(), Gate::default());
+        assert!(!gate.proven_new(&race, &command(&race, 3, "k1")), "no claim yet");
+        gate.claimed("k1");
+        assert!(!gate.proven_new(&race, &command(&race, 3, "guess")), "a forgery");
+        assert!(!gate.proven_new(&race, b"{not a command"));
+        assert!(gate.proven_new(&race, &command(&race, 3, "k1")));
+        assert!(!gate.proven_new(&race, &command(&race, 3, "k1")), "a replay of tick 3");
+        assert!(!gate.proven_new(&race, &command(&race, 2, "k1")), "an older tick");
+        assert!(gate.proven_new(&race, &command(&race, 4, "k1")));
+        // A takeover's key: the old one proves nothing, and the ticks start over.
+        gate.claimed("k2");
+        assert!(!gate.proven_new(&race, &command(&race, 5, "k1")));
+        assert!(gate.proven_new(&race, &command(&race, 0, "k2")));
     }
 }
