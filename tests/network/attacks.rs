@@ -25,6 +25,10 @@ use zenoh::Session;
 use crate::support::alone;
 use crate::support::procs::{self, agent, events, json, scenario, server, standing, Proc};
 
+mod flood;
+mod guess;
+mod rogue;
+
 const CARS: [(&str, &str); 2] = [("paper", "nmpc-paper.toml"), ("pp", "pure-pursuit.toml")];
 const GRACE_S: f64 = 1.0;
 const LEASE_MS: &str = "500";
@@ -126,40 +130,85 @@ async fn hijack(session: Session, race: RaceId) -> Attack {
 /// Full lock: the car's steering limit (the plant clamps to it; the protocol admits more).
 const FULL_LOCK: f64 = std::f64::consts::FRAC_PI_6;
 
+/// A `pitwall server` for one lap of the two cars (`keys` top-level scenario keys), up and
+/// ready, before any agent starts: an attacker can be in place first.
+struct Served {
+    /// `(car, profile)`, in starting order.
+    cars: Vec<(&'static str, &'static str)>,
+    race: RaceId,
+    port: u16,
+    endpoint: String,
+    out: std::path::PathBuf,
+    server: Proc,
+}
+
+impl Served {
+    fn new(dir: &Path, name: &str, keys: &str, extra: &[&str]) -> Served {
+        Served::of(&scenario(dir, name, keys, &CARS), &CARS, dir, name, extra)
+    }
+
+    fn of(
+        path: &Path,
+        cars: &[(&'static str, &'static str)],
+        dir: &Path,
+        name: &str,
+        extra: &[&str],
+    ) -> Served {
+        let out = dir.join(format!("run-{name}"));
+        let port = free_loopback_port().unwrap();
+        let endpoint = loopback_endpoint(port);
+        let server = server(path, name, &out, &endpoint, extra);
+        let (cars, race) = (cars.to_vec(), RaceId::new(name).unwrap());
+        Served { cars, race, port, endpoint, out, server }
+    }
+
+    /// The agent of each car (`extra(car)` its flags beyond the race's), to the end of the
+    /// race; the server's and agents' success; `results.json` and `wire.json`.
+    async fn race(self, extra: impl Fn(&str) -> Vec<String>) -> (Value, Value) {
+        let mut agents: Vec<Proc> = self
+            .cars
+            .iter()
+            .map(|(car, profile)| {
+                let extra = extra(car);
+                let extra: Vec<&str> = extra.iter().map(String::as_str).collect();
+                agent(self.race.as_str(), car, profile, &self.endpoint, &extra)
+            })
+            .collect();
+        let mut srv = self.server;
+        tokio::task::spawn_blocking(move || {
+            srv.succeeds();
+            for a in &mut agents {
+                a.succeeds();
+            }
+        })
+        .await
+        .unwrap();
+        (json(&self.out.join("results.json")), json(&self.out.join("wire.json")))
+    }
+}
+
+/// No flags beyond the race's for any agent.
+fn none(_: &str) -> Vec<String> {
+    Vec::new()
+}
+
 /// One lap of the two cars, undisturbed or hijacked: results, wire counts, the attack.
 async fn lap(dir: &Path, name: &str, attacked: bool) -> (Value, Value, Option<Attack>) {
-    let path = scenario(dir, name, "laps = 1\ntime_limit_s = 60", &CARS);
-    let out = dir.join(format!("run-{name}"));
-    let port = free_loopback_port().unwrap();
-    let endpoint = loopback_endpoint(port);
-    let mut srv = server(&path, name, &out, &endpoint, &[]);
+    let served = Served::new(dir, name, "laps = 1\ntime_limit_s = 60", &[]);
     let attacker = match attacked {
-        true => {
-            let session = bystander(port).await;
-            let race = RaceId::new(name).unwrap();
-            Some(tokio::spawn(hijack(session, race)))
-        }
+        true => Some(tokio::spawn(hijack(bystander(served.port).await, served.race.clone()))),
         false => None,
     };
     // Subscribed and matched before the agents start: the attacker misses nothing.
     if attacked {
         tokio::time::sleep(Duration::from_millis(300)).await;
     }
-    let mut agents: Vec<Proc> =
-        CARS.iter().map(|(car, profile)| agent(name, car, profile, &endpoint, &[])).collect();
-    tokio::task::spawn_blocking(move || {
-        srv.succeeds();
-        for a in &mut agents {
-            a.succeeds();
-        }
-    })
-    .await
-    .unwrap();
+    let (results, wire) = served.race(none).await;
     let attack = match attacker {
         Some(task) => Some(task.await.unwrap()),
         None => None,
     };
-    (json(&out.join("results.json")), json(&out.join("wire.json")), attack)
+    (results, wire, attack)
 }
 
 fn wire_of<'a>(wire: &'a Value, car: &str) -> &'a Value {

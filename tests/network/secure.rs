@@ -9,7 +9,10 @@
 //!    the other rogue sent), and car a's trajectory and the race digest equal the clean race's;
 //! 4. car a's own account without car a's pitwall credential: its joins are refused, and its
 //!    commands (no session key) are rejected and counted as `bad_proof` in `wire.json`, with
-//!    the server's warning line.
+//!    the server's warning line;
+//! 5. car b's account answering `info` and car a's `join` beside the server, and publishing
+//!    ticks and `race_over` events: dropped by the router; the agents race on (car a
+//!    finishes), to the clean race's digest.
 //!
 //! Readiness comes from the processes' lines and Zenoh's matching status; the rogues flush
 //! with a `standings` query, whose reply the race loop sends after it took everything sent
@@ -27,7 +30,8 @@ use pitwall::proto::{
 };
 use pitwall::secure::Auth;
 use zenoh::qos::CongestionControl;
-use zenoh::{Config, Session};
+use zenoh::query::{Query, Queryable};
+use zenoh::{Config, Session, Wait};
 
 use crate::support::procs::{self, json, repo, strings, Proc, LIMIT};
 use crate::support::shared;
@@ -241,6 +245,63 @@ async fn joins_without_the_credential_are_refused(
     }
 }
 
+/// Case 5 before the agents start: car b's account answers `info` and car a's `join` with
+/// answers of its own (kept declared for the race). The router drops the declarations (no
+/// account may declare a queryable): were they routed, the agents would see two different
+/// answers and stop (protocol.md §2.4), and car a would not finish.
+async fn rogue_queryables(rogue_b: &Session, race: &RaceId) -> Vec<Queryable<()>> {
+    let a = CarId::new("a").unwrap();
+    let join = proto::JoinReply {
+        v: Version,
+        car: a.clone(),
+        outcome: proto::JoinOutcome::Accepted { session_key: "0".repeat(32) },
+    };
+    let answers = [
+        (keys::info(race), b"{\"v\":2,\"race\":\"rogue\"}".to_vec()),
+        (keys::join(race, &a), proto::encode(&join)),
+    ];
+    let mut queryables = Vec::new();
+    for (key, answer) in answers {
+        let q = rogue_b
+            .declare_queryable(&key)
+            .callback(move |q: Query| {
+                let _ = q.reply(q.key_expr().clone(), answer.clone()).wait();
+            })
+            .await
+            .unwrap();
+        queryables.push(q);
+    }
+    queryables
+}
+
+/// Case 5 during the race: car b's account publishes ticks (the race's own, a thousand ticks
+/// ahead, every car moved) and `race_over` events. The router drops them (only the server's
+/// session may put on `tick` and `events`): were they routed, the agents would answer ticks
+/// that are not on and leave at the first `race_over`, and car a would not finish.
+async fn forge_broadcasts(rogue_b: &Session, race: &RaceId) -> u64 {
+    let ticks = rogue_b.declare_subscriber(keys::tick(race)).await.unwrap();
+    let tick = net::within("waiting for a tick", LIMIT, ticks.recv_async()).await.unwrap().unwrap();
+    let mut tick: proto::Tick = net::decode_sample(&tick).unwrap();
+    drop(ticks);
+    let tick_pub = rogue_b.declare_publisher(keys::tick(race)).await.unwrap();
+    let event_pub = rogue_b.declare_publisher(keys::events(race)).await.unwrap();
+    let over = proto::Event {
+        v: Version,
+        kind: "race_over".into(),
+        t: tick.t,
+        data: serde_json::json!({ "reason": "all_finished" }),
+    };
+    for _ in 0..ROUND {
+        tick.tick += 1000;
+        for c in &mut tick.cars {
+            c.state[0] += 1.0;
+        }
+        tick_pub.put(proto::encode(&tick)).await.unwrap();
+        event_pub.put(proto::encode(&over)).await.unwrap();
+    }
+    ROUND
+}
+
 /// Cases 3 and 4 during the race: forged commands from car b's account (on a's and its own
 /// key), car a's account (on its own and b's key) and the viewer's (on a's key), in rounds
 /// flushed with a standings query. Returns how many went out per publisher.
@@ -323,9 +384,13 @@ pub(crate) async fn race(dir: &Path, name: &str, auth: Auth, attacked: bool) -> 
         let rogue_b = open(client(&keys, "agent-b.json5")).await;
         let viewer = open(client(&keys, "viewer.json5")).await;
         joins_without_the_credential_are_refused(&rogue_a, &rogue_b, &race).await;
+        let queryables = rogue_queryables(&rogue_b, &race).await;
         let agents = agents(&keys, port);
+        let broadcasts = forge_broadcasts(&rogue_b, &race).await;
         let rogues = [("b", &rogue_b), ("a", &rogue_a), ("viewer", &viewer)];
         forged_each = forge_commands(&rogues, &race).await;
+        eprintln!("{broadcasts} forged ticks and race_over events from car b's account");
+        drop(queryables);
         for s in [rogue_a, rogue_b, viewer] {
             s.close().await.unwrap();
         }

@@ -32,9 +32,12 @@ QUERY_TIMEOUT_S = 2.0
 MATCH_TIMEOUT_S = 10.0
 """Wait for the server's command subscriber (protocol.md §3.1 step 4)."""
 RETRY_EVERY_S = 0.1
-"""Between two ``info`` queries, and two joins refused as taken (protocol.md §3.1, §3.3)."""
+"""Between two ``info`` queries, and two joins refused for now (protocol.md §3.1, §3.3)."""
 TAKEN = "is taken"
-"""The one refusal worth retrying (protocol.md §3.3, refusal 8)."""
+"""A refusal worth retrying: the car's previous agent is still seen (protocol.md §3.3, refusal 8)."""
+RATE_LIMITED = "too many wrong credentials"
+"""A refusal worth retrying: a guesser spent the car's budget of wrong credentials, and the
+server refused the join unread (protocol.md §3.3, refusal 9)."""
 
 _JSON = zenoh.Encoding.APPLICATION_JSON
 
@@ -265,7 +268,9 @@ class Race:
         """Claims ``car`` (protocol.md §3.1 steps 4-5): declares its command publisher (and the
         plan publisher if ``plans``, default ``info.plans``), waits until the server's command
         subscriber matches, then joins with ``credential`` (``""`` for a car without one).
-        A refusal as taken is asked again every 100 ms for max(3 s, 2 x lease) (§3.3).
+        A refusal as taken or rate-limited is asked again every 100 ms for max(3 s, 2 x lease)
+        (§3.3). Two different answers to the join (a rogue queryable beside the server, §2.4)
+        raise :class:`~pitwall_client.ProtocolError`.
 
         Raises :class:`~pitwall_client.JoinRefused` with the server's reason, or
         :class:`~pitwall_client.ConnectError` if the join gets no reply.
@@ -307,23 +312,24 @@ class Race:
                 assert reply.session_key is not None
                 return reply.session_key
             reason = reply.reason or ""
-            if TAKEN in reason and time.monotonic() < give_up:
+            if (TAKEN in reason or RATE_LIMITED in reason) and time.monotonic() < give_up:
                 time.sleep(RETRY_EVERY_S)
                 continue
             raise JoinRefused(car, reason)
 
     def _query(self, key: str, decode, payload: bytes | None = None, timeout_s: float = QUERY_TIMEOUT_S):
         replies = self.session.get(key, payload=payload, encoding=_JSON if payload is not None else None,
+                                   target=zenoh.QueryTarget.ALL, consolidation=zenoh.ConsolidationMode.NONE,
                                    timeout=timeout_s)
-        for reply in replies:
-            if reply.ok is not None:
-                try:
-                    return decode(reply.ok.payload.to_bytes())
-                except DecodeError as e:
-                    raise DecodeError(e.kind, e.why) from None
-            else:
-                raise ProtocolError(f"query on {key}: error reply: {reply.err.payload.to_string()}")
-        raise ConnectError(f"query on {key}: no reply within {timeout_s} s (is the server up and on this race?)")
+        answer = _one_answer(key, replies)
+        if answer is None:
+            raise ConnectError(f"query on {key}: no reply within {timeout_s} s (is the server up and on this race?)")
+        if isinstance(answer, str):
+            raise ProtocolError(f"query on {key}: error reply: {answer}")
+        try:
+            return decode(answer)
+        except DecodeError as e:
+            raise DecodeError(e.kind, e.why) from None
 
     def start(self) -> None:
         """Declares the liveliness token ``agents/<car>`` of every claimed car (protocol.md §3.1
@@ -479,19 +485,39 @@ def connect(race: str, endpoint: str | None = None, zenoh_config: str | os.PathL
         raise
 
 
+def _one_answer(key: str, replies: Iterable[zenoh.Reply]) -> bytes | str | None:
+    """The one answer of every queryable on ``key``: a reply's payload (bytes), an error
+    reply's text (str), or None if none came. Two answers that differ mean that someone besides
+    the server answers the key (protocol.md §2.4): :class:`~pitwall_client.ProtocolError`,
+    rather than take either."""
+    first = None
+    for reply in replies:
+        answer = reply.ok.payload.to_bytes() if reply.ok is not None else reply.err.payload.to_string()
+        if first is None:
+            first = answer
+        elif answer != first:
+            raise ProtocolError(
+                f"query on {key}: two different answers, so someone besides the server answers this key, "
+                "and neither can be trusted (protocol.md §2.4; in a race secured with `pitwall secure init` "
+                f"only the server may answer): {first[:120]!r} | {answer[:120]!r}")
+    return first
+
+
 def _ask_info(session: zenoh.Session, race: str, deadline: float) -> RaceInfo:
     key = f"pitwall/{race}/info"
-    querier = session.declare_querier(key, timeout=QUERY_TIMEOUT_S)
+    querier = session.declare_querier(key, target=zenoh.QueryTarget.ALL,
+                                      consolidation=zenoh.ConsolidationMode.NONE, timeout=QUERY_TIMEOUT_S)
     last = "no queryable matched"
     try:
         while time.monotonic() < deadline:
             if not querier.matching_status:
                 time.sleep(RETRY_EVERY_S)
                 continue
-            for reply in querier.get():
-                if reply.ok is not None:
-                    return m.decode_race_info(reply.ok.payload.to_bytes())
-                last = f"error reply: {reply.err.payload.to_string()}"
+            answer = _one_answer(key, querier.get())
+            if isinstance(answer, bytes):
+                return m.decode_race_info(answer)
+            if isinstance(answer, str):
+                last = f"error reply: {answer}"
             else:
                 last = f"query on {key}: no reply within {QUERY_TIMEOUT_S} s"
             time.sleep(RETRY_EVERY_S)
