@@ -27,11 +27,13 @@
 //!    agents to leave.
 //!
 //! `wire.json` in the run folder: per car, the commands accepted and dropped by reason (see
-//! `desk`; `overflow` is a flood the car's queue could not take, see `wire`), and the queries
-//! dropped (`overflow`) and samples for no car of the race (`unknown_car`).
+//! `desk`; `overflow` is a flood the car's queue could not take, see `wire`) and the joins
+//! refused (`join_refused`, and `join_rate_limited` past the budget), and the queries dropped
+//! (`overflow`) and samples for no car of the race (`unknown_car`).
 //!
 //! - `referee`: the loop and the two clocks. `inputs`: what it does with each input.
-//! - `roster`: joins, session keys, presence and holds. `desk`: command checks.
+//! - `roster`: joins, session keys, presence and holds; `join_limit`: each car's budget of
+//!   wrong credentials. `desk`: command checks.
 //! - `wire`: the Zenoh declarations and callbacks, per-car admission. [`publish`]: sim → wire
 //!   messages. `limiter`: one warning per car per second.
 //! - [`launch`]: `pitwall race`'s server and agents as child processes.
