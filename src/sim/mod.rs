@@ -34,6 +34,7 @@ mod contacts;
 pub mod events;
 pub mod fault;
 pub mod laps;
+pub mod lidar;
 mod overtakes;
 mod record;
 pub mod render;

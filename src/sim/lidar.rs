@@ -1,0 +1,290 @@
+//! A 2D lidar, as the F1TENTH cars carry: a fan of beams from a point at the front of the car,
+//! each the exact distance to the first thing it meets (the track's walls, the obstacles, the
+//! other cars' bodies), with seeded range noise. Pure: the caller passes the scene of the tick.
+//!
+//! The walls are the track's two edges ([`crate::track::Track::boundaries`]), every segment
+//! of both closed loops, built once ([`Walls::new`]). A scan sweeps them: each segment within
+//! range is met by the beams between the bearings of its two ends, each at its exact
+//! ray–segment distance in f64 ([`Lidar::scan`]); segments overlap by a micrometre at the
+//! joints, so that no beam passes between two of them. Obstacles (balls) and the other cars
+//! (boxes) are parry2d ray casts (f32), for the beams within the bearing of their bounding
+//! circle. A beam that meets nothing reads the range, as a real lidar's "no return" is
+//! reported at its maximum. parry2d's own ray cast against a polyline, through its BVH, was
+//! the first way: it let beams aimed exactly at a vertex through, and costs 3.4 to 5.7 times
+//! as much (the baseline of `cargo bench --bench lidar_scan`).
+//!
+//! Beam `i` of `n` points at `fov · (i / (n − 1) − ½)` from the car's heading, counter-clockwise
+//! positive: beam 0 is the rightmost, the middle one straight ahead. Noise is Gaussian with the
+//! spec's σ, a pure function of the race seed, the tick, the car and the beam (as the state
+//! noise of [`super::sensors`]), and the noisy range is clamped to `[0, range]`.
+
+use parry2d::math::{Pose, Vector};
+use parry2d::query::{Ray, RayCast};
+use parry2d::shape::{Ball, Cuboid};
+use serde::{Deserialize, Serialize};
+
+use super::collide::Place;
+use crate::stats::hash_normal;
+use crate::track::{Obstacle, Track};
+
+/// What a lidar is: beams, field of view, range, noise, where it sits and how often it scans.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LidarSpec {
+    /// Beams per scan.
+    pub beams: usize,
+    /// Angle from the first beam to the last (rad).
+    pub fov_rad: f64,
+    /// Farthest return (m); also what a beam that meets nothing reads.
+    pub range_m: f64,
+    /// Standard deviation of the range noise (m).
+    pub sigma_m: f64,
+    /// How far ahead of the centre of gravity the lidar sits, on the car's axis (m).
+    pub mount_m: f64,
+    /// One scan every this many ticks (1: every tick).
+    pub every: u32,
+}
+
+impl Default for LidarSpec {
+    /// The F1TENTH car's Hokuyo UST-10LX as its simulator models it: 1080 beams over 4.7 rad,
+    /// 10 m, no noise, at the front of the 0.40 m body, every tick.
+    fn default() -> Self {
+        Self { beams: 1080, fov_rad: 4.7, range_m: 10.0, sigma_m: 0.0, mount_m: 0.2, every: 1 }
+    }
+}
+
+impl LidarSpec {
+    /// Every field in its range; names the first that is not.
+    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+        if !(2..=10_000).contains(&self.beams) {
+            return Err(("beams", format!("must be 2 to 10000 (got {})", self.beams)));
+        }
+        let tau = std::f64::consts::TAU;
+        if !(self.fov_rad.is_finite() && self.fov_rad > 0.0 && self.fov_rad <= tau) {
+            return Err(("fov_rad", format!("must be in (0, 2π] (got {})", self.fov_rad)));
+        }
+        if !(self.range_m.is_finite() && self.range_m > 0.0 && self.range_m <= 100.0) {
+            return Err(("range_m", format!("must be in (0, 100] m (got {})", self.range_m)));
+        }
+        if !(self.sigma_m.is_finite() && self.sigma_m >= 0.0) {
+            return Err((
+                "sigma_m",
+                format!("must be a finite standard deviation >= 0 (got {})", self.sigma_m),
+            ));
+        }
+        if !(self.mount_m.is_finite() && self.mount_m.abs() <= 1.0) {
+            return Err((
+                "mount_m",
+                format!("must be within 1 m of the centre (got {})", self.mount_m),
+            ));
+        }
+        if self.every == 0 {
+            return Err(("every", "must be at least 1 (a scan every tick)".into()));
+        }
+        Ok(())
+    }
+
+    /// The angle of beam `i` from the car's heading (rad).
+    pub fn beam_angle(&self, i: usize) -> f64 {
+        self.fov_rad * (i as f64 / (self.beams - 1) as f64 - 0.5)
+    }
+
+    /// Whether a car with this lidar scans at `tick`.
+    pub fn scans_at(&self, tick: u64) -> bool {
+        tick % u64::from(self.every) == 0
+    }
+}
+
+/// How far each wall segment reaches past its ends (m), so that a beam aimed exactly at a
+/// joint meets one of its two segments whatever the rounding: far below anything a range is
+/// good for.
+pub const JOINT_OVERLAP_M: f64 = 1e-6;
+
+/// The track's walls, built once per race: every segment of both closed edges.
+pub struct Walls {
+    /// `[ax, ay, bx, by]`, stretched by [`JOINT_OVERLAP_M`] past both ends.
+    segments: Vec<[f64; 4]>,
+    /// The longest segment (m), for the range test on its first end.
+    longest: f64,
+}
+
+impl Walls {
+    /// Both edges of `track`, each closed on itself.
+    pub fn new(track: &Track) -> Self {
+        let b = track.boundaries_ref();
+        Self::of(&[&b.left, &b.right])
+    }
+
+    /// Closed loops of points as walls (an edge of fewer than 2 points has no wall).
+    pub fn of(loops: &[&[[f64; 2]]]) -> Self {
+        let (mut segments, mut longest) = (Vec::new(), 0.0f64);
+        for edge in loops.iter().filter(|e| e.len() >= 2) {
+            for (k, a) in edge.iter().enumerate() {
+                let b = edge[(k + 1) % edge.len()];
+                let length = (b[0] - a[0]).hypot(b[1] - a[1]);
+                if length == 0.0 {
+                    continue;
+                }
+                let e = JOINT_OVERLAP_M / length;
+                let (dx, dy) = (e * (b[0] - a[0]), e * (b[1] - a[1]));
+                segments.push([a[0] - dx, a[1] - dy, b[0] + dx, b[1] + dy]);
+                longest = longest.max(length);
+            }
+        }
+        Self { segments, longest }
+    }
+}
+
+/// Everything a scan can meet at one tick besides the walls.
+pub struct Scene<'a> {
+    pub walls: &'a Walls,
+    pub obstacles: &'a [Obstacle],
+    /// The car body (half-extents), for the other cars.
+    pub body: &'a Cuboid,
+    /// Half-diagonal of the body (m).
+    pub body_radius: f64,
+    /// The other cars' poses (the scanning car is not among them).
+    pub others: &'a [Place],
+}
+
+/// Who is scanning, for the noise: the race seed, the tick and the car's index.
+#[derive(Debug, Clone, Copy)]
+pub struct NoiseKey {
+    pub seed: u64,
+    pub tick: u64,
+    pub car: usize,
+}
+
+/// A lidar of one spec, with its beams' directions in the car's frame worked out once.
+pub struct Lidar {
+    pub spec: LidarSpec,
+    /// `(cos, sin)` of each beam's angle from the heading.
+    beams: Vec<(f64, f64)>,
+}
+
+impl Lidar {
+    pub fn new(spec: LidarSpec) -> Self {
+        let beams =
+            (0..spec.beams).map(|i| spec.beam_angle(i)).map(|a| (a.cos(), a.sin())).collect();
+        Self { spec, beams }
+    }
+
+    /// One scan from the car at `me`: `spec.beams` ranges (m) into `out` (cleared first).
+    ///
+    /// The walls by an angular sweep: each segment within range is met by the beams between
+    /// its two ends' bearings, and each of those gets the exact ray–segment distance (f64).
+    /// Obstacles and cars by parry2d ray casts (f32), for the beams within the bearing of
+    /// their bounding circle.
+    pub fn scan(&self, scene: &Scene, me: &Place, key: NoiseKey, out: &mut Vec<f32>) {
+        let spec = &self.spec;
+        let (s, c) = me.phi.sin_cos();
+        let o = [me.x + spec.mount_m * c, me.y + spec.mount_m * s];
+        let range = spec.range_m;
+        let mut best = vec![range; spec.beams];
+        // World directions of the beams.
+        let dirs: Vec<[f64; 2]> =
+            self.beams.iter().map(|&(bc, bs)| [c * bc - s * bs, s * bc + c * bs]).collect();
+        let first = me.phi - 0.5 * spec.fov_rad;
+        let step = spec.fov_rad / (spec.beams - 1) as f64;
+        let reach = range + scene.walls.longest;
+        for w in &scene.walls.segments {
+            let (p, q) = ([w[0] - o[0], w[1] - o[1]], [w[2] - o[0], w[3] - o[1]]);
+            if p[0].abs() > reach || p[1].abs() > reach {
+                continue;
+            }
+            let e = [q[0] - p[0], q[1] - p[1]];
+            let (bp, bq) = (p[1].atan2(p[0]), q[1].atan2(q[0]));
+            let mut span = wrap_pi(bq - bp);
+            let mut from = bp;
+            if span < 0.0 {
+                (from, span) = (bq, -span);
+            }
+            for_beams(first, step, spec.beams, from, span, |i| {
+                let d = dirs[i];
+                let den = d[0] * e[1] - d[1] * e[0];
+                if den == 0.0 {
+                    return;
+                }
+                let t = (p[0] * e[1] - p[1] * e[0]) / den;
+                let u = (p[0] * d[1] - p[1] * d[0]) / den;
+                if t >= 0.0 && (0.0..=1.0).contains(&u) && t < best[i] {
+                    best[i] = t;
+                }
+            });
+        }
+        let mut shapes = |x: f64, y: f64, r: f64, cast: &dyn Fn(&Ray, f32) -> Option<f32>| {
+            let (dx, dy) = (x - o[0], y - o[1]);
+            let dist = dx.hypot(dy);
+            if dist - r > range {
+                return;
+            }
+            let (from, span) = if dist <= r {
+                (0.0, std::f64::consts::TAU)
+            } else {
+                let half = (r / dist).asin();
+                (dy.atan2(dx) - half, 2.0 * half)
+            };
+            let origin = Vector::new(o[0] as f32, o[1] as f32);
+            for_beams(first, step, spec.beams, from, span, |i| {
+                let ray = Ray::new(origin, Vector::new(dirs[i][0] as f32, dirs[i][1] as f32));
+                if let Some(t) = cast(&ray, best[i] as f32) {
+                    best[i] = best[i].min(f64::from(t));
+                }
+            });
+        };
+        for b in scene.obstacles {
+            let (pose, ball) =
+                (Pose::translation(b.x as f32, b.y as f32), Ball::new(b.radius as f32));
+            shapes(b.x, b.y, b.radius, &|ray, max| ball.cast_ray(&pose, ray, max, true));
+        }
+        for p in scene.others {
+            let pose = Pose::new(Vector::new(p.x as f32, p.y as f32), p.phi as f32);
+            let body = scene.body;
+            shapes(p.x, p.y, scene.body_radius, &|ray, max| body.cast_ray(&pose, ray, max, true));
+        }
+        out.clear();
+        out.extend(best.iter().enumerate().map(|(i, &r)| match spec.sigma_m {
+            0.0 => r as f32,
+            sigma => {
+                let beam = (key.car as u64) << 32 | i as u64;
+                (r + sigma * hash_normal(key.seed, key.tick, beam)).clamp(0.0, range) as f32
+            }
+        }));
+    }
+}
+
+/// Wraps an angle into [−π, π).
+fn wrap_pi(a: f64) -> f64 {
+    let tau = std::f64::consts::TAU;
+    (a + std::f64::consts::PI).rem_euclid(tau) - std::f64::consts::PI
+}
+
+/// Calls `f` with every beam (of `n`, the first at bearing `first`, `step` apart) whose
+/// bearing is within `[from, from + span]` (span ≥ 0), widened by a hair so that a beam on
+/// an end is not lost to rounding (the exact test decides).
+fn for_beams(first: f64, step: f64, n: usize, from: f64, span: f64, mut f: impl FnMut(usize)) {
+    let tau = std::f64::consts::TAU;
+    let hair = 1e-9;
+    let lo = (from - first).rem_euclid(tau) - hair;
+    let hi = lo + span + 2.0 * hair;
+    // The interval, and its copies a turn either way: bearings are in [0, fov], fov ≤ 2π.
+    for shift in [-tau, 0.0, tau] {
+        let (a, b) = (((lo + shift) / step).ceil(), ((hi + shift) / step).floor());
+        let (a, b) = (a.max(0.0), b.min((n - 1) as f64));
+        if a > b {
+            continue;
+        }
+        for i in a as usize..=b as usize {
+            f(i);
+        }
+    }
+}
+
+/// One scan with a lidar of `spec` (see [`Lidar::scan`]); build a [`Lidar`] once to scan
+/// many times.
+pub fn scan(spec: &LidarSpec, scene: &Scene, me: &Place, key: NoiseKey, out: &mut Vec<f32>) {
+    Lidar::new(*spec).scan(scene, me, key, out)
+}
+
+#[cfg(test)]
+mod tests;
