@@ -10,7 +10,7 @@
 //! (boxes) are parry2d ray casts (f32), for the beams within the bearing of their bounding
 //! circle. A beam that meets nothing reads the range, as a real lidar's "no return" is
 //! reported at its maximum. parry2d's own ray cast against a polyline, through its BVH, was
-//! the first way: it let beams aimed exactly at a vertex through, and costs 3.4 to 5.7 times
+//! the first way: it let beams aimed exactly at a vertex through, and costs several times
 //! as much (the baseline of `cargo bench --bench lidar_scan`).
 //!
 //! Beam `i` of `n` points at `fov · (i / (n − 1) − ½)` from the car's heading, counter-clockwise
@@ -193,7 +193,7 @@ impl Lidar {
                 continue;
             }
             let e = [q[0] - p[0], q[1] - p[1]];
-            let (bp, bq) = (p[1].atan2(p[0]), q[1].atan2(q[0]));
+            let (bp, bq) = (bearing(p[1], p[0]), bearing(q[1], q[0]));
             let mut span = wrap_pi(bq - bp);
             let mut from = bp;
             if span < 0.0 {
@@ -253,6 +253,38 @@ impl Lidar {
     }
 }
 
+/// `atan2(y, x)` within [`BEARING_ERROR`] (a minimax polynomial for the arctangent on an
+/// octant): only which beams to test comes from it, and [`for_beams`] widens by more than
+/// its error, so the ranges stay exact. Cheaper than `f64::atan2`, of which a scan needs two
+/// per wall segment in range.
+fn bearing(y: f64, x: f64) -> f64 {
+    use std::f64::consts::{FRAC_PI_2, PI};
+    let (ax, ay) = (x.abs(), y.abs());
+    let (num, den) = if ay > ax { (ax, ay) } else { (ay, ax) };
+    if den == 0.0 {
+        return 0.0;
+    }
+    let z = num / den;
+    let z2 = z * z;
+    let poly = (-0.01172120f64).mul_add(z2, 0.05265332);
+    let poly = poly.mul_add(z2, -0.11643287).mul_add(z2, 0.19354346);
+    let mut a = z * poly.mul_add(z2, -0.33262347).mul_add(z2, 0.99997726);
+    if ay > ax {
+        a = FRAC_PI_2 - a;
+    }
+    if x < 0.0 {
+        a = PI - a;
+    }
+    if y < 0.0 {
+        -a
+    } else {
+        a
+    }
+}
+
+/// The most [`bearing`] is off by (rad), with margin (its tests measure it).
+const BEARING_ERROR: f64 = 2e-5;
+
 /// Wraps an angle into [−π, π).
 fn wrap_pi(a: f64) -> f64 {
     let tau = std::f64::consts::TAU;
@@ -260,11 +292,11 @@ fn wrap_pi(a: f64) -> f64 {
 }
 
 /// Calls `f` with every beam (of `n`, the first at bearing `first`, `step` apart) whose
-/// bearing is within `[from, from + span]` (span ≥ 0), widened by a hair so that a beam on
-/// an end is not lost to rounding (the exact test decides).
+/// bearing is within `[from, from + span]` (span ≥ 0), widened by more than [`bearing`]'s
+/// error so that a beam on an end is never lost (the exact test decides).
 fn for_beams(first: f64, step: f64, n: usize, from: f64, span: f64, mut f: impl FnMut(usize)) {
     let tau = std::f64::consts::TAU;
-    let hair = 1e-9;
+    let hair = 5.0 * BEARING_ERROR;
     let lo = (from - first).rem_euclid(tau) - hair;
     let hi = lo + span + 2.0 * hair;
     // The interval, and its copies a turn either way: bearings are in [0, fov], fov ≤ 2π.

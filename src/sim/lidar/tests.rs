@@ -171,3 +171,17 @@ fn scans_come_every_k_ticks_and_bad_specs_name_their_field() {
     assert_eq!(d.beam_angle(540), 0.0);
     assert!((d.beam_angle(0) + 2.35).abs() < 1e-12);
 }
+
+#[test]
+fn bearings_are_within_their_error_all_round() {
+    let mut worst = 0.0f64;
+    for k in 0..100_000 {
+        let a = -PI + TAU * k as f64 / 100_000.0;
+        for r in [1e-3, 0.7, 13.0] {
+            let (y, x) = (r * a.sin(), r * a.cos());
+            worst = worst.max((bearing(y, x) - y.atan2(x)).abs());
+        }
+    }
+    assert!(worst < BEARING_ERROR / 2.0, "{worst}");
+    assert_eq!(bearing(0.0, 0.0), 0.0);
+}
