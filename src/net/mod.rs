@@ -479,8 +479,8 @@ async fn query_inner<Resp: Message>(
     // Zenoh ends the reply channel once every queryable has answered, or at its own timeout;
     // ours is a backstop with some slack.
     let replies_done = timeout + Duration::from_secs(1);
-    // Each answer as bytes: `Ok` a reply's payload, `Err` an error reply's text.
-    let mut answers: Vec<Result<Vec<u8>, String>> = Vec::new();
+    // The first answer as bytes: `Ok` a reply's payload, `Err` an error reply's text.
+    let mut first: Option<Result<Vec<u8>, String>> = None;
     loop {
         let reply = match tokio::time::timeout(replies_done, replies.recv_async()).await {
             Ok(Ok(reply)) => reply,
@@ -494,7 +494,7 @@ async fn query_inner<Resp: Message>(
                 .map(|s| s.into_owned())
                 .unwrap_or_else(|_| "(binary error payload)".into())),
         };
-        if let Some(first) = answers.first() {
+        if let Some(first) = &first {
             if *first != answer {
                 let show = |a: &Result<Vec<u8>, String>| match a {
                     Ok(bytes) => shown(bytes),
@@ -504,9 +504,9 @@ async fn query_inner<Resp: Message>(
                 return Err(NetError::TwoAnswers { key: key.to_string(), first, second });
             }
         }
-        answers.push(answer);
+        first.get_or_insert(answer);
     }
-    match answers.into_iter().next() {
+    match first {
         Some(Ok(bytes)) => decode(&bytes)
             .map_err(|source| NetError::Decode { what: format!("reply from {key}"), source }),
         Some(Err(reason)) => Err(NetError::Reply { key: key.to_string(), reason }),

@@ -100,9 +100,12 @@ impl Desk {
     /// Counts a refused join for car `i`, and says which count it went to.
     pub fn join_refused(&mut self, i: usize, rate_limited: bool) -> &'static str {
         let c = &mut self.slots[i].counts;
-        match rate_limited {
-            true => (c.join_rate_limited += 1, "join_rate_limited").1,
-            false => (c.join_refused += 1, "join_refused").1,
+        if rate_limited {
+            c.join_rate_limited += 1;
+            "join_rate_limited"
+        } else {
+            c.join_refused += 1;
+            "join_refused"
         }
     }
 
