@@ -57,6 +57,7 @@ fn bench(c: &mut Criterion) {
                         obstacles: &scenario.obstacles,
                         opponents,
                         plans: &[],
+                        scan: None,
                     };
                     let cmd = std::hint::black_box(controller.step(&o));
                     if let Controller::Nmpc(n) = &controller {

@@ -152,6 +152,7 @@ fn measure(scenario: &Scenario, car: &CarEntry) -> Parts {
                 obstacles: &scenario.obstacles,
                 opponents: &[],
                 plans: &[],
+                scan: None,
             };
             let start = Instant::now();
             std::hint::black_box(controller.step(&o));

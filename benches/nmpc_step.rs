@@ -40,6 +40,7 @@ fn bench(c: &mut Criterion) {
                     obstacles: &scenario.obstacles,
                     opponents: &[],
                     plans: &[],
+                    scan: None,
                 };
                 std::hint::black_box(controller.step(&o))
             })

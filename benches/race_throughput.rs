@@ -170,7 +170,7 @@ fn world_step(n: usize) -> f64 {
                 let state = world.observation(i).unwrap();
                 // Alone: an empty field, so each car's step is its own.
                 let me = ("", state, inputs[i]);
-                inputs[i] = step_car(d, me, (0, world.time()), &[], &[]).u;
+                inputs[i] = step_car(d, me, (0, world.time()), &[], &[], None).u;
             }
             let t0 = Instant::now();
             std::hint::black_box(world.step(&inputs));

@@ -74,7 +74,7 @@ impl JoinedCar {
     ) -> Command {
         let start = Instant::now();
         let me = (self.car.as_str(), state, self.u_prev);
-        let c = step_car(&mut self.controller, me, (tick, t), obstacles, field);
+        let c = step_car(&mut self.controller, me, (tick, t), obstacles, field, None);
         // Spinning, not sleeping: the knob stands for a slower solver, which keeps a core
         // busy, and a sleep's wake-up would add the scheduler's jitter on top.
         while start.elapsed() < self.extra_compute {

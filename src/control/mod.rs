@@ -10,6 +10,7 @@
 //! - [`planner`]: the reference generator of eq. (6): `p_d` and the corridor centres `p'_k`.
 //! - [`nmpc`]: problem (7), solved by PANOC inside OpEn's ALM/penalty method; its presets.
 //! - [`pure_pursuit`]: the geometric baseline.
+//! - [`scan`]: a lidar scan as a controller reads it.
 //! - [`opponents`]: which other cars enter a solve, and where each will be.
 //! - [`excitation`]: the identification's programme of manoeuvres, and its driver.
 //! - [`profile`]: the values a profile file configures these with.
@@ -22,6 +23,7 @@ pub mod opponents;
 pub mod planner;
 pub mod profile;
 pub mod pure_pursuit;
+pub mod scan;
 pub mod view;
 
 use std::sync::Arc;
@@ -38,6 +40,7 @@ use crate::model::{Input, State, VehicleParams};
 use crate::track::{Obstacle, Track};
 use opponents::PlanView;
 use profile::{ControllerConfig, Profile};
+pub use scan::ScanView;
 
 /// What a controller sees at tick k.
 #[derive(Debug, Clone, Copy)]
@@ -55,6 +58,8 @@ pub struct Observation<'a> {
     /// The plans those cars published, where known: `plans[i]` for `opponents[i]` (empty, or
     /// `None` at i, when not known). A usable plan replaces the CTRV prediction.
     pub plans: &'a [Option<PlanView<'a>>],
+    /// The car's newest lidar scan, for a car that carries a lidar (`[sensors.lidar]`).
+    pub scan: Option<ScanView<'a>>,
 }
 
 /// What a controller answers.

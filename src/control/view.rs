@@ -3,7 +3,7 @@
 //! because both build the same [`Observation`] from the same field.
 
 use super::opponents::PlanView;
-use super::{Answer, Controller, Observation};
+use super::{Answer, Controller, Observation, ScanView};
 use crate::model::{Input, State};
 use crate::track::Obstacle;
 
@@ -43,7 +43,7 @@ impl<'a> Others<'a> {
 }
 
 /// One car's step at tick `tick` (race time `t`): its own state and last input, the static
-/// obstacles, and the others of `field` as [`Others::of`] sees them.
+/// obstacles, the others of `field` as [`Others::of`] sees them, and its newest lidar scan.
 #[allow(clippy::too_many_arguments)]
 pub fn step_car(
     controller: &mut Controller,
@@ -51,6 +51,7 @@ pub fn step_car(
     (tick, t): (u64, f64),
     obstacles: &[Obstacle],
     field: &[FieldCar],
+    scan: Option<ScanView>,
 ) -> Answer {
     let mut others = Others::default();
     others.of(field, me, tick);
@@ -61,6 +62,7 @@ pub fn step_car(
         obstacles,
         opponents: &others.states,
         plans: &others.plans,
+        scan,
     };
     controller.step(&obs)
 }

@@ -161,7 +161,8 @@ pub fn drive_car(
 
     while !world.is_over() {
         let t = world.time();
-        let obs = Observation { t, state: x, u_prev, obstacles, opponents: &[], plans: &[] };
+        let obs =
+            Observation { t, state: x, u_prev, obstacles, opponents: &[], plans: &[], scan: None };
         let cmd = controller.step(&obs);
         let u = cmd.u;
         world.report_solve(0, cmd.compute_s * 1e3);

@@ -88,7 +88,8 @@ pub fn run_in_process(
                 continue;
             }
             let me = (car.id.as_str(), car.measured, car.input);
-            let c = step_car(controller, me, (tick, snapshot.t_s), &scenario.obstacles, &field);
+            let c =
+                step_car(controller, me, (tick, snapshot.t_s), &scenario.obstacles, &field, None);
             command.input = Some(c.u);
             command.solve_ms = Some(c.compute_s * 1e3);
             command.status = Some(c.status().name().to_owned());

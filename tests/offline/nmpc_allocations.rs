@@ -59,6 +59,7 @@ fn an_nmpc_step_allocates_only_what_optimization_engine_does() {
                 obstacles: &scenario.obstacles,
                 opponents: &[],
                 plans: &[],
+                scan: None,
             };
             let before = allocations();
             let cmd = controller.step(&obs);

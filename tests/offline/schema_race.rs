@@ -64,6 +64,7 @@ pub fn race() -> Race {
                 (snapshot.tick, snapshot.t_s),
                 &scenario.obstacles,
                 &field,
+                None,
             );
             command.input = Some(c.u);
             command.solve_ms = Some(c.compute_s * 1e3);
