@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 use crate::control::view::{step_car, FieldCar};
 use crate::control::Controller;
 use crate::model::{Input, State};
-use crate::proto::{proof, CarId, Command, Plan, RaceId, SolveStats, Version};
+use crate::proto::{proof, CarId, Command, Plan, RaceId, Scan, SolveStats, Version};
 use crate::scenario::Profile;
 use crate::track::{Obstacle, Track};
 
@@ -60,7 +60,8 @@ impl JoinedCar {
         Some(Plan { v: Version, car: self.car.clone(), tick: self.last_tick, positions })
     }
 
-    /// The command for tick `tick` at race time `t`, from the car's state and the field of
+    /// The command for tick `tick` at race time `t`, from the car's state (and its newest
+    /// scan, for a car with a lidar) and the field of
     /// the tick: the other running cars, with the plans kept of them (which an
     /// opponent-aware NMPC takes as moving obstacles), as [`Others::of`](crate::control::view::Others::of) sees them.
     ///
@@ -68,13 +69,14 @@ impl JoinedCar {
     pub fn step(
         &mut self,
         (tick, t): (u64, f64),
-        state: State,
+        (state, scan): (State, Option<&Scan>),
         obstacles: &[Obstacle],
         field: &[FieldCar],
     ) -> Command {
         let start = Instant::now();
         let me = (self.car.as_str(), state, self.u_prev);
-        let c = step_car(&mut self.controller, me, (tick, t), obstacles, field, None);
+        let scan = scan.map(super::scans::view);
+        let c = step_car(&mut self.controller, me, (tick, t), obstacles, field, scan);
         // Spinning, not sleeping: the knob stands for a slower solver, which keeps a core
         // busy, and a sleep's wake-up would add the scheduler's jitter on top.
         while start.elapsed() < self.extra_compute {

@@ -35,6 +35,7 @@ mod car;
 mod join;
 mod plans;
 mod running;
+mod scans;
 
 use std::future::Future;
 use std::path::PathBuf;
@@ -49,7 +50,7 @@ pub use join::{claim, claim_retrying, race_info, wait_for_queryable};
 pub use plans::Kept;
 
 use crate::net::{self, Mode, NetArgs, NetError, DEFAULT_ROUTER_LISTEN, FAST_LEASE_MS};
-use crate::proto::{keys, CarId, CarStatus, RaceId};
+use crate::proto::{keys, CarId, CarStatus, ClockMode, RaceId};
 use crate::scenario::{load_profile, ConfigError, ControllerConfig, Profile};
 use crate::track::{Track, TrackError};
 use plans::PlanBook;
@@ -318,6 +319,20 @@ async fn race(
         None => None,
     };
 
+    // Each lidar car's scans, subscribed before its claim for the same reason.
+    let (mut scan_subscribers, mut scans) = (Vec::new(), Vec::new());
+    for c in &opts.cars {
+        let lidar = info.cars.iter().find(|s| s.id == c.car).and_then(|s| s.lidar);
+        scans.push(match lidar {
+            Some(lidar) => {
+                let (subscriber, slot) = scans::subscribe(session, (race, &c.car), lidar).await?;
+                scan_subscribers.push(subscriber);
+                Some(slot)
+            }
+            None => None,
+        });
+    }
+
     let mut publishers = Vec::new();
     let mut plan_publishers = Vec::new();
     let mut joined = Vec::new();
@@ -353,6 +368,7 @@ async fn race(
         (publishers, plan_publishers),
         book.clone(),
         info.obstacles.clone().into(),
+        (scans.clone(), info.clock == ClockMode::Lockstep),
     );
     let report = run.race(session, &ticks, &events, shutdown).await;
     if let Some(b) = &book {
@@ -364,6 +380,14 @@ async fn race(
             );
         }
     }
+    for (c, slot) in opts.cars.iter().zip(&scans) {
+        let dropped =
+            slot.as_ref().map_or(0, |s| s.dropped.load(std::sync::atomic::Ordering::Relaxed));
+        if dropped > 0 {
+            tracing::warn!(car = %c.car, dropped, "scans dropped: malformed, another lidar's or not newer");
+        }
+    }
+    drop(scan_subscribers);
     // The tokens go last: until here, the server sees the cars' agents as present.
     drop(tokens);
     report

@@ -13,11 +13,12 @@ use zenoh::Session;
 
 use super::car::JoinedCar;
 use super::plans::{Kept, SharedBook};
+use super::scans::ScanSlot;
 use super::{AgentError, AgentReport, Ending};
 use crate::control::view::FieldCar;
 use crate::model::State;
 use crate::net::{self, NetError};
-use crate::proto::{self, CarId, CarStatus, Command, Tick};
+use crate::proto::{self, CarId, CarStatus, Command, Scan, Tick};
 use crate::track::Obstacle;
 
 /// How often the agent checks that its router (the server) is still connected, and how many
@@ -25,8 +26,9 @@ use crate::track::Obstacle;
 const WATCHDOG_PERIOD: Duration = Duration::from_millis(250);
 const WATCHDOG_MISSES: u32 = 3;
 
-/// One of our cars to step at a tick: its index and its state.
-type Work = (usize, State);
+/// One of our cars to step at a tick: its index, its state and its newest scan (a car with a
+/// lidar).
+type Work = (usize, State, Option<Arc<Scan>>);
 
 /// The field of a tick as this agent knows it: every car of the race, in the tick's (starting)
 /// order, with its state, whether it is running, and the newest plan kept of it from before
@@ -60,6 +62,10 @@ pub struct Running {
     last_tick: Option<u64>,
     /// The commands answering `last_tick`, sent again if that tick comes again.
     sent: Vec<(usize, Command)>,
+    /// Per joined car with a lidar, its scans; and whether the race is in lockstep, where a
+    /// tick is answered only with the scan taken at it.
+    scans: Vec<Option<Arc<ScanSlot>>>,
+    lockstep: bool,
 }
 
 impl Running {
@@ -68,6 +74,7 @@ impl Running {
         (publishers, plan_publishers): (Vec<Publisher<'static>>, Option<Vec<Publisher<'static>>>),
         book: Option<SharedBook>,
         obstacles: Arc<[Obstacle]>,
+        (scans, lockstep): (Vec<Option<Arc<ScanSlot>>>, bool),
     ) -> Self {
         let status = vec![None; joined.len()];
         Self {
@@ -79,7 +86,22 @@ impl Running {
             status,
             last_tick: None,
             sent: Vec::new(),
+            scans,
+            lockstep,
         }
+    }
+
+    /// In lockstep, whether one of our running cars has a scan due at `tick` that has not
+    /// come (it was dropped on the way): the tick is left unanswered, and answered when the
+    /// server publishes it again, with its scans. In realtime, the newest scan is used.
+    fn scan_missing(&self, tick: &Tick) -> bool {
+        let slots = self.joined.iter().zip(&self.scans);
+        self.lockstep
+            && slots.filter_map(|(d, s)| Some((d, s.as_ref()?))).any(|(d, slot)| {
+                let running =
+                    tick.cars.iter().any(|c| c.id == d.car && c.status == CarStatus::Running);
+                running && slot.due(tick.tick) && slot.latest().is_none_or(|l| l.tick != tick.tick)
+            })
     }
 
     fn report(&self, ending: Ending) -> AgentReport {
@@ -153,6 +175,10 @@ impl Running {
             }
             return Ok(());
         }
+        if self.scan_missing(tick) {
+            tracing::debug!(tick = tick.tick, "a scan of this tick has not come; waiting for it");
+            return Ok(());
+        }
         self.last_tick = Some(tick.tick);
         let (work, field) = self.todo_list(tick);
         if work.is_empty() {
@@ -211,7 +237,8 @@ impl Running {
             }
             self.status[i] = Some(c.status.clone());
             if c.status == CarStatus::Running {
-                work.push((i, c.state));
+                let scan = self.scans[i].as_ref().and_then(|s| s.latest());
+                work.push((i, c.state, scan));
             }
         }
         let field = tick.cars.iter().map(|o| {
@@ -258,9 +285,10 @@ async fn step_all(
     at: (u64, f64),
     obstacles: Arc<[Obstacle]>,
 ) -> Result<(Vec<JoinedCar>, Vec<(usize, Command)>), AgentError> {
-    if let [(i, x)] = work.as_slice() {
-        let step =
-            std::panic::AssertUnwindSafe(|| joined[*i].step(at, *x, &obstacles, &field.view()));
+    if let [(i, x, scan)] = work.as_slice() {
+        let step = std::panic::AssertUnwindSafe(|| {
+            joined[*i].step(at, (*x, scan.as_deref()), &obstacles, &field.view())
+        });
         let command =
             std::panic::catch_unwind(step).map_err(|p| AgentError::Panicked(panic_text(&*p)))?;
         return Ok((joined, vec![(*i, command)]));
@@ -282,8 +310,8 @@ async fn step_all(
             let worker = || {
                 while let Some(job) = jobs.get(next.fetch_add(1, Ordering::Relaxed)) {
                     let mut job = job.lock().unwrap_or_else(|p| p.into_inner());
-                    let (_, d, (_, x), command) = &mut *job;
-                    *command = Some(d.step(at, *x, &obstacles, &field));
+                    let (_, d, (_, x, scan), command) = &mut *job;
+                    *command = Some(d.step(at, (*x, scan.as_deref()), &obstacles, &field));
                 }
             };
             // A panicking controller is a bug: the scope resumes the panic rather than hide it.

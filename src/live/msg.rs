@@ -197,6 +197,7 @@ mod tests {
                 id: "a".parse().unwrap(),
                 profile: "nmpc-paper".into(),
                 taken: true,
+                lidar: None,
             }],
             plans: false,
         }

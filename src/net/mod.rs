@@ -393,6 +393,32 @@ pub async fn events_publisher(
         .map_err(zerr(what))
 }
 
+/// The publisher of a car's lidar scans (`car/<car>/scan`, binary): the tick's priority and
+/// congestion control, so that a scan reaches an agent before the tick it was taken at.
+pub async fn scan_publisher(
+    session: &Session,
+    key: String,
+) -> Result<Publisher<'static>, NetError> {
+    let what = format!("declaring the scan publisher on {key}");
+    session
+        .declare_publisher(key)
+        .encoding(Encoding::APPLICATION_OCTET_STREAM)
+        .express(false)
+        .congestion_control(CongestionControl::Drop)
+        .priority(Priority::RealTime)
+        .await
+        .map_err(zerr(what))
+}
+
+/// Publishes a lidar scan's bytes ([`crate::proto::Scan::encode`]).
+pub async fn put_scan(
+    publisher: &Publisher<'_>,
+    scan: &crate::proto::Scan,
+) -> Result<(), NetError> {
+    let what = format!("publishing a scan on {}", publisher.key_expr());
+    publisher.put(scan.encode()).await.map_err(zerr(what))
+}
+
 /// Publishes `msg` as JSON with encoding `application/json`, so that any Zenoh client can read
 /// it.
 pub async fn put_json<T: Message>(publisher: &Publisher<'_>, msg: &T) -> Result<(), NetError> {

@@ -216,6 +216,17 @@ pub fn plan_all(race: &RaceId) -> String {
     format!("{}/car/*/plan", prefix(race))
 }
 
+/// `pitwall/<race>/car/<car>/scan`: the car's lidar scans (binary, [`super::scan`]), for a
+/// car that carries a lidar.
+pub fn scan(race: &RaceId, car: &CarId) -> String {
+    format!("{}/car/{car}/scan", prefix(race))
+}
+
+/// `pitwall/<race>/car/*/scan`: every car's scans, for viewers.
+pub fn scan_all(race: &RaceId) -> String {
+    format!("{}/car/*/scan", prefix(race))
+}
+
 /// `pitwall/<race>/events`: laps, collisions, penalties, retirements, the finish.
 pub fn events(race: &RaceId) -> String {
     format!("{}/events", prefix(race))
@@ -249,6 +260,7 @@ pub enum Topic {
     Tick,
     Cmd(CarId),
     Plan(CarId),
+    Scan(CarId),
     Events,
     Standings,
     Agent(CarId),
@@ -258,7 +270,9 @@ impl Topic {
     /// The car a per-car topic is about.
     pub fn car(&self) -> Option<&CarId> {
         match self {
-            Topic::Join(c) | Topic::Cmd(c) | Topic::Plan(c) | Topic::Agent(c) => Some(c),
+            Topic::Join(c) | Topic::Cmd(c) | Topic::Plan(c) | Topic::Scan(c) | Topic::Agent(c) => {
+                Some(c)
+            }
             Topic::Info | Topic::Tick | Topic::Events | Topic::Standings => None,
         }
     }
@@ -291,6 +305,7 @@ pub fn parse(key: &str) -> Result<ParsedKey, KeyError> {
         ["agents", car] => Topic::Agent(CarId::new(*car)?),
         ["car", car, "cmd"] => Topic::Cmd(CarId::new(*car)?),
         ["car", car, "plan"] => Topic::Plan(CarId::new(*car)?),
+        ["car", car, "scan"] => Topic::Scan(CarId::new(*car)?),
         _ => return Err(not_ours("unknown topic after \"pitwall/<race>/\"")),
     };
     Ok(ParsedKey { race, topic })
@@ -305,7 +320,9 @@ pub fn car_of(race: &RaceId, key: &str) -> Option<CarId> {
         return None;
     }
     match parsed.topic {
-        Topic::Join(c) | Topic::Cmd(c) | Topic::Plan(c) | Topic::Agent(c) => Some(c),
+        Topic::Join(c) | Topic::Cmd(c) | Topic::Plan(c) | Topic::Scan(c) | Topic::Agent(c) => {
+            Some(c)
+        }
         Topic::Info | Topic::Tick | Topic::Events | Topic::Standings => None,
     }
 }

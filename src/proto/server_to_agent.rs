@@ -41,6 +41,9 @@ pub struct CarSlot {
     pub profile: String,
     /// An agent has joined for this car (a second join is refused).
     pub taken: bool,
+    /// The car's lidar, if it carries one: its scans come on `car/<car>/scan`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lidar: Option<super::LidarInfo>,
 }
 
 /// Answer of the `info` queryable: everything an agent needs before it joins.

@@ -63,7 +63,12 @@ fn race_info() -> RaceInfo {
         ts: 0.033,
         time_limit_s: 120.0,
         clock: ClockMode::Lockstep,
-        cars: vec![CarSlot { id: car("blue"), profile: "nmpc-paper".into(), taken: false }],
+        cars: vec![CarSlot {
+            id: car("blue"),
+            profile: "nmpc-paper".into(),
+            taken: false,
+            lidar: None,
+        }],
         plans: true,
     }
 }

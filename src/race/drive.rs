@@ -10,7 +10,9 @@ use serde::Serialize;
 
 use crate::control::{Controller, Observation};
 use crate::model::{Input, Plant, State, OMEGA, PHI, PX, PY, VX, VY};
+use crate::race::CarScan;
 use crate::scenario::{CarEntry, Scenario};
+use crate::sim::lidar::{Lidar, LidarSpec, Walls};
 use crate::sim::{Body, CarSpec, RaceRules, RaceStatus, RetireReason, World};
 use crate::stats::{Digest, Summary};
 use crate::track::{Obstacle, Track};
@@ -29,6 +31,10 @@ pub struct DriveConfig {
     pub time_limit_s: f64,
     pub plant: Plant,
     pub body: Body,
+    /// The car's lidar, scanned as the race scans it (`[sensors.lidar]`), and the race seed
+    /// its noise is keyed by.
+    pub lidar: Option<LidarSpec>,
+    pub seed: u64,
 }
 
 /// One row of telemetry: the step's state, input and solve.
@@ -158,11 +164,20 @@ pub fn drive_car(
     let mut in_contact = vec![false; obstacles.len()];
     let mut digest = Digest::default();
     let mut speed_sum = 0.0;
+    let lidar = cfg.lidar.map(|spec| (Lidar::new(spec), Walls::new(track)));
+    let mut scan = CarScan { tick: 0, ranges: Vec::new() };
+    let mut others = Vec::new();
 
     while !world.is_over() {
         let t = world.time();
-        let obs =
-            Observation { t, state: x, u_prev, obstacles, opponents: &[], plans: &[], scan: None };
+        if let Some((l, walls)) =
+            lidar.as_ref().filter(|(l, _)| l.spec.scans_at(world.tick_index()))
+        {
+            scan.tick = world.tick_index();
+            world.scan(0, (l, walls), cfg.seed, &mut others, &mut scan.ranges);
+        }
+        let scan = lidar.as_ref().map(|(l, _)| scan.view(&l.spec));
+        let obs = Observation { t, state: x, u_prev, obstacles, opponents: &[], plans: &[], scan };
         let cmd = controller.step(&obs);
         let u = cmd.u;
         world.report_solve(0, cmd.compute_s * 1e3);
@@ -269,6 +284,8 @@ pub fn drive_config(scenario: &Scenario) -> DriveConfig {
         time_limit_s: scenario.time_limit_s,
         plant,
         body: Body::default(),
+        lidar: None,
+        seed: scenario.seed,
     }
 }
 
@@ -302,10 +319,10 @@ pub fn run_scenario(
     only: &[String],
     mut telemetry: Option<&mut Vec<(String, Vec<TelemetryRow>)>>,
 ) -> DriveReport {
-    let cfg = drive_config(scenario);
     let x0 = start_state(&scenario.track);
     let mut cars = Vec::new();
     for car in scenario.cars.iter().filter(|c| only.is_empty() || only.contains(&c.id)) {
+        let cfg = DriveConfig { lidar: car.lidar, ..drive_config(scenario) };
         let mut controller = controller_for(car, scenario);
         let mut rows = telemetry.as_ref().map(|_| Vec::new());
         let run = drive_car(

@@ -80,16 +80,17 @@ pub fn run_in_process(
                 plan: plan.as_ref().map(|(k, p)| (*k, p.as_slice())),
             })
             .collect();
-        for ((car, controller), command) in
-            snapshot.cars.iter().zip(&mut controllers).zip(&mut commands)
+        for (i, ((car, controller), command)) in
+            snapshot.cars.iter().zip(&mut controllers).zip(&mut commands).enumerate()
         {
             *command = CarCommand::default();
             if car.status != RaceStatus::Running {
                 continue;
             }
             let me = (car.id.as_str(), car.measured, car.input);
-            let c =
-                step_car(controller, me, (tick, snapshot.t_s), &scenario.obstacles, &field, None);
+            let scan = session.scan_view(i);
+            let at = (tick, snapshot.t_s);
+            let c = step_car(controller, me, at, &scenario.obstacles, &field, scan);
             command.input = Some(c.u);
             command.solve_ms = Some(c.compute_s * 1e3);
             command.status = Some(c.status().name().to_owned());

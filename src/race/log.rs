@@ -12,7 +12,7 @@
 //! ```
 //!
 //! Row `k` is the car at tick `k`: its true state at `t = k·Ts` (before the step; what its
-//! controller saw is this through the scenario's sensors, `SensorNoise::measure`), the input applied over `[t, t + Ts]` (the held one if none came), the
+//! controller saw is this through the scenario's sensors, `Sensors::measure`), the input applied over `[t, t + Ts]` (the held one if none came), the
 //! solve time the agent reported (ms, empty if none), its solver status (`converged`, ...;
 //! empty if none), `missed` and `late` as `0`/`1`, and the car's race status at that moment
 //! (`running`, `finished`, `retired`). A car that is no longer running keeps a row every tick,

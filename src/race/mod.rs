@@ -59,7 +59,7 @@ pub use log::TELEMETRY_HEADER;
 pub use read::{read_run, Dropped, ReadError, RunRecord};
 pub use results::{CarInfo, RaceResults};
 pub use run_dir::{default_race_id, run_folder};
-pub use session::{CarCommand, CarView, Session, Snapshot};
+pub use session::{CarCommand, CarScan, CarView, Session, Snapshot};
 pub use setup::{EntrySetup, RaceSetup};
 pub use trace::CarTrace;
 

@@ -16,9 +16,12 @@ use super::results::{collisions_page, leaderboard_page, CarInfo, RaceResults};
 use super::run_dir::check_race_id;
 use super::setup::{track_csv, RaceSetup};
 use super::RaceError;
+use crate::control::ScanView;
 use crate::model::{Input, Plant, State};
 use crate::scenario::{Clock, Scenario};
-use crate::sim::{CarSpec, EventKind, RaceEvent, RaceStatus, RetireReason, SensorNoise, World};
+use crate::sim::collide::Place;
+use crate::sim::lidar::{Lidar, Walls};
+use crate::sim::{CarSpec, EventKind, RaceEvent, RaceStatus, RetireReason, Sensors, World};
 
 /// What arrived for one car before a tick.
 ///
@@ -45,7 +48,7 @@ pub struct CarView {
     /// The car's true (plant) state `[px, py, phi, vx, vy, omega]`; frozen once it stops.
     pub state: State,
     /// What the sensors report: `state` with the scenario's measurement noise
-    /// ([`SensorNoise::measure`]); what the agents are told. `state` itself without noise.
+    /// ([`Sensors::measure`]); what the agents are told. `state` itself without noise.
     pub measured: State,
     /// The input held for it: what was applied over the last tick, `u(t_{k−1})`.
     pub input: Input,
@@ -54,6 +57,41 @@ pub struct CarView {
     pub reason: Option<RetireReason>,
     /// Laps completed.
     pub laps: u32,
+    /// Its lidar's newest scan, for a car that carries one (published on `car/<car>/scan`).
+    #[serde(skip)]
+    pub scan: Option<CarScan>,
+}
+
+/// A lidar scan as the race took it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CarScan {
+    /// The tick it was taken at: the snapshot's, or an earlier one for a lidar that scans
+    /// every k ticks.
+    pub tick: u64,
+    /// Range per beam (m), beam 0 the rightmost.
+    pub ranges: Vec<f32>,
+}
+
+impl CarScan {
+    /// The scan as a controller reads it, for a lidar of `lidar`.
+    pub fn view<'a>(&'a self, lidar: &crate::sim::lidar::LidarSpec) -> ScanView<'a> {
+        ScanView {
+            tick: self.tick,
+            angle_min_rad: lidar.angle_min(),
+            angle_step_rad: lidar.angle_step(),
+            range_m: lidar.range_m,
+            mount_m: lidar.mount_m,
+            ranges: &self.ranges,
+        }
+    }
+}
+
+/// The lidars of a race: each car's, and the track's walls they scan (built once).
+struct Lidars {
+    walls: Walls,
+    cars: Vec<Option<Lidar>>,
+    /// Scratch for the other cars' poses.
+    others: Vec<Place>,
 }
 
 /// The race at the current tick, before its commands: what the server publishes on `tick`.
@@ -74,7 +112,9 @@ pub struct Session {
     scenario: String,
     clock: Clock,
     seed: u64,
-    sensors: SensorNoise,
+    sensors: Sensors,
+    /// None when no car carries a lidar.
+    lidars: Option<Lidars>,
     cars: Vec<CarInfo>,
     dir: PathBuf,
     snapshot: Snapshot,
@@ -139,10 +179,16 @@ impl Session {
                     status: RaceStatus::Running,
                     reason: None,
                     laps: 0,
+                    scan: None,
                 }
             })
             .collect();
-        Ok(Session {
+        let lidars = scenario.cars.iter().any(|c| c.lidar.is_some()).then(|| Lidars {
+            walls: Walls::new(&scenario.track),
+            cars: scenario.cars.iter().map(|c| c.lidar.map(Lidar::new)).collect(),
+            others: Vec::new(),
+        });
+        let mut session = Session {
             snapshot: Snapshot { tick: world.tick_index(), t_s: world.time(), cars },
             world,
             race_id: race_id.to_owned(),
@@ -156,7 +202,37 @@ impl Session {
             telemetry,
             running: Vec::new(),
             inputs: Vec::new(),
-        })
+            lidars,
+        };
+        session.scan();
+        Ok(session)
+    }
+
+    /// The lidar car `i` carries, if any.
+    pub fn lidar(&self, i: usize) -> Option<&crate::sim::lidar::LidarSpec> {
+        self.lidars.as_ref()?.cars.get(i)?.as_ref().map(|l| &l.spec)
+    }
+
+    /// Car `i`'s newest scan as its controller reads it, for a car with a lidar.
+    pub fn scan_view(&self, i: usize) -> Option<ScanView<'_>> {
+        let scan = self.snapshot.cars.get(i)?.scan.as_ref()?;
+        Some(scan.view(self.lidar(i)?))
+    }
+
+    /// Every running car with a lidar that scans at this tick: its scan into the snapshot.
+    fn scan(&mut self) {
+        let Some(lidars) = self.lidars.as_mut() else { return };
+        let tick = self.world.tick_index();
+        for (i, car) in self.snapshot.cars.iter_mut().enumerate() {
+            let Some(lidar) = &lidars.cars[i] else { continue };
+            if !self.world.is_running(i) || !lidar.spec.scans_at(tick) {
+                continue;
+            }
+            let scan = car.scan.get_or_insert_with(|| CarScan { tick, ranges: Vec::new() });
+            scan.tick = tick;
+            let walls = (lidar, &lidars.walls);
+            self.world.scan(i, walls, self.seed, &mut lidars.others, &mut scan.ranges);
+        }
     }
 
     /// The race as it stands before the next step. Updated in place by every step: borrowing
@@ -246,6 +322,7 @@ impl Session {
             car.state = self.world.observation(i).unwrap_or(car.state);
             car.measured = self.sensors.measure(self.seed, tick, i, &car.state);
         }
+        self.scan();
         for e in &events {
             self.events.write(e)?;
         }

@@ -34,7 +34,7 @@ pub use raw::Clock;
 pub use rules::{Credential, RulesConfig, DEFAULT_CONTACT_THRESHOLD_M};
 
 use crate::model::VehicleParams;
-use crate::sim::SensorNoise;
+use crate::sim::Sensors;
 use crate::track::{Obstacle, Track};
 
 /// A validated race definition. Its `Debug` leaves out the source text, which may hold the
@@ -62,7 +62,7 @@ pub struct Scenario {
     pub cars: Vec<CarEntry>,
     pub plant: PlantConfig,
     /// Measurement noise on the states the agents see (`[sensors]`; none by default).
-    pub sensors: SensorNoise,
+    pub sensors: Sensors,
     pub clock: Clock,
     /// The `[rules]` table; [`Scenario::race_rules`] gives the world's [`crate::sim::RaceRules`].
     pub rules: RulesConfig,
@@ -101,6 +101,8 @@ pub struct CarEntry {
     pub profile: Profile,
     /// What the car's agent must present to join; none: any agent may drive it.
     pub credential: Option<Credential>,
+    /// The lidar it carries, scanned by the race every `every` ticks (`[sensors.lidar]`).
+    pub lidar: Option<crate::sim::lidar::LidarSpec>,
 }
 
 /// How the server simulates the cars.

@@ -9,7 +9,7 @@ use crate::control::nmpc::tuning::TuningOverrides;
 pub use crate::control::profile::ControllerKind;
 use crate::control::pure_pursuit::PurePursuitTuning;
 use crate::model::VehicleParams;
-use crate::sim::{RaceRules, SensorNoise};
+use crate::sim::{RaceRules, Sensors};
 use crate::track::Obstacle;
 
 /// How the server's clock runs.
@@ -70,7 +70,7 @@ pub struct RawScenario {
     pub plant: RawPlant,
     /// Measurement noise on what the agents are told; none by default.
     #[serde(default)]
-    pub sensors: SensorNoise,
+    pub sensors: Sensors,
     /// `"lockstep"` (the default: reproducible) or `"realtime"`.
     #[serde(default)]
     pub clock: Clock,
@@ -88,6 +88,10 @@ pub struct RawCar {
     /// What an agent must present to drive this car; none: any agent may.
     #[serde(default)]
     pub credential: Option<String>,
+    /// Whether the car carries the scenario's `[sensors.lidar]`; absent: it does, if there is
+    /// one.
+    #[serde(default)]
+    pub lidar: Option<bool>,
 }
 
 /// What contact costs, as written in `[rules]`.

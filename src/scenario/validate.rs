@@ -49,7 +49,11 @@ pub(super) fn scenario(path: &Path, text: &str, read: Read<'_>) -> Result<Scenar
         return Err(doc.invalid(&keys!["plant", "substep_s"], msg));
     }
     validate_vehicle(&doc, &raw.plant.vehicle, &keys!["plant", "vehicle"])?;
-    raw.sensors.validate().map_err(|(field, msg)| doc.invalid(&keys!["sensors", field], msg))?;
+    raw.sensors.validate().map_err(|(fields, msg)| {
+        let key: Vec<PathSeg> =
+            std::iter::once("sensors").chain(fields).map(PathSeg::from).collect();
+        doc.invalid(&key, msg)
+    })?;
     for (i, o) in raw.obstacles.iter().enumerate() {
         check_obstacle(&doc, i, o)?;
     }
@@ -70,6 +74,14 @@ pub(super) fn scenario(path: &Path, text: &str, read: Read<'_>) -> Result<Scenar
         .enumerate()
         .zip(credentials)
         .map(|((i, car), credential)| load_car(&doc, base, i, car, ts, read, credential))
+        .collect::<Result<Vec<_>, _>>()?;
+    let cars = cars
+        .into_iter()
+        .enumerate()
+        .map(|(i, car)| {
+            carried_lidar(&doc, i, &raw.cars[i], &raw.sensors)
+                .map(|lidar| CarEntry { lidar, ..car })
+        })
         .collect::<Result<_, _>>()?;
     let scenario = Scenario {
         name,
@@ -228,5 +240,25 @@ fn load_car(
             error: Box::new(error),
         }
     })?;
-    Ok(CarEntry { id: car.id.clone(), profile_path, profile, credential })
+    Ok(CarEntry { id: car.id.clone(), profile_path, profile, credential, lidar: None })
+}
+
+/// The lidar car `i` carries: the scenario's `[sensors.lidar]` unless the car says
+/// `lidar = false`. A car that asks for one (`lidar = true`) where the scenario has none is
+/// refused, rather than raced blind.
+fn carried_lidar(
+    doc: &Doc<'_>,
+    i: usize,
+    car: &RawCar,
+    sensors: &crate::sim::Sensors,
+) -> Result<Option<crate::sim::lidar::LidarSpec>, ConfigError> {
+    match (car.lidar, sensors.lidar) {
+        (Some(true), None) => {
+            let msg = "the car asks for a lidar but the scenario has none: add a \
+                       [sensors.lidar] table (its keys default to a 1080-beam scanner)";
+            Err(doc.invalid(&keys!["cars", i, "lidar"], msg))
+        }
+        (Some(false), _) => Ok(None),
+        (_, spec) => Ok(spec),
+    }
 }

@@ -12,7 +12,7 @@
 //!
 //! | account | may send |
 //! | --- | --- |
-//! | `car-<car>` | `put` on `car/<car>/**` (commands, plans); the token `agents/<car>`; queries `info`, `standings`, `join/<car>`; subscriptions to `tick`, `events`, `standings`, `car/*/plan` |
+//! | `car-<car>` | `put` on `car/<car>/cmd` and `car/<car>/plan`; the token `agents/<car>`; queries `info`, `standings`, `join/<car>`; subscriptions to `tick`, `events`, `standings`, `car/*/plan`, `car/*/scan` |
 //! | `viewer` | the same queries (less `join`) and subscriptions, and a liveliness subscription or query on `agents/*`; nothing it could publish |
 //!
 //! The server's own session is inside the router: no rule applies to it.
@@ -67,8 +67,13 @@ fn subject(name: &str, auth: Auth) -> Value {
 /// authenticates them.
 pub fn access_control(race: &RaceId, cars: &[CarId], auth: Auth) -> Value {
     let race_all = keys::race_all(race);
-    let watched =
-        [keys::tick(race), keys::events(race), keys::standings(race), keys::plan_all(race)];
+    let watched = [
+        keys::tick(race),
+        keys::events(race),
+        keys::standings(race),
+        keys::plan_all(race),
+        keys::scan_all(race),
+    ];
     let asked = [keys::info(race), keys::standings(race)];
     let mut rules = vec![
         rule("egress", &ALL_MESSAGES, "egress", &[race_all]),
@@ -86,10 +91,11 @@ pub fn access_control(race: &RaceId, cars: &[CarId], auth: Auth) -> Value {
     let mut policies = Vec::new();
     for car in cars {
         let user = car_user(car);
-        let own = format!("{}/**", keys::cmd(race, car).trim_end_matches("/cmd"));
+        // Its commands and plans only: `car/<car>/scan` is the server's to publish.
+        let own = [keys::cmd(race, car), keys::plan(race, car)];
         let (drive, token, join) =
             (format!("drive-{car}"), format!("token-{car}"), format!("join-{car}"));
-        rules.push(rule(&drive, &["put"], "ingress", &[own]));
+        rules.push(rule(&drive, &["put"], "ingress", &own));
         rules.push(rule(&token, &["liveliness_token"], "ingress", &[keys::agent_token(race, car)]));
         rules.push(rule(&join, &["query"], "ingress", &[keys::join(race, car)]));
         subjects.push(subject(&user, auth));
@@ -127,7 +133,7 @@ mod tests {
             .filter(|r| r["messages"].as_array().unwrap().iter().any(|m| m == "put"))
             .collect();
         assert_eq!(puts.len(), 2);
-        assert_eq!(puts[0]["key_exprs"], json!(["pitwall/r/car/a/**"]));
+        assert_eq!(puts[0]["key_exprs"], json!(["pitwall/r/car/a/cmd", "pitwall/r/car/a/plan"]));
         let policy = |id: &str| {
             acl["policies"].as_array().unwrap().iter().find(|p| p["id"] == id).unwrap().clone()
         };

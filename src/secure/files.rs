@@ -241,7 +241,7 @@ pub fn readme(opts: &InitOptions, hosts: &[String], connect: &str) -> String {
             format!("Zenoh user {user}")
         };
         t += &format!(
-            "  agent-{car}.json5  {account}, may publish only on pitwall/{race}/car/{car}/**\n"
+            "  agent-{car}.json5  {account}, may publish only on pitwall/{race}/car/{car}/cmd and /plan\n"
         );
         if cert {
             t += &format!("  {user}.pem, {user}-key.pem  that certificate and its private key\n");

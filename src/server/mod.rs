@@ -202,7 +202,8 @@ pub async fn run(
     let endpoints = config.get_json("listen/endpoints").unwrap_or_else(|_| "?".into());
     let zenoh =
         zenoh::open(config).await.map_err(|error| ServerError::Listen { endpoints, error })?;
-    let (wire, inputs, presence) = Wire::declare(zenoh, &race, ids).await?;
+    let lidars: Vec<bool> = scenario.cars.iter().map(|c| c.lidar.is_some()).collect();
+    let (wire, inputs, presence) = Wire::declare(zenoh, &race, (ids, &lidars)).await?;
     tracing::info!(race = %race, "server up");
     if let Some(ready) = opts.on_ready.take() {
         ready();

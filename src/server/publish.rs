@@ -7,8 +7,9 @@ use crate::proto::{
     self, CarId, CarSlot, CarStatus, CarTick, ClockMode, RaceId, RaceInfo, Standings,
     StandingsData, Tick, TrackInfo, Version,
 };
-use crate::race::Snapshot;
+use crate::race::{CarScan, Snapshot};
 use crate::scenario::{Clock, Scenario};
+use crate::sim::lidar::LidarSpec;
 use crate::sim::{self, RaceEvent};
 
 use super::roster::Roster;
@@ -51,9 +52,34 @@ pub fn race_info(race: &RaceId, scenario: &Scenario, csv: &str, roster: &Roster)
                 id: roster.car(i).clone(),
                 profile: c.profile.name.clone(),
                 taken: roster.is_taken(i),
+                lidar: c.lidar.map(|l| lidar_info(&l)),
             })
             .collect(),
         plans: scenario.cars.iter().any(|c| c.profile.controller.reads_plans()),
+    }
+}
+
+/// A lidar as the race info describes it.
+pub fn lidar_info(l: &LidarSpec) -> proto::LidarInfo {
+    proto::LidarInfo {
+        beams: l.beams as u32,
+        fov_rad: l.fov_rad,
+        range_m: l.range_m,
+        sigma_m: l.sigma_m,
+        mount_m: l.mount_m,
+        every: l.every,
+    }
+}
+
+/// The `car/<car>/scan` message of a scan taken with `lidar`.
+pub fn scan(scan: &CarScan, lidar: &LidarSpec) -> proto::Scan {
+    proto::Scan {
+        tick: scan.tick,
+        angle_min_rad: lidar.angle_min(),
+        angle_step_rad: lidar.angle_step(),
+        range_m: lidar.range_m,
+        mount_m: lidar.mount_m,
+        ranges: scan.ranges.clone(),
     }
 }
 

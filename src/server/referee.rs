@@ -342,7 +342,16 @@ impl<'a> Referee<'a> {
         Ok(())
     }
 
+    /// The tick, after the scans taken at it: on one link and priority, an agent has a car's
+    /// scan before the tick it is for.
     async fn publish_tick(&mut self) {
+        let snapshot = self.session.observations();
+        for (i, car) in snapshot.cars.iter().enumerate() {
+            let (Some(scan), Some(lidar)) = (&car.scan, self.session.lidar(i)) else { continue };
+            if scan.tick == snapshot.tick && car.status == RaceStatus::Running {
+                self.wire.put_scan(i, &publish::scan(scan, lidar)).await;
+            }
+        }
         let tick = publish::tick(self.session.observations(), &self.ids);
         self.wire.put(&self.wire.tick, &tick).await;
     }

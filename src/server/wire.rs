@@ -141,6 +141,8 @@ pub struct Wire {
     pub tick: Publisher<'static>,
     pub events: Publisher<'static>,
     pub standings: Publisher<'static>,
+    /// `car/<car>/scan`, per car in starting order, for the cars that carry a lidar.
+    pub scans: Vec<Option<Publisher<'static>>>,
     pub dropped: Arc<Dropped>,
     _subscribers: (Subscriber<()>, Subscriber<()>),
     _queryables: Vec<Queryable<()>>,
@@ -161,7 +163,7 @@ impl Wire {
     pub async fn declare(
         session: Session,
         race: &RaceId,
-        cars: Vec<CarId>,
+        (cars, lidars): (Vec<CarId>, &[bool]),
     ) -> Result<(Wire, mpsc::Receiver<Input>, mpsc::UnboundedReceiver<Presence>), NetError> {
         // Exactly what admission lets in: `try_send` cannot fail while the loop runs.
         let (tx, inputs) =
@@ -276,11 +278,19 @@ impl Wire {
         let tick = net::control_publisher(&session, keys::tick(race)).await?;
         let events = net::events_publisher(&session, keys::events(race)).await?;
         let standings = net::events_publisher(&session, keys::standings(race)).await?;
+        let mut scans = Vec::new();
+        for (car, &lidar) in cars.iter().zip(lidars) {
+            scans.push(match lidar {
+                true => Some(net::scan_publisher(&session, keys::scan(race, car)).await?),
+                false => None,
+            });
+        }
         let wire = Wire {
             session,
             tick,
             events,
             standings,
+            scans,
             dropped,
             _subscribers: (commands, tokens),
             _queryables: queryables,
@@ -292,6 +302,14 @@ impl Wire {
     /// session closing under us) must not take the race and its results down with it.
     pub async fn put<T: Message>(&self, publisher: &Publisher<'_>, msg: &T) {
         if let Err(e) = net::put_json(publisher, msg).await {
+            tracing::warn!(error = %e, "publication failed");
+        }
+    }
+
+    /// Publishes car `i`'s scan, if it has a lidar, logging a failure as [`Wire::put`] does.
+    pub async fn put_scan(&self, i: usize, scan: &crate::proto::Scan) {
+        let Some(publisher) = self.scans.get(i).and_then(Option::as_ref) else { return };
+        if let Err(e) = net::put_scan(publisher, scan).await {
             tracing::warn!(error = %e, "publication failed");
         }
     }

@@ -89,6 +89,16 @@ impl LidarSpec {
         self.fov_rad * (i as f64 / (self.beams - 1) as f64 - 0.5)
     }
 
+    /// The bearing of beam 0 from the heading (rad): `−fov / 2`.
+    pub fn angle_min(&self) -> f64 {
+        -0.5 * self.fov_rad
+    }
+
+    /// The angle between neighbouring beams (rad).
+    pub fn angle_step(&self) -> f64 {
+        self.fov_rad / (self.beams - 1) as f64
+    }
+
     /// Whether a car with this lidar scans at `tick`.
     pub fn scans_at(&self, tick: u64) -> bool {
         tick % u64::from(self.every) == 0

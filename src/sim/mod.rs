@@ -20,7 +20,8 @@
 //! - [`fault`]: who was at fault in a car–car contact (rear end, blocking), and penalties.
 //! - [`laps`]: start/finish crossings, progress, lap and sector times.
 //! - [`rules`]: [`RaceRules`], [`ContactPolicy`], [`RetireReason`], the grid.
-//! - [`sensors`]: [`SensorNoise`], what the agents are told of the cars' states.
+//! - [`sensors`]: [`Sensors`], what the agents are told of the cars' states.
+//! - [`lidar`]: a 2D lidar's scan; `scan`: a car's scan in the world ([`World::scan`]).
 //! - [`events`]: [`RaceEvent`]s of a step.
 //! - [`results`]: [`Results`] as written to `results.json`, the ranking.
 //! - `standings`: results from the world's state; [`render`]: Markdown tables.
@@ -40,6 +41,7 @@ mod record;
 pub mod render;
 pub mod results;
 pub mod rules;
+mod scan;
 pub mod sensors;
 mod standings;
 pub mod world;
@@ -52,7 +54,7 @@ pub use results::{
     rank, Incident, IncidentKind, OverReason, RaceStatus, Results, SolveMs, Standing,
 };
 pub use rules::{grid, ContactPolicy, RaceRules, RetireReason};
-pub use sensors::SensorNoise;
+pub use sensors::Sensors;
 pub use world::{CarSpec, SimError, World};
 
 #[cfg(test)]

@@ -1,4 +1,5 @@
-//! What the cars' sensors report: the true state plus seeded Gaussian measurement noise.
+//! What the cars' sensors report: the true state plus seeded Gaussian measurement noise, and,
+//! for a car that carries one, a lidar ([`crate::sim::lidar`]).
 //!
 //! The noise of a sample is a pure function of the race seed, the tick, the car's index and the
 //! state component ([`crate::stats::hash_normal`]), so a race with noise is as reproducible as
@@ -7,17 +8,21 @@
 //! with the same noisy measurement (think of one motion-capture system over the track).
 //!
 //! Without a `[sensors]` table a scenario has no noise: the paper's simulation hands its
-//! controller the true state, and the paper's scenarios keep doing so.
+//! controller the true state, and the paper's scenarios keep doing so. `[sensors.lidar]` gives
+//! every car a lidar (a car's `lidar = false` leaves it without); the race scans for those cars
+//! only.
 
 use serde::{Deserialize, Serialize};
 
+use super::lidar::LidarSpec;
 use crate::model::{State, NX, OMEGA, PHI, PX, PY, VX, VY};
 use crate::stats::hash_normal;
 
-/// Standard deviations of the measurement noise, per state component.
+/// The `[sensors]` table: standard deviations of the measurement noise, per state component,
+/// and the lidar the cars carry.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct SensorNoise {
+pub struct Sensors {
     /// `px` and `py` (m).
     pub position_m: f64,
     /// `phi` (rad).
@@ -28,18 +33,28 @@ pub struct SensorNoise {
     pub vy: f64,
     /// `omega` (rad/s).
     pub omega: f64,
+    /// The lidar of every car (`[sensors.lidar]`), unless a car says `lidar = false`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lidar: Option<LidarSpec>,
 }
 
-impl SensorNoise {
+impl Sensors {
     /// No noise: measurements are the true state.
-    pub const OFF: SensorNoise =
-        SensorNoise { position_m: 0.0, heading_rad: 0.0, vx: 0.0, vy: 0.0, omega: 0.0 };
+    pub const OFF: Sensors =
+        Sensors { position_m: 0.0, heading_rad: 0.0, vx: 0.0, vy: 0.0, omega: 0.0, lidar: None };
 
     /// A motion-capture system with a state estimator on a 1:10 car: 2 mm, 3 mrad, 1 cm/s,
     /// 5 mm/s, 10 mrad/s. What the system-identification scenario uses.
-    pub const MOCAP: SensorNoise =
-        SensorNoise { position_m: 0.002, heading_rad: 0.003, vx: 0.01, vy: 0.005, omega: 0.01 };
+    pub const MOCAP: Sensors = Sensors {
+        position_m: 0.002,
+        heading_rad: 0.003,
+        vx: 0.01,
+        vy: 0.005,
+        omega: 0.01,
+        lidar: None,
+    };
 
+    /// No noise on the states (whatever the lidar's).
     pub fn is_off(&self) -> bool {
         self.sigmas().iter().all(|&s| s == 0.0)
     }
@@ -52,8 +67,9 @@ impl SensorNoise {
         s
     }
 
-    /// Every standard deviation finite and ≥ 0; names the first that is not.
-    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+    /// Every standard deviation finite and ≥ 0, the lidar's spec valid; names the first field
+    /// that is not (the lidar's as `lidar.<field>`).
+    pub fn validate(&self) -> Result<(), (Vec<&'static str>, String)> {
         let fields = [
             ("position_m", self.position_m),
             ("heading_rad", self.heading_rad),
@@ -63,10 +79,14 @@ impl SensorNoise {
         ];
         for (field, v) in fields {
             if !v.is_finite() || v < 0.0 {
-                return Err((field, format!("must be a finite standard deviation >= 0 (got {v})")));
+                let msg = format!("must be a finite standard deviation >= 0 (got {v})");
+                return Err((vec![field], msg));
             }
         }
-        Ok(())
+        match self.lidar.map(|l| l.validate()) {
+            Some(Err((field, msg))) => Err((vec!["lidar", field], msg)),
+            _ => Ok(()),
+        }
     }
 
     /// What the sensors report at `tick` for car number `car` whose true state is `x`.
@@ -89,8 +109,8 @@ mod tests {
     #[test]
     fn off_is_the_truth_and_noise_has_its_sigma() {
         let x = [1.0, 2.0, 0.5, 3.0, 0.1, 0.2];
-        assert_eq!(SensorNoise::OFF.measure(1, 7, 0, &x), x);
-        let n = SensorNoise::MOCAP;
+        assert_eq!(Sensors::OFF.measure(1, 7, 0, &x), x);
+        let n = Sensors::MOCAP;
         let samples: Vec<State> = (0..4000).map(|k| n.measure(1, k, 2, &x)).collect();
         for (i, sigma) in n.sigmas().into_iter().enumerate() {
             let e: Vec<f64> = samples.iter().map(|m| m[i] - x[i]).collect();
@@ -105,9 +125,11 @@ mod tests {
 
     #[test]
     fn validation_names_the_field() {
-        let bad = SensorNoise { vy: -0.1, ..SensorNoise::OFF };
-        assert_eq!(bad.validate().unwrap_err().0, "vy");
-        assert!(SensorNoise { omega: f64::NAN, ..SensorNoise::OFF }.validate().is_err());
-        assert!(SensorNoise::MOCAP.validate().is_ok());
+        let bad = Sensors { vy: -0.1, ..Sensors::OFF };
+        assert_eq!(bad.validate().unwrap_err().0, ["vy"]);
+        let lidar = Some(LidarSpec { every: 0, ..LidarSpec::default() });
+        assert_eq!(Sensors { lidar, ..Sensors::OFF }.validate().unwrap_err().0, ["lidar", "every"]);
+        assert!(Sensors { omega: f64::NAN, ..Sensors::OFF }.validate().is_err());
+        assert!(Sensors::MOCAP.validate().is_ok());
     }
 }

@@ -6,7 +6,7 @@
 //! race's car: same plant, same sensors, same clock. What the dataset holds is what the car's
 //! agent was told and did: row `k` of the run folder's `telemetry.csv` is the true state at
 //! `t = k·Ts` and the input applied over `[t, t + Ts]`; the measurement is that state through
-//! the scenario's sensors ([`crate::sim::SensorNoise::measure`], a pure function of the seed,
+//! the scenario's sensors ([`crate::sim::Sensors::measure`], a pure function of the seed,
 //! the tick and the car, so it is exactly what the agent received). Each row is assigned to the
 //! programme's segment playing at its time; rows after the programme, or of a car no longer
 //! running, are left out.

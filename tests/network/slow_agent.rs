@@ -87,7 +87,7 @@ async fn drive(port: u16, race: RaceId, mut stall: Option<Stall>) {
                     running: o.status == CarStatus::Running,
                     plan: None,
                 }).collect();
-                let c = driver.step((t.tick, t.t), me.state, &info.obstacles, &field);
+                let c = driver.step((t.tick, t.t), (me.state, None), &info.obstacles, &field);
                 if let Some(s) = stall.as_mut().filter(|s| t.tick >= s.from && s.answers > 0) {
                     s.answers -= 1;
                     tokio::time::sleep(Duration::from_millis(s.ms)).await;

@@ -65,8 +65,8 @@ fn race_info() -> RaceInfo {
         time_limit_s: 60.0,
         clock: ClockMode::Lockstep,
         cars: vec![
-            CarSlot { id: car("blue"), profile: "nmpc-paper".into(), taken: false },
-            CarSlot { id: car("red"), profile: "pure-pursuit".into(), taken: true },
+            CarSlot { id: car("blue"), profile: "nmpc-paper".into(), taken: false, lidar: None },
+            CarSlot { id: car("red"), profile: "pure-pursuit".into(), taken: true, lidar: None },
         ],
         plans: false,
     }

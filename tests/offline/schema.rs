@@ -192,7 +192,22 @@ fn race_info(clock: ClockMode) -> RaceInfo {
         ts: 0.033,
         time_limit_s: 60.0,
         clock,
-        cars: vec![proto::CarSlot { id: car("a"), profile: "p".into(), taken: false }],
+        cars: vec![
+            proto::CarSlot { id: car("a"), profile: "p".into(), taken: false, lidar: None },
+            proto::CarSlot {
+                id: car("b"),
+                profile: "follow-the-gap".into(),
+                taken: true,
+                lidar: Some(proto::LidarInfo {
+                    beams: 1080,
+                    fov_rad: 4.7,
+                    range_m: 10.0,
+                    sigma_m: 0.01,
+                    mount_m: 0.2,
+                    every: 2,
+                }),
+            },
+        ],
         plans: true,
     }
 }

@@ -10,7 +10,7 @@ use std::path::Path;
 use pitwall::model::VehicleParams;
 use pitwall::race::run_in_process;
 use pitwall::scenario::load_scenario;
-use pitwall::sim::SensorNoise;
+use pitwall::sim::Sensors;
 use pitwall::sysid::fit::{fit, Bounds, Fit, FitOptions};
 use pitwall::sysid::record::{dataset_from_run, experiment_car};
 use pitwall::sysid::{with_zeta, Dataset, ZETA_LABELS};
@@ -21,7 +21,7 @@ fn experiment(scenario: &str, noise: bool) -> (Dataset, VehicleParams) {
     let mut s = load_scenario(&path).unwrap_or_else(|e| panic!("{e}"));
     assert!(!s.sensors.is_off(), "{scenario} has measurement noise by default");
     if !noise {
-        s.sensors = SensorNoise::OFF;
+        s.sensors = Sensors::OFF;
     }
     let (car, programme) = experiment_car(&s, None).unwrap();
     let tmp = tempfile::tempdir().unwrap();

@@ -89,7 +89,7 @@ pub async fn puppet(session: Session, race: RaceId, evil: bool) -> Puppet {
                         plan: None,
                     })
                     .collect();
-                let c = driver.step((t.tick, t.t), me.state, &info.obstacles, &field);
+                let c = driver.step((t.tick, t.t), (me.state, None), &info.obstacles, &field);
                 let bytes = proto::encode(&c);
                 publisher.put(bytes.clone()).await.unwrap();
                 done.good += 1;
