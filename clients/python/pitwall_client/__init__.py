@@ -15,7 +15,7 @@ or, with a callback, ``pc.run(controller, race="ID", car="py", endpoint=...)``.
 from .client import Car, Controller, Race, connect, drive, run
 from .errors import (CommandError, ConnectError, DecodeError, JoinRefused, LaunchError, PitwallError,
                      ProtocolError, ServerGone)
-from .messages import CarSlot, CarState, Event, Obstacle, RaceInfo, Tick
+from .messages import CarSlot, CarState, Event, LidarInfo, Obstacle, RaceInfo, Scan, Tick, decode_scan
 from .track import Projection, Track, TrackError
 
 __version__ = "0.1.0"
@@ -29,7 +29,7 @@ EXIT_SERVER_GONE = 3
 
 __all__ = [
     "connect", "run", "drive", "Race", "Car", "Controller",
-    "RaceInfo", "CarSlot", "Obstacle", "Tick", "CarState", "Event",
+    "RaceInfo", "CarSlot", "LidarInfo", "Obstacle", "Tick", "CarState", "Event", "Scan", "decode_scan",
     "Track", "Projection", "TrackError",
     "PitwallError", "ConnectError", "ProtocolError", "DecodeError", "JoinRefused", "CommandError",
     "ServerGone", "LaunchError",

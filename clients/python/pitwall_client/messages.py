@@ -8,6 +8,10 @@ server's ``decoding <kind>: ...`` shape.
 
 Encoding is compact JSON (no spaces), floats in their shortest round-trip form (Python's
 ``repr``), no NaN or Infinity (§1.3).
+
+Lidar scans (``car/<car>/scan``, §10) are binary, not JSON: :func:`decode_scan` applies the
+checks of pitwall's own decoder (``src/proto/scan.rs``) and raises a ``decoding scan: ...``
+:class:`~pitwall_client.errors.DecodeError` naming what is wrong.
 """
 
 from __future__ import annotations
@@ -238,12 +242,34 @@ class Obstacle:
 
 
 @dataclass(frozen=True)
+class LidarInfo:
+    """A car's lidar as ``RaceInfo.cars[].lidar`` describes it (protocol.md §7.1, §10): its
+    scans hold ``beams`` ranges over ``fov_rad`` (beam 0 at -fov/2, the rightmost), up to
+    ``range_m`` (what a beam that meets nothing reads), with Gaussian noise of ``sigma_m``,
+    from ``mount_m`` ahead of the centre of gravity; one scan at every tick divisible by
+    ``every``."""
+
+    beams: int
+    fov_rad: float
+    range_m: float
+    sigma_m: float
+    mount_m: float
+    every: int
+
+    def due(self, tick: int) -> bool:
+        """Whether the server scans at ``tick`` (a car that is running then, §10.1)."""
+        return tick % max(self.every, 1) == 0
+
+
+@dataclass(frozen=True)
 class CarSlot:
-    """A car of the race as ``RaceInfo.cars`` lists it (protocol.md §7.1)."""
+    """A car of the race as ``RaceInfo.cars`` lists it (protocol.md §7.1). ``lidar`` is set
+    only for a car that carries one (the key is optional on the wire)."""
 
     id: str
     profile: str
     taken: bool
+    lidar: LidarInfo | None = None
 
 
 @dataclass(frozen=True)
@@ -261,9 +287,29 @@ class RaceInfo:
     cars: list[CarSlot]
     plans: bool = False
 
+    def car(self, car: str) -> CarSlot | None:
+        """The slot of car ``car``, or None if the race has no such car."""
+        return next((c for c in self.cars if c.id == car), None)
+
+
+U32_MAX = 2**32 - 1
+
+LIDAR_FIELDS = ("beams", "fov_rad", "range_m", "sigma_m", "mount_m", "every")
+
+
+def _lidar(kind: str, where: str, raw: Any) -> LidarInfo:
+    o = _Obj(kind, where, raw, LIDAR_FIELDS)
+    beams, every = o.int("beams"), o.int("every")
+    for name, v in (("beams", beams), ("every", every)):
+        if v > U32_MAX:
+            o.fail(f"invalid value for `{name}`: {v}, expected a u32")
+    return LidarInfo(beams, o.float("fov_rad"), o.float("range_m"), o.float("sigma_m"),
+                     o.float("mount_m"), every)
+
 
 def decode_race_info(payload: bytes | str) -> RaceInfo:
-    """Decodes a ``RaceInfo`` (protocol.md §7.1; ``plans`` optional, default false, §1.3)."""
+    """Decodes a ``RaceInfo`` (protocol.md §7.1; ``plans`` optional, default false, and
+    ``cars[].lidar`` optional, absent for a car without a lidar, §1.3)."""
     kind = "race info"
     obj = parse_json(kind, payload)
     _version(kind, obj)
@@ -275,8 +321,10 @@ def decode_race_info(payload: bytes | str) -> RaceInfo:
         obstacles.append(Obstacle(b.float("x"), b.float("y"), b.float("radius")))
     cars = []
     for i, c in enumerate(o.list("cars")):
-        b = _Obj(kind, f"cars[{i}]: ", c, ["id", "profile", "taken"])
-        cars.append(CarSlot(b.id("id"), b.str("profile"), b.bool("taken")))
+        b = _Obj(kind, f"cars[{i}]: ", c, ["id", "profile", "taken"], ["lidar"])
+        # Absent or null: no lidar (the server's decoder takes null as none too).
+        lidar = _lidar(kind, f"cars[{i}].lidar: ", c["lidar"]) if c.get("lidar") is not None else None
+        cars.append(CarSlot(b.id("id"), b.str("profile"), b.bool("taken"), lidar))
     return RaceInfo(
         race=o.id("race", "race"),
         track_name=t.str("name"),
@@ -440,6 +488,116 @@ def decode_plan(payload: bytes | str) -> tuple[str, int, np.ndarray]:
         if not isinstance(p, list) or len(p) != 2 or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in p):
             o.fail("invalid value for `positions`: expected [x, y] pairs of numbers")
     return o.id("car"), o.int("tick"), np.array(pos, dtype=np.float64).reshape(-1, 2)
+
+
+# ----------------------------------------------------------------------------------------------
+# Lidar scans (§10): binary
+
+
+SCAN_MAGIC = b"PWLS"
+SCAN_VERSION = 1
+"""The scan encoding's own version (not ``"v"`` of the JSON messages), protocol.md §10.2."""
+SCAN_HEADER_BYTES = 56
+"""Header bytes before the ranges (a longer header is skipped: its length says where the
+ranges start)."""
+SCAN_MAX_BEAMS = 10_000
+_SCAN_HEADER = struct.Struct("<4sHHQddddII")
+
+
+def _rust_float(v: float) -> str:
+    """A float as pitwall's error texts print it (``NaN``, ``inf``)."""
+    return "NaN" if math.isnan(v) else ("inf" if v == math.inf else ("-inf" if v == -math.inf else repr(v)))
+
+
+@dataclass(frozen=True, eq=False)
+class Scan:
+    """One lidar scan (protocol.md §10): taken at ``tick``; beam i points at
+    ``angle_min_rad + i * angle_step_rad`` from the car's heading (counter-clockwise positive:
+    beam 0 is the rightmost), from ``mount_m`` ahead of the centre of gravity; ``ranges`` are
+    the distances (m, read-only float32), ``range_m`` where a beam met nothing."""
+
+    tick: int
+    angle_min_rad: float
+    angle_step_rad: float
+    range_m: float
+    mount_m: float
+    ranges: np.ndarray
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Scan):
+            return NotImplemented
+        return (self.tick, self.angle_min_rad, self.angle_step_rad, self.range_m, self.mount_m) == \
+            (other.tick, other.angle_min_rad, other.angle_step_rad, other.range_m, other.mount_m) and \
+            self.ranges.shape == other.ranges.shape and \
+            self.ranges.tobytes() == other.ranges.tobytes()
+
+    def __repr__(self) -> str:
+        return (f"Scan(tick={self.tick}, beams={self.beams}, angle_min_rad={self.angle_min_rad!r}, "
+                f"angle_step_rad={self.angle_step_rad!r}, range_m={self.range_m!r}, mount_m={self.mount_m!r})")
+
+    @property
+    def beams(self) -> int:
+        return len(self.ranges)
+
+    @property
+    def angles(self) -> np.ndarray:
+        """Every beam's bearing from the heading (rad, float64)."""
+        return self.angle_min_rad + self.angle_step_rad * np.arange(self.beams, dtype=np.float64)
+
+    def points(self) -> np.ndarray:
+        """The returns as ``(beams, 2)`` points in the car's body frame (x forward, y left, m,
+        from the centre of gravity)."""
+        a, r = self.angles, self.ranges.astype(np.float64)
+        return np.stack([self.mount_m + r * np.cos(a), r * np.sin(a)], axis=1)
+
+
+def decode_scan(payload: bytes | bytearray | memoryview) -> Scan:
+    """Decodes the bytes of ``car/<car>/scan`` (protocol.md §10.2) with the checks of pitwall's
+    decoder (§10.3): the magic ``PWLS``, version 1, a header length of at least 56, at most
+    10000 beams, a length of exactly the header plus 4 bytes a beam, finite header numbers
+    (``range_m`` and ``angle_step_rad`` > 0), every range in ``[0, range_m]``. Raises
+    :class:`~pitwall_client.errors.DecodeError` (``decoding scan: ...``) naming what is wrong.
+    Whether the beams are the race info's, and the tick newer than the last, is the receiver's
+    check (the client makes both)."""
+    kind = "scan"
+    b = bytes(payload)
+    if len(b) < SCAN_HEADER_BYTES:
+        raise DecodeError(kind, f"{len(b)} bytes, fewer than the {SCAN_HEADER_BYTES}-byte header")
+    magic, version, header, tick, amin, astep, range_m, mount_m, beams, _reserved = \
+        _SCAN_HEADER.unpack_from(b)
+    if magic != SCAN_MAGIC:
+        raise DecodeError(kind, 'the payload does not start with "PWLS"')
+    if version != SCAN_VERSION:
+        raise DecodeError(kind, f"encoding version {version}, this build reads {SCAN_VERSION}")
+    if header < SCAN_HEADER_BYTES:
+        raise DecodeError(kind, f"header length {header}, expected at least {SCAN_HEADER_BYTES}")
+    if beams > SCAN_MAX_BEAMS:
+        raise DecodeError(kind, f"{beams} beams (at most {SCAN_MAX_BEAMS})")
+    want = header + 4 * beams
+    if len(b) != want:
+        raise DecodeError(kind, f"{len(b)} bytes, but {beams} beams after a {header}-byte header are {want}")
+    for name, value, ok in (("range_m", range_m, range_m > 0.0), ("angle_min_rad", amin, True),
+                            ("angle_step_rad", astep, astep > 0.0), ("mount_m", mount_m, True)):
+        if not (math.isfinite(value) and ok):
+            raise DecodeError(kind, f"{name} is {_rust_float(value)}, not a finite number in range")
+    ranges = np.frombuffer(b, dtype="<f4", count=beams, offset=header).astype(np.float32)
+    # NaN fails both comparisons, as in pitwall's `!(r >= 0 && r <= range_m)`.
+    bad = np.flatnonzero(~((ranges >= 0.0) & (ranges.astype(np.float64) <= range_m)))
+    if bad.size:
+        i = int(bad[0])
+        raise DecodeError(kind, f"beam {i} reads {_rust_float(float(ranges[i]))}, outside [0, {_rust_float(range_m)}] m")
+    ranges.setflags(write=False)
+    return Scan(tick, amin, astep, range_m, mount_m, ranges)
+
+
+def encode_scan(scan: Scan) -> bytes:
+    """The bytes of ``car/<car>/scan`` for ``scan`` (protocol.md §10.2), as the server encodes
+    them: unchecked, for tests that play a server (or a rogue publisher)."""
+    ranges = np.asarray(scan.ranges, dtype="<f4")
+    return _SCAN_HEADER.pack(SCAN_MAGIC, SCAN_VERSION, SCAN_HEADER_BYTES, scan.tick, scan.angle_min_rad,
+                             scan.angle_step_rad, scan.range_m, scan.mount_m, len(ranges), 0) + ranges.tobytes()
 
 
 # ----------------------------------------------------------------------------------------------
