@@ -9,7 +9,8 @@ Written from the wire protocol, docs/protocol.md (sections cited as "protocol.md
     tick = race.next_tick()
     car.send(tick, 0.3, 0.0)
 
-or, with a callback, ``pc.run(controller, race="ID", car="py", endpoint=...)``.
+or, with a callback, ``pc.run(controller, race="ID", car="py", endpoint=...)``. A car with a
+lidar gets its scan in its ticks: ``tick.cars["py"].scan`` (``me.scan`` in a controller).
 """
 
 from .client import Car, Controller, Race, connect, drive, run

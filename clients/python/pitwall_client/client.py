@@ -1,11 +1,12 @@
-"""A race as a client sees it: connect, race info, claim, ticks, commands, plans, events
-(protocol.md §3, §4, §5, §6). :func:`connect` returns a :class:`Race`; :meth:`Race.claim`
-returns a :class:`Car`.
+"""A race as a client sees it: connect, race info, claim, ticks, commands, plans, lidar scans,
+events (protocol.md §3, §4, §5, §6, §10). :func:`connect` returns a :class:`Race`;
+:meth:`Race.claim` returns a :class:`Car`.
 """
 
 from __future__ import annotations
 
 import atexit
+import dataclasses
 import logging
 import math
 import os
@@ -20,7 +21,7 @@ import zenoh
 
 from . import messages as m
 from .errors import ConnectError, DecodeError, JoinRefused, PitwallError, ProtocolError
-from .messages import CarState, Event, RaceInfo, Tick
+from .messages import CarState, Event, LidarInfo, RaceInfo, Scan, Tick
 from .session import DEFAULT_LEASE_MS, make_config, open_session
 from .track import Track, TrackError
 
@@ -38,6 +39,9 @@ TAKEN = "is taken"
 RATE_LIMITED = "too many wrong credentials"
 """A refusal worth retrying: a guesser spent the car's budget of wrong credentials, and the
 server refused the join unread (protocol.md §3.3, refusal 9)."""
+REALTIME_SCAN_WAIT_S = 0.01
+"""Realtime: how long a tick waits for a due scan that is not here yet (a lost one never
+comes, and the clock does not wait) before it is returned with the newest scan held."""
 
 _JSON = zenoh.Encoding.APPLICATION_JSON
 
@@ -64,11 +68,56 @@ def _control_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
     )
 
 
+class ScanSlot:
+    """The newest lidar scan of one claimed car, as it arrives on ``car/<car>/scan``
+    (protocol.md §10). A scan is untrusted input: it must decode (:func:`messages.decode_scan`),
+    have the beams the race info announced and be newer than the one held; anything else is
+    dropped and counted (§10.3), as pitwall's agent does."""
+
+    def __init__(self, car: str, lidar: LidarInfo, cond: threading.Condition) -> None:
+        self.car = car
+        self.lidar = lidar
+        self._cond = cond
+        self.latest: Scan | None = None
+        """The newest scan kept."""
+        self.received = 0
+        """Scans kept."""
+        self.dropped = 0
+        """Scans dropped: malformed, another beam count, or not newer than the one held."""
+        self.last_drop: str | None = None
+        """Why the last dropped scan was dropped."""
+
+    def offer(self, payload: bytes) -> str | None:
+        """Keeps ``payload`` as the newest scan if it is one of this lidar, newer than the one
+        held; returns None, or why it was dropped. Wakes a :meth:`Race.next_tick` waiting."""
+        why = None
+        try:
+            scan = m.decode_scan(payload)
+        except DecodeError as e:
+            why = str(e)
+        else:
+            if scan.beams != self.lidar.beams:
+                why = f"{scan.beams} beams, the race info says {self.lidar.beams}"
+        with self._cond:
+            if why is None and self.latest is not None and self.latest.tick >= scan.tick:
+                why = f"tick {scan.tick} is not newer than the scan held (tick {self.latest.tick})"
+            if why is None:
+                self.latest = scan
+                self.received += 1
+                self._cond.notify_all()
+                return None
+            self.dropped += 1
+            self.last_drop = why
+        log.debug("car %s: dropping a scan: %s", self.car, why)
+        return why
+
+
 class Car:
     """A car this client has claimed (protocol.md §3.1 steps 4-5). Made by :meth:`Race.claim`."""
 
     def __init__(self, race: "Race", car: str, session_key: str, cmd: zenoh.Publisher,
-                 plan: zenoh.Publisher | None, race_id: str | None = None) -> None:
+                 plan: zenoh.Publisher | None, race_id: str | None = None,
+                 scans: ScanSlot | None = None, scan_sub: zenoh.Subscriber | None = None) -> None:
         self.race = race
         self.race_id = race_id if race_id is not None else race.id
         """The race the car was joined in: part of what every proof signs (protocol.md §3.4)."""
@@ -86,9 +135,34 @@ class Car:
         self.reason: str | None = None
         """The retirement reason, once retired."""
         self._token = None
+        self._scans = scans
+        self._scan_sub = scan_sub
+        self.lidar: LidarInfo | None = scans.lidar if scans is not None else None
+        """The car's lidar as the race info gives it (§7.1), or None if it carries none."""
 
     def __repr__(self) -> str:
         return f"Car({self.id!r}, out={self.out!r})"
+
+    @property
+    def scan(self) -> Scan | None:
+        """The newest valid scan received for this car (protocol.md §10), or None (no lidar,
+        or none yet). A controller gets the one its tick is answered with as ``me.scan``."""
+        return self._scans.latest if self._scans is not None else None
+
+    @property
+    def scans_received(self) -> int:
+        """Scans kept for this car (0 without a lidar)."""
+        return self._scans.received if self._scans is not None else 0
+
+    @property
+    def scans_dropped(self) -> int:
+        """Scans dropped for this car: malformed, another beam count than the race info's, or
+        not newer than the one held (§10.3). ``scan_drop_reason`` says why the last one was."""
+        return self._scans.dropped if self._scans is not None else 0
+
+    @property
+    def scan_drop_reason(self) -> str | None:
+        return self._scans.last_drop if self._scans is not None else None
 
     @property
     def publishes_plans(self) -> bool:
@@ -143,7 +217,7 @@ class Car:
             self._cmd.put(payload, encoding=_JSON)
 
     def _undeclare(self) -> None:
-        for ent in (self._token, self._cmd, self._plan):
+        for ent in (self._token, self._cmd, self._plan, self._scan_sub):
             if ent is not None:
                 try:
                     ent.undeclare()
@@ -174,6 +248,10 @@ class Race:
         self._cond = threading.Condition()
         self._newest: bytes | None = None
         self._last: int | None = None
+        self._pending: Tick | None = None
+        """The newest tick whose due scans are not all here yet (§10.3)."""
+        self._pending_until: float | None = None
+        """Realtime: when the pending tick goes without its scans."""
         self._events: list[Event] = []
         self._event_cbs: list[Callable[[Event], None]] = []
         self._standings_cbs: list[Callable[[dict], None]] = []
@@ -265,9 +343,10 @@ class Race:
 
     def claim(self, car: str, credential: str = "", plans: bool | None = None,
               agent: str = AGENT_NAME) -> Car:
-        """Claims ``car`` (protocol.md §3.1 steps 4-5): declares its command publisher (and the
-        plan publisher if ``plans``, default ``info.plans``), waits until the server's command
-        subscriber matches, then joins with ``credential`` (``""`` for a car without one).
+        """Claims ``car`` (protocol.md §3.1 steps 4-5): subscribes to its scans if the race info
+        gives it a lidar (§10), declares its command publisher (and the plan publisher if
+        ``plans``, default ``info.plans``), waits until the server's command subscriber
+        matches, then joins with ``credential`` (``""`` for a car without one).
         A refusal as taken or rate-limited is asked again every 100 ms for max(3 s, 2 x lease)
         (§3.3). Two different answers to the join (a rogue queryable beside the server, §2.4)
         raise :class:`~pitwall_client.ProtocolError`.
@@ -281,6 +360,14 @@ class Race:
             raise JoinRefused(car, str(e)) from None
         if car in self.cars:
             return self.cars[car]
+        slot_info = self.info.car(car)
+        lidar = slot_info.lidar if slot_info is not None else None
+        scans = ScanSlot(car, lidar, self._cond) if lidar is not None else None
+        # The scan subscriber first, like the routes of §3.1 step 3: the first tick's scan
+        # comes just before the first tick.
+        scan_sub = (self.session.declare_subscriber(f"{self.prefix}car/{car}/scan",
+                                                    lambda sample: scans.offer(sample.payload.to_bytes()))
+                    if scans is not None else None)
         cmd = _control_publisher(self.session, f"{self.prefix}car/{car}/cmd")
         use_plans = self.info.plans if plans is None else plans
         plan = _control_publisher(self.session, f"{self.prefix}car/{car}/plan") if use_plans else None
@@ -292,11 +379,11 @@ class Race:
                 log.warning("car %s: the server's command subscriber did not match within %s s", car, MATCH_TIMEOUT_S)
             key = self._join(car, credential, agent)
         except BaseException:
-            for p in (cmd, plan):
+            for p in (cmd, plan, scan_sub):
                 if p is not None:
                     p.undeclare()
             raise
-        c = Car(self, car, key, cmd, plan)
+        c = Car(self, car, key, cmd, plan, scans=scans, scan_sub=scan_sub)
         self.cars[car] = c
         return c
 
@@ -343,18 +430,37 @@ class Race:
         the race is over). A repeated tick is answered here by re-sending, unchanged, the
         commands already sent for it (protocol.md §4.7); older ones are ignored; a tick that
         does not decode is dropped with a warning (§1.6). The status of the claimed cars is
-        updated from the tick."""
+        updated from the tick.
+
+        A claimed car with a lidar gets its scan in the tick: ``tick.cars[car].scan``
+        (:class:`~pitwall_client.messages.CarState`). A tick at which a running car's scan is
+        due (§10.1) waits for that very scan: the server sends it just before the tick, but
+        this client hears each key on its own thread, so the tick can come first. In lockstep
+        it waits for as long as it takes: if the scan was lost, for the server's republish of
+        the tick and its scans (§4.7, §10.3). In realtime it waits at most
+        :data:`REALTIME_SCAN_WAIT_S`, then the scan is the newest held (look at its ``tick``)."""
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        lockstep = self.info.clock == "lockstep"
         while True:
             with self._cond:
-                while self._newest is None and self.over is None:
-                    left = None if deadline is None else deadline - time.monotonic()
-                    if left is not None and left <= 0:
+                while True:
+                    pending = self._pending
+                    if pending is not None and (self._scans_in(pending) or (
+                            self._pending_until is not None and time.monotonic() >= self._pending_until)):
+                        self._pending = None
+                        return self._deliver(pending)
+                    if self._newest is not None:
+                        raw, self._newest = self._newest, None
+                        break
+                    if self.over is not None:
+                        return None  # race over
+                    now = time.monotonic()
+                    if deadline is not None and now >= deadline:
                         return None
-                    self._cond.wait(left)
-                if self._newest is None:
-                    return None  # race over
-                raw, self._newest = self._newest, None
+                    waits = [deadline - now] if deadline is not None else []
+                    if pending is not None and self._pending_until is not None:
+                        waits.append(self._pending_until - now)
+                    self._cond.wait(max(0.0, min(waits)) if waits else None)
             try:
                 tick = m.decode_tick(raw)
             except DecodeError as e:
@@ -366,12 +472,46 @@ class Race:
                 for car in self.cars.values():
                     car._resend(tick.tick)
                 continue
-            self._last = tick.tick
-            for car in self.cars.values():
-                st = tick.cars.get(car.id)
-                if st is not None and st.status != "running" and car.out is None:
-                    car.out, car.reason = st.status, st.reason
-            return tick
+            with self._cond:
+                if self._pending is not None and tick.tick < self._pending.tick:
+                    continue
+                if not self._scans_in(tick):
+                    # Lockstep: this tick (or its republish) once its scans are here; realtime:
+                    # once they are, or a little later without them.
+                    self._pending = tick
+                    self._pending_until = None if lockstep else time.monotonic() + REALTIME_SCAN_WAIT_S
+                    continue
+                self._pending = None
+                return self._deliver(tick)
+
+    def _scans_in(self, tick: Tick) -> bool:
+        """Whether every claimed car that runs at ``tick`` and is due a scan there has it (§10.1:
+        the server scans the running cars at the ticks divisible by ``every``). Under the lock."""
+        for car in self.cars.values():
+            slot = car._scans
+            if slot is None or not slot.lidar.due(tick.tick):
+                continue
+            st = tick.cars.get(car.id)
+            if st is None or st.status != "running":
+                continue
+            if slot.latest is None or slot.latest.tick != tick.tick:
+                return False
+        return True
+
+    def _deliver(self, tick: Tick) -> Tick:
+        """``tick`` as :meth:`next_tick` returns it: the claimed cars' scans in, their status
+        updated. Under the lock, so the scans are the ones :meth:`_scans_in` saw."""
+        self._last = tick.tick
+        for car in self.cars.values():
+            st = tick.cars.get(car.id)
+            if st is None:
+                continue
+            if car._scans is not None:
+                st = dataclasses.replace(st, scan=car._scans.latest)
+                tick.cars[car.id] = st
+            if st.status != "running" and car.out is None:
+                car.out, car.reason = st.status, st.reason
+        return tick
 
     @property
     def last_tick(self) -> int | None:
@@ -528,14 +668,17 @@ def _ask_info(session: zenoh.Session, race: str, deadline: float) -> RaceInfo:
 
 
 Controller = Callable[[Tick, CarState, dict], Sequence]
-"""``controller(tick, me, others) -> (d, delta)`` or ``(d, delta, plan_positions)``."""
+"""``controller(tick, me, others) -> (d, delta)`` or ``(d, delta, plan_positions)``. For a car
+with a lidar, ``me.scan`` is the :class:`~pitwall_client.messages.Scan` the tick is answered
+with (protocol.md §10; None for a car without one)."""
 
 
 def drive(race: Race, car: Car, controller: Controller) -> int:
     """The tick loop for one claimed car (protocol.md §4, §9), after :meth:`Race.start`.
 
     Calls ``controller(tick, me, others)`` for every new tick in which the car runs (``others``:
-    the other cars by id, in starting order) and sends its ``(d, delta)`` with ``solve_ms`` the
+    the other cars by id, in starting order; ``me.scan``: the car's lidar scan for the tick, see
+    :meth:`Race.next_tick`) and sends its ``(d, delta)`` with ``solve_ms`` the
     wall time of the call; a third element, if returned, is a plan published first (§5.3).
     Returns 0 on ``race_over`` or when the car is finished or retired, 3 when the server is
     gone (no router for 0.75 s). Errors (:class:`~pitwall_client.CommandError` among them)

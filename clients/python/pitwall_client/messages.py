@@ -376,6 +376,11 @@ class CarState:
 
     ``state`` is ``[px, py, phi, vx, vy, omega]`` (m, m, rad, m/s body frame, m/s, rad/s); ``phi``
     is not wrapped (§4.1). ``reason`` is set only when ``status == "retired"``.
+
+    ``scan`` is not on the wire in a tick: :meth:`pitwall_client.Race.next_tick` sets it, for a
+    claimed car that carries a lidar, to the :class:`Scan` the tick is answered with (§10): in
+    lockstep the scan taken at this tick when one is due, else the newest held (None before
+    the first). It is None for every other car.
     """
 
     id: str
@@ -383,6 +388,7 @@ class CarState:
     status: str
     reason: str | None
     laps: int
+    scan: "Scan | None" = field(default=None, repr=False, compare=False)
 
     @property
     def px(self) -> float:

@@ -1,5 +1,6 @@
 """Lidar scans (protocol.md §10) and the race info's ``cars[].lidar`` (§7.1): the binary
-encoding against the doc's table and every refusal of pitwall's decoder (src/proto/scan.rs)."""
+encoding against the doc's table, every refusal of pitwall's decoder (src/proto/scan.rs), and
+the client's slot that keeps the newest valid scan of a car."""
 
 from __future__ import annotations
 
@@ -7,12 +8,14 @@ import json
 import math
 import re
 import struct
+import threading
 
 import numpy as np
 import pytest
 
 import pitwall_client as pc
 from pitwall_client import messages as m
+from pitwall_client.client import ScanSlot
 
 from test_messages import RACE_INFO
 
@@ -138,6 +141,25 @@ def test_race_info_with_a_lidar_car():
             m.decode_race_info(json.dumps(bad))
     with pytest.raises(pc.DecodeError, match="cars\\[0\\]: unknown field `lidars`"):  # still strict beside it
         m.decode_race_info(json.dumps(dict(RACE_INFO, cars=[dict(RACE_INFO["cars"][0], lidars=LIDAR)])))
+
+
+def small(tick: int, beams: int = 3, r: float = 1.5) -> bytes:
+    return table_bytes(tick, -1.0, 1.0, 10.0, 0.2, [r] * beams)
+
+
+def test_the_slot_keeps_the_newest_scan_of_its_lidar_only():
+    cond = threading.Condition()
+    slot = ScanSlot("py", pc.LidarInfo(3, 2.0, 10.0, 0.0, 0.2, 2), cond)
+    assert slot.latest is None
+    assert slot.offer(small(4)) is None and slot.latest.tick == 4
+    assert "not newer" in slot.offer(small(4))       # a replay
+    assert "not newer" in slot.offer(small(2))       # an older scan
+    assert slot.offer(small(6, beams=5)) == "5 beams, the race info says 3"  # another lidar's
+    assert slot.offer(b"PWLS and then nonsense").startswith("decoding scan: ")
+    assert slot.offer(small(8, r=11.0)).startswith("decoding scan: beam 0 reads 11.0")
+    assert slot.latest.tick == 4 and (slot.received, slot.dropped) == (1, 5)
+    assert slot.offer(small(6)) is None and slot.latest.tick == 6 and (slot.received, slot.dropped) == (2, 5)
+    assert slot.last_drop.startswith("decoding scan: beam 0")
 
 
 def test_scan_equality_is_bitwise():
