@@ -48,6 +48,15 @@ are 0), ``dx``, ``dy`` (its position in this car's body frame: x forward, y left
 The pose along the track comes from :meth:`pitwall_client.Track.project` of the tick's
 state (which is what the sensors measure, §4.1).
 
+**Lidar** (§10): for an agent whose car carries a lidar (the scenario's ``[sensors.lidar]``,
+unless the car says ``lidar = false``), the observation is a ``Dict`` space instead:
+``{"vector": <the vector above>, "scan": Box(0, range_m, (beams,), float32)}``, ``scan`` the
+ranges of the car's scan for the tick (beam 0 the rightmost, at ``-fov_rad / 2`` from the
+heading, counter-clockwise; :attr:`RaceEnv.lidar` has the lidar of each agent). Every tick at
+which a scan is due is observed with the scan taken at that tick (the client waits for it,
+:meth:`pitwall_client.Race.next_tick`); with ``every > 1`` the ticks between keep the last
+one. ``lidar_obs=False`` keeps the plain vector for every agent.
+
 **Reward** (default): progress along the track since the last step, the arc length gained
 (m), with the wrap at the line handled (:meth:`Track.progress`): the sum over an episode is
 the distance made along the track. ``reward_fn(ctx) -> float`` replaces it; ``ctx`` is a
@@ -65,8 +74,9 @@ once, without waiting for the other cars.
 (``running``, ``finished``, ``retired``), ``reason`` (the retirement reason or None),
 ``incidents`` (the ``incident_started`` events of this step that name the car, each a dict of
 the event's data plus ``t``), ``events`` (every event of this step that names the car, as
-``(kind, t, data)``), ``progress_m`` (the episode's progress so far) and ``race_over`` (the
-reason, once the race is over, else None).
+``(kind, t, data)``), ``progress_m`` (the episode's progress so far), ``race_over`` (the
+reason, once the race is over, else None) and, for a lidar car, ``scan_tick`` (the tick its
+observed scan was taken at, None before the first).
 
 ``render_mode`` is None: the env draws nothing (watch a race with ``pitwall view`` instead).
 :meth:`RaceEnv.state` is every car's ``[px, py, phi, vx, vy, omega]`` of the current tick.
@@ -194,6 +204,8 @@ class RaceEnv(ParallelEnv):
     - ``step_timeout_s``: give up waiting for the next tick after this long (60 s; a lockstep
       tick waits at most the scenario's ``tick_timeout_ms`` for a silent car).
     - ``server_args``, ``agent_args``: more flags for the processes.
+    - ``lidar_obs``: observe a lidar car's scan (a ``Dict`` observation, see the module doc;
+      default True); False keeps the plain vector.
     """
 
     metadata = {"name": "pitwall_race_v0", "render_modes": [], "is_parallelizable": True}
@@ -217,6 +229,7 @@ class RaceEnv(ParallelEnv):
         server_args: Sequence[str] = (),
         agent_args: Sequence[str] = (),
         render_mode: str | None = None,
+        lidar_obs: bool = True,
     ) -> None:
         if render_mode is not None:
             raise ValueError(f"render_mode {render_mode!r}: this env renders nothing (None only)")
@@ -275,12 +288,24 @@ class RaceEnv(ParallelEnv):
         self._obs_space = spaces.Box(-np.inf, np.inf, shape=(size,), dtype=np.float32)
         self._act_low = np.array([0.0, -STEERING_STOP], dtype=np.float32)
         self._act_high = np.array([1.0, STEERING_STOP], dtype=np.float32)
-        self._obs_spaces = {a: spaces.Box(-np.inf, np.inf, shape=(size,), dtype=np.float32) for a in ids}
+        self.lidar = {a: self.scenario.car(a).lidar for a in ids if self.scenario.car(a).lidar is not None}
+        """The lidar of each agent whose car carries one (as the scenario gives it; checked
+        against the race info at every reset)."""
+        self.lidar_obs = bool(lidar_obs)
+        self._obs_spaces = {a: self._space(a, size) for a in ids}
         self._act_spaces = {a: spaces.Box(self._act_low, self._act_high, dtype=np.float32) for a in ids}
         n = len(self.scenario.cars)
         self.state_space = spaces.Box(-np.inf, np.inf, shape=(6 * n,), dtype=np.float32)
 
     # --- spaces -----------------------------------------------------------------------------
+
+    def _space(self, agent: str, size: int) -> spaces.Space:
+        vector = spaces.Box(-np.inf, np.inf, shape=(size,), dtype=np.float32)
+        lidar = self.lidar.get(agent)
+        if lidar is None or not self.lidar_obs:
+            return vector
+        scan = spaces.Box(0.0, np.float32(lidar.range_m), shape=(lidar.beams,), dtype=np.float32)
+        return spaces.Dict({"vector": vector, "scan": scan})
 
     def observation_space(self, agent: str) -> spaces.Box:
         return self._obs_spaces[agent]
@@ -334,6 +359,12 @@ class RaceEnv(ParallelEnv):
                                         timeout_s=30.0)
             if self.race.info.clock != "lockstep":  # the TOML said lockstep; the server decides
                 raise PitwallError(f"race {self.procs.race_id} runs clock {self.race.info.clock!r}: RaceEnv needs lockstep")
+            for a in self.possible_agents:  # the spaces were made from the TOML's lidar
+                slot = self.race.info.car(a)
+                served = slot.lidar if slot is not None else None
+                if served != self.lidar.get(a):
+                    raise PitwallError(f"car {a}: the server's lidar {served} is not the scenario's "
+                                       f"{self.lidar.get(a)} that the observation space was made for")
             creds = {c.id: c.credential for c in self.scenario.cars if c.credential is not None}
             creds.update(self.credentials)
             self._cars = {a: self.race.claim(a, credential=creds.get(a, "")) for a in self.possible_agents}
@@ -464,7 +495,19 @@ class RaceEnv(ParallelEnv):
 
     # --- observations and infos ---------------------------------------------------------------
 
-    def _observe(self, agent: str, tick: Tick) -> np.ndarray:
+    def _observe(self, agent: str, tick: Tick) -> np.ndarray | dict:
+        vector = self._vector(agent, tick)
+        lidar = self.lidar.get(agent)
+        if lidar is None or not self.lidar_obs:
+            return vector
+        scan = tick.cars[agent].scan
+        if scan is None:  # not in lockstep, where the first tick waits for its scan
+            ranges = np.full(lidar.beams, lidar.range_m, dtype=np.float32)
+        else:
+            ranges = np.array(scan.ranges, dtype=np.float32)
+        return {"vector": vector, "scan": ranges}
+
+    def _vector(self, agent: str, tick: Tick) -> np.ndarray:
         f = self._features
         me = tick.cars[agent]
         proj = self._proj[agent]
@@ -493,6 +536,9 @@ class RaceEnv(ParallelEnv):
     def _info(self, agent: str, tick: Tick, events: list, status: str | None = None,
               reason: str | None = None) -> dict:
         st = tick.cars[agent]
+        extra = {}
+        if agent in self.lidar:
+            extra["scan_tick"] = st.scan.tick if st.scan is not None else None
         # A lap completed in the race's last step has no tick after it: its event counts.
         laps = [d["lap"] for kind, _, d in events
                 if kind == "lap_completed" and isinstance(d.get("lap"), int)]
@@ -506,6 +552,7 @@ class RaceEnv(ParallelEnv):
             "events": events,
             "progress_m": self._progress.get(agent, 0.0),
             "race_over": self.race.over if self.race is not None else None,
+            **extra,
         }
 
     def state(self) -> np.ndarray:

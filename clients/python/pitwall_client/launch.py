@@ -58,6 +58,7 @@ from pathlib import Path
 from typing import Iterable, Mapping, Sequence
 
 from .errors import LaunchError
+from .messages import LidarInfo
 
 try:  # Python >= 3.11
     import tomllib as _toml
@@ -70,6 +71,7 @@ except ModuleNotFoundError:  # pragma: no cover - Python 3.10
 __all__ = [
     "CREDENTIALS_ENV",
     "LEASE_MS",
+    "LIDAR_DEFAULTS",
     "RaceProcesses",
     "Scenario",
     "ScenarioCar",
@@ -91,6 +93,10 @@ READY_WITHIN_S = 60.0
 TAIL_LINES = 20
 
 _ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+
+#: What a ``[sensors.lidar]`` key left out is (pitwall's default scanner: 1080 beams over
+#: 4.7 rad, 10 m, no noise, 0.2 m ahead of the centre of gravity, every tick).
+LIDAR_DEFAULTS = {"beams": 1080, "fov_rad": 4.7, "range_m": 10.0, "sigma_m": 0.0, "mount_m": 0.2, "every": 1}
 
 
 # --- finding the binary and a port ------------------------------------------------------------
@@ -137,11 +143,13 @@ def free_endpoint() -> str:
 
 @dataclasses.dataclass(frozen=True)
 class ScenarioCar:
-    """One ``[[cars]]`` entry: its id, its profile's absolute path, its credential or None."""
+    """One ``[[cars]]`` entry: its id, its profile's absolute path, its credential or None, and
+    the lidar it carries (the scenario's ``[sensors.lidar]`` unless ``lidar = false``) or None."""
 
     id: str
     profile: Path
     credential: str | None = None
+    lidar: LidarInfo | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -181,6 +189,7 @@ def load_scenario(path: str | os.PathLike) -> Scenario:
             raw = _toml.load(f)
     except (OSError, ValueError) as e:
         raise LaunchError(f"scenario {path}: does not parse as TOML: {e}") from None
+    lidar = _lidar_spec(path, raw)
     cars_raw = raw.get("cars", [])
     if not isinstance(cars_raw, list) or not cars_raw:
         raise LaunchError(f"scenario {path}: no [[cars]]; add at least one car (id and profile)")
@@ -203,7 +212,13 @@ def load_scenario(path: str | os.PathLike) -> Scenario:
                 f"(looked for {prof_path}; profiles are relative to the scenario file)"
             )
         cred = c.get("credential")
-        cars.append(ScenarioCar(cid, prof_path, cred if isinstance(cred, str) else None))
+        carries = c.get("lidar")
+        if carries is not None and not isinstance(carries, bool):
+            raise LaunchError(f"scenario {path}: car {cid}: lidar = {carries!r}; give true or false")
+        if carries is True and lidar is None:
+            raise LaunchError(f"scenario {path}: car {cid} asks for a lidar but the scenario has no [sensors.lidar]")
+        cars.append(ScenarioCar(cid, prof_path, cred if isinstance(cred, str) else None,
+                                None if carries is False else lidar))
     ids = [c.id for c in cars]
     if len(set(ids)) != len(ids):
         raise LaunchError(f"scenario {path}: a car id appears twice: {', '.join(ids)}")
@@ -216,6 +231,27 @@ def load_scenario(path: str | os.PathLike) -> Scenario:
         time_limit_s=float(raw.get("time_limit_s", 600.0)),
         cars=tuple(cars),
     )
+
+
+def _lidar_spec(path, raw: dict) -> LidarInfo | None:
+    """The scenario's ``[sensors.lidar]``, its keys defaulted as the server defaults them (the
+    server checks the values; this only reads them), or None without one."""
+    sensors = raw.get("sensors", {})
+    table = sensors.get("lidar") if isinstance(sensors, dict) else None
+    if table is None:
+        return None
+    if not isinstance(table, dict):
+        raise LaunchError(f"scenario {path}: sensors.lidar must be a table")
+    unknown = sorted(set(table) - set(LIDAR_DEFAULTS))
+    if unknown:
+        raise LaunchError(f"scenario {path}: sensors.lidar: unknown key {unknown[0]!r}, expected one of "
+                          + ", ".join(LIDAR_DEFAULTS))
+    spec = {**LIDAR_DEFAULTS, **table}
+    try:
+        return LidarInfo(int(spec["beams"]), float(spec["fov_rad"]), float(spec["range_m"]),
+                         float(spec["sigma_m"]), float(spec["mount_m"]), int(spec["every"]))
+    except (TypeError, ValueError) as e:
+        raise LaunchError(f"scenario {path}: sensors.lidar: {e}") from None
 
 
 def agent_groups(n: int, processes: int | None) -> list[range]:

@@ -22,6 +22,7 @@ pytest.importorskip("gymnasium")
 from pettingzoo.test import parallel_api_test  # noqa: E402
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
+import pitwall_client as pc  # noqa: E402
 from pitwall_client.env import OBS_FIELDS, STEERING_STOP, RaceEnv, SingleCarEnv, obs_size  # noqa: E402
 from pitwall_client.errors import LaunchError  # noqa: E402
 from pitwall_client.launch import find_pitwall  # noqa: E402
@@ -254,3 +255,88 @@ def test_reset_is_reproducible(tmp_path):
     finally:
         env.close()
     assert np.array_equal(runs[0], runs[1])
+
+
+# --- lidar (protocol.md §10) ------------------------------------------------------------------
+
+def test_parallel_api_with_a_lidar_car_and_one_without(tmp_path):
+    env = RaceEnv(SCENARIOS / "env-lidar.toml", agents=["py", "pp"], out=tmp_path, max_steps=60)
+    try:
+        space = env.observation_space("py")
+        assert set(space.spaces) == {"vector", "scan"}
+        assert space["vector"].shape == (obs_size(3),)
+        assert space["scan"].shape == (360,) and space["scan"].dtype == np.float32
+        assert float(space["scan"].low.min()) == 0.0 and float(space["scan"].high.max()) == 8.0
+        assert env.observation_space("pp").shape == (obs_size(3),)  # lidar = false: the plain vector
+        assert env.lidar == {"py": pc.LidarInfo(360, 4.7, 8.0, 0.01, 0.2, 2)}
+        parallel_api_test(env, num_cycles=60)
+    finally:
+        env.close()
+
+
+def test_lidar_observations_are_the_scans_the_server_sent(tmp_path):
+    """Scans every second tick: an even tick is observed with its own scan, an odd one with the
+    scan before; each is the server's, as a bystander on the scan key reads it."""
+    import zenoh
+
+    from pitwall_client import messages as m
+    from pitwall_client.session import make_config
+
+    env = RaceEnv(SCENARIOS / "env-lidar.toml", agents=["py"], out=tmp_path, max_steps=40)
+    sent: dict[int, bytes] = {}
+    try:
+        obs, info = env.reset()
+        watch = zenoh.open(make_config(env.procs.endpoint, None, 1000))
+        sub = watch.declare_subscriber(f"pitwall/{env.procs.race_id}/car/py/scan",
+                                       lambda s: sent.setdefault(m.decode_scan(s.payload.to_bytes()).tick,
+                                                                 s.payload.to_bytes()))
+        seen = []
+        while env.agents:
+            assert env.observation_space("py").contains(obs["py"])
+            k, scan_tick = info["py"]["tick"], info["py"]["scan_tick"]
+            assert scan_tick == k - k % 2, (k, scan_tick)
+            seen.append((scan_tick, obs["py"]["scan"]))
+            obs, rew, term, trunc, info = env.step({"py": follow(obs["py"]["vector"])})
+        sub.undeclare()
+        watch.close()
+    finally:
+        env.close()
+    checked = 0
+    for scan_tick, ranges in seen:
+        if scan_tick in sent:
+            assert ranges.tobytes() == m.decode_scan(sent[scan_tick]).ranges.tobytes(), scan_tick
+            checked += 1
+    assert checked > 30
+    assert not np.array_equal(seen[-1][1], seen[-3][1])  # the scans move (and are noisy)
+
+
+def test_the_default_lidar_is_the_servers(tmp_path):
+    """py-lidar.toml gives only `beams`: the spaces made from the client's defaults must be
+    the lidar the server announces (reset checks it against the race info)."""
+    env = RaceEnv(SCENARIOS / "py-lidar.toml", agents=["py"], out=tmp_path, max_steps=3)
+    try:
+        obs, info = env.reset()
+        assert env.race.info.car("py").lidar == env.lidar["py"] == pc.LidarInfo(1080, 4.7, 10.0, 0.0, 0.2, 1)
+        assert obs["py"]["scan"].shape == (1080,) and info["py"]["scan_tick"] == info["py"]["tick"]
+    finally:
+        env.close()
+
+
+def test_lidar_obs_false_keeps_the_vector(tmp_path):
+    env = RaceEnv(SCENARIOS / "env-lidar.toml", agents=["py"], out=tmp_path, max_steps=5, lidar_obs=False)
+    try:
+        assert env.observation_space("py").shape == (obs_size(3),)
+        obs, info = env.reset()
+        assert obs["py"].shape == (obs_size(3),) and info["py"]["scan_tick"] == 0
+    finally:
+        env.close()
+
+
+def test_single_car_env_with_a_lidar_passes_gymnasium_check_env(tmp_path):
+    env = SingleCarEnv(SCENARIOS / "env-lidar.toml", car="py", out=tmp_path, max_steps=30)
+    try:
+        check_env(env, skip_render_check=True)
+        obs, info = env.reset(seed=3)
+        assert env.observation_space.contains(obs) and obs["scan"].shape == (360,)
+    finally:
+        env.close()

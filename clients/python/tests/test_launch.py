@@ -89,6 +89,28 @@ def test_scenario_profiles_resolve_relative_to_the_file():
     assert sec.car("pp").credential == "pp-secret-2"
 
 
+def test_the_scenarios_lidar_with_the_servers_defaults(tmp_path):
+    from pitwall_client.messages import LidarInfo
+
+    sc = load_scenario(SCENARIOS / "py-lidar.toml")  # only `beams` given: the rest defaulted
+    assert sc.car("py").lidar == LidarInfo(1080, 4.7, 10.0, 0.0, 0.2, 1)
+    duo = load_scenario(SCENARIOS / "env-lidar.toml")
+    assert duo.car("py").lidar == LidarInfo(360, 4.7, 8.0, 0.01, 0.2, 2)
+    assert duo.car("pp").lidar is None  # lidar = false
+    assert load_scenario(SCENARIOS / "env-duel.toml").car("py").lidar is None  # no [sensors.lidar]
+    base = (SCENARIOS / "env-lidar.toml").read_text().replace("../../../../", str(REPO) + "/")
+    for text, why in [
+        (base.replace("every = 2", "every = 2\nrays = 3"), "sensors.lidar: unknown key 'rays'"),
+        (base.replace("lidar = false", 'lidar = "no"'), "car pp: lidar = 'no'; give true or false"),
+        (base.split("[sensors.lidar]")[0] + base.split("every = 2")[1].replace("lidar = false", "lidar = true"),
+         "car pp asks for a lidar but the scenario has no"),
+    ]:
+        bad = tmp_path / "bad.toml"
+        bad.write_text(text)
+        with pytest.raises(LaunchError, match=why):
+            load_scenario(bad)
+
+
 def test_bad_scenario_path_is_named(tmp_path):
     missing = tmp_path / "nope.toml"
     with pytest.raises(LaunchError, match=r"scenario .*nope\.toml: no such file"):
