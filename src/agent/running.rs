@@ -175,6 +175,9 @@ impl Running {
             }
             return Ok(());
         }
+        for slot in self.scans.iter().flatten() {
+            slot.saw(tick.tick);
+        }
         if self.scan_missing(tick) {
             tracing::debug!(tick = tick.tick, "a scan of this tick has not come; waiting for it");
             return Ok(());

@@ -4,7 +4,9 @@
 //! arrival order: the server publishes a car's scan before the tick it was taken at, on the
 //! same link and priority, so the scan is in its slot by the time the tick is read. A scan is
 //! untrusted network input: it must decode ([`Scan::decode`]), have the beams the race info
-//! announced, and be newer than the one held; anything else is dropped and counted.
+//! announced, be newer than the one held and no further ahead of the newest tick seen than
+//! the lidar's period (a scan "from the future" would otherwise shut the real ones out, and
+//! stall a lockstep car); anything else is dropped and counted.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -21,13 +23,20 @@ use crate::proto::{keys, CarId, LidarInfo, RaceId, Scan};
 pub struct ScanSlot {
     pub lidar: LidarInfo,
     latest: Mutex<Option<Arc<Scan>>>,
+    /// The newest tick the agent has seen.
+    now: AtomicU64,
     /// Scans dropped: malformed, another beam count, or not newer than the one held.
     pub dropped: AtomicU64,
 }
 
 impl ScanSlot {
     pub fn new(lidar: LidarInfo) -> Self {
-        Self { lidar, latest: Mutex::new(None), dropped: AtomicU64::new(0) }
+        Self { lidar, latest: Mutex::new(None), now: AtomicU64::new(0), dropped: AtomicU64::new(0) }
+    }
+
+    /// The agent has seen tick `tick`.
+    pub fn saw(&self, tick: u64) {
+        self.now.fetch_max(tick, Ordering::Relaxed);
     }
 
     /// Keeps `bytes` as the newest scan if they are one, of this lidar, newer than the last.
@@ -38,6 +47,11 @@ impl ScanSlot {
             false => {
                 Err(format!("{} beams, the race info says {}", s.ranges.len(), self.lidar.beams))
             }
+        });
+        let ahead = self.now.load(Ordering::Relaxed) + u64::from(self.lidar.every.max(1));
+        let scan = scan.and_then(|s| match s.tick <= ahead {
+            true => Ok(s),
+            false => Err(format!("tick {} is ahead of the race (at most {ahead})", s.tick)),
         });
         let mut latest = self.latest.lock().unwrap_or_else(|p| p.into_inner());
         let kept = scan.and_then(|s| match latest.as_ref().is_some_and(|l| l.tick >= s.tick) {
@@ -126,15 +140,19 @@ mod tests {
         };
         let slot = ScanSlot::new(lidar);
         assert!(slot.latest().is_none());
+        assert!(slot.offer(&bytes(4, 3)).is_err(), "two periods ahead of tick 0, the newest seen");
+        slot.saw(3);
         assert!(slot.offer(&bytes(4, 3)).is_ok());
         assert!(slot.offer(&bytes(4, 3)).is_err(), "a replay");
         assert!(slot.offer(&bytes(2, 3)).is_err(), "an older scan");
         assert!(slot.offer(&bytes(6, 5)).is_err(), "another lidar's");
         assert!(slot.offer(b"PWLS and then nonsense").is_err());
         assert_eq!(slot.latest().map(|s| s.tick), Some(4));
+        slot.saw(4);
         assert!(slot.offer(&bytes(6, 3)).is_ok());
         assert_eq!(slot.latest().map(|s| s.tick), Some(6));
-        assert_eq!(slot.dropped.load(Ordering::Relaxed), 4);
+        assert!(slot.offer(&bytes(1_000_000, 3)).is_err(), "a scan from the future");
+        assert_eq!(slot.dropped.load(Ordering::Relaxed), 6);
         assert!(slot.due(6) && !slot.due(7));
     }
 }

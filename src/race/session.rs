@@ -21,6 +21,7 @@ use crate::model::{Input, Plant, State};
 use crate::scenario::{Clock, Scenario};
 use crate::sim::collide::Place;
 use crate::sim::lidar::{Lidar, Walls};
+use crate::sim::odometry::Told;
 use crate::sim::{CarSpec, EventKind, RaceEvent, RaceStatus, RetireReason, Sensors, World};
 
 /// What arrived for one car before a tick.
@@ -47,8 +48,9 @@ pub struct CarView {
     pub id: String,
     /// The car's true (plant) state `[px, py, phi, vx, vy, omega]`; frozen once it stops.
     pub state: State,
-    /// What the sensors report: `state` with the scenario's measurement noise
-    /// ([`Sensors::measure`]); what the agents are told. `state` itself without noise.
+    /// What the sensors report: `state` with the scenario's measurement noise and bias
+    /// ([`Sensors::measure`]), at its rate, dead-reckoned for odometry ([`Told`]); what the
+    /// agents are told. `state` itself without any of these.
     pub measured: State,
     /// The input held for it: what was applied over the last tick, `u(t_{k−1})`.
     pub input: Input,
@@ -86,6 +88,13 @@ impl CarScan {
     }
 }
 
+/// Each car's told state at the start, from its snapshot's true state.
+fn cars_told(cars: &[CarView], scenario: &Scenario) -> Vec<Told> {
+    let start =
+        |(i, c): (usize, &CarView)| Told::start(&scenario.sensors, scenario.seed, i, &c.state);
+    cars.iter().enumerate().map(start).collect()
+}
+
 /// The lidars of a race: each car's, and the track's walls they scan (built once).
 struct Lidars {
     walls: Walls,
@@ -115,6 +124,8 @@ pub struct Session {
     sensors: Sensors,
     /// None when no car carries a lidar.
     lidars: Option<Lidars>,
+    /// What each car's agent was told last (a rate, odometry: [`Told`]).
+    told: Vec<Told>,
     cars: Vec<CarInfo>,
     dir: PathBuf,
     snapshot: Snapshot,
@@ -166,11 +177,10 @@ impl Session {
         let events = EventLog::create(out_dir.join("events.jsonl"))?;
         let telemetry = TelemetryLog::create(out_dir.join("telemetry.csv"))?;
 
-        let cars = (0..world.num_cars())
+        let cars: Vec<CarView> = (0..world.num_cars())
             .map(|i| {
                 let state = world.observation(i).unwrap_or_default();
-                let measured =
-                    scenario.sensors.measure(scenario.seed, world.tick_index(), i, &state);
+                let measured = Told::start(&scenario.sensors, scenario.seed, i, &state).state;
                 CarView {
                     id: scenario.cars[i].id.clone(),
                     state,
@@ -183,6 +193,7 @@ impl Session {
                 }
             })
             .collect();
+        let told = cars_told(&cars, scenario);
         let lidars = scenario.cars.iter().any(|c| c.lidar.is_some()).then(|| Lidars {
             walls: Walls::new(&scenario.track),
             cars: scenario.cars.iter().map(|c| c.lidar.map(Lidar::new)).collect(),
@@ -203,6 +214,7 @@ impl Session {
             running: Vec::new(),
             inputs: Vec::new(),
             lidars,
+            told,
         };
         session.scan();
         Ok(session)
@@ -320,7 +332,8 @@ impl Session {
         let tick = self.snapshot.tick;
         for (i, car) in self.snapshot.cars.iter_mut().enumerate() {
             car.state = self.world.observation(i).unwrap_or(car.state);
-            car.measured = self.sensors.measure(self.seed, tick, i, &car.state);
+            let ts = self.world.rules().ts;
+            car.measured = self.told[i].next(&self.sensors, (self.seed, tick, i), &car.state, ts);
         }
         self.scan();
         for e in &events {

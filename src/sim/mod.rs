@@ -20,7 +20,8 @@
 //! - [`fault`]: who was at fault in a car–car contact (rear end, blocking), and penalties.
 //! - [`laps`]: start/finish crossings, progress, lap and sector times.
 //! - [`rules`]: [`RaceRules`], [`ContactPolicy`], [`RetireReason`], the grid.
-//! - [`sensors`]: [`Sensors`], what the agents are told of the cars' states.
+//! - [`sensors`]: [`Sensors`], what the agents are told of the cars' states; [`odometry`]:
+//!   that told state kept from tick to tick (a rate, dead reckoning).
 //! - [`lidar`]: a 2D lidar's scan; `scan`: a car's scan in the world ([`World::scan`]).
 //! - [`events`]: [`RaceEvent`]s of a step.
 //! - [`results`]: [`Results`] as written to `results.json`, the ranking.
@@ -36,6 +37,7 @@ pub mod events;
 pub mod fault;
 pub mod laps;
 pub mod lidar;
+pub mod odometry;
 mod overtakes;
 mod record;
 pub mod render;

@@ -20,7 +20,7 @@ use crate::stats::hash_normal;
 
 /// The `[sensors]` table: standard deviations of the measurement noise, per state component,
 /// and the lidar the cars carry.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Sensors {
     /// `px` and `py` (m).
@@ -33,15 +33,39 @@ pub struct Sensors {
     pub vy: f64,
     /// `omega` (rad/s).
     pub omega: f64,
+    /// Constant offsets added to each measurement (`[sensors.bias]`: a miscalibrated wheel
+    /// encoder, a gyro's bias).
+    pub bias: Bias,
+    /// The measured state is updated every this many ticks and held between (1: every tick).
+    pub every: u32,
+    /// Position and heading are dead-reckoned from the measured `vx`, `vy` and `omega`
+    /// (wheel odometry and a gyro), from the true starting pose, instead of measured: they
+    /// drift ([`super::odometry`]).
+    pub odometry: bool,
     /// The lidar of every car (`[sensors.lidar]`), unless a car says `lidar = false`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub lidar: Option<LidarSpec>,
 }
 
+impl Default for Sensors {
+    fn default() -> Self {
+        Sensors::OFF
+    }
+}
+
 impl Sensors {
     /// No noise: measurements are the true state.
-    pub const OFF: Sensors =
-        Sensors { position_m: 0.0, heading_rad: 0.0, vx: 0.0, vy: 0.0, omega: 0.0, lidar: None };
+    pub const OFF: Sensors = Sensors {
+        position_m: 0.0,
+        heading_rad: 0.0,
+        vx: 0.0,
+        vy: 0.0,
+        omega: 0.0,
+        bias: Bias::ZERO,
+        every: 1,
+        odometry: false,
+        lidar: None,
+    };
 
     /// A motion-capture system with a state estimator on a 1:10 car: 2 mm, 3 mrad, 1 cm/s,
     /// 5 mm/s, 10 mrad/s. What the system-identification scenario uses.
@@ -51,12 +75,20 @@ impl Sensors {
         vx: 0.01,
         vy: 0.005,
         omega: 0.01,
+        bias: Bias::ZERO,
+        every: 1,
+        odometry: false,
         lidar: None,
     };
 
-    /// No noise on the states (whatever the lidar's).
+    /// No noise and no bias on the states (whatever the lidar's).
     pub fn is_off(&self) -> bool {
-        self.sigmas().iter().all(|&s| s == 0.0)
+        self.sigmas().iter().chain(&self.bias.offsets()).all(|&s| s == 0.0)
+    }
+
+    /// The told state is the measurement of every tick: no hold, no dead reckoning.
+    pub fn is_direct(&self) -> bool {
+        self.every == 1 && !self.odometry
     }
 
     /// Per state component, in state order.
@@ -83,6 +115,14 @@ impl Sensors {
                 return Err((vec![field], msg));
             }
         }
+        for (field, v) in self.bias.named() {
+            if !v.is_finite() {
+                return Err((vec!["bias", field], format!("must be a finite offset (got {v})")));
+            }
+        }
+        if self.every == 0 {
+            return Err((vec!["every"], "must be at least 1 (a measurement every tick)".into()));
+        }
         match self.lidar.map(|l| l.validate()) {
             Some(Err((field, msg))) => Err((vec!["lidar", field], msg)),
             _ => Ok(()),
@@ -94,11 +134,55 @@ impl Sensors {
         if self.is_off() {
             return *x;
         }
-        let sigmas = self.sigmas();
+        let (sigmas, bias) = (self.sigmas(), self.bias.offsets());
         std::array::from_fn(|i| {
             let key = (car as u64) * NX as u64 + i as u64;
-            x[i] + sigmas[i] * hash_normal(seed, tick, key)
+            let m = x[i] + sigmas[i] * hash_normal(seed, tick, key);
+            // Added only when set, so that an unbiased measurement is the old one to the bit.
+            if bias[i] == 0.0 {
+                m
+            } else {
+                m + bias[i]
+            }
         })
+    }
+}
+
+/// Constant measurement offsets, per state component (`[sensors.bias]`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Bias {
+    /// Both `px` and `py` (m).
+    pub position_m: f64,
+    /// `phi` (rad).
+    pub heading_rad: f64,
+    /// `vx` (m/s).
+    pub vx: f64,
+    /// `vy` (m/s).
+    pub vy: f64,
+    /// `omega` (rad/s).
+    pub omega: f64,
+}
+
+impl Bias {
+    pub const ZERO: Bias = Bias { position_m: 0.0, heading_rad: 0.0, vx: 0.0, vy: 0.0, omega: 0.0 };
+
+    fn named(&self) -> [(&'static str, f64); 5] {
+        [
+            ("position_m", self.position_m),
+            ("heading_rad", self.heading_rad),
+            ("vx", self.vx),
+            ("vy", self.vy),
+            ("omega", self.omega),
+        ]
+    }
+
+    /// Per state component, in state order.
+    pub fn offsets(&self) -> [f64; NX] {
+        let mut b = [0.0; NX];
+        (b[PX], b[PY], b[PHI]) = (self.position_m, self.position_m, self.heading_rad);
+        (b[VX], b[VY], b[OMEGA]) = (self.vx, self.vy, self.omega);
+        b
     }
 }
 
