@@ -189,13 +189,18 @@ impl PurePursuit {
     /// The duty holding speed `v` on a straight: eq. (3) applied at both axles balances
     /// rolling resistance and drag, `(Cm1 − Cm2 v) d = Cm3 + Cm4 v²`.
     pub fn steady_duty(&self, v: f64) -> f64 {
-        let p = &self.vehicle;
-        let drive = p.cm1 - p.cm2 * v;
-        if drive <= 0.0 {
-            return 1.0;
-        }
-        ((p.cm3 + p.cm4 * v * v) / drive).clamp(0.0, 1.0)
+        steady_duty(&self.vehicle, v)
     }
+}
+
+/// The duty holding speed `v` on a straight for a car of parameters `p`: `(Cm1 − Cm2 v) d =
+/// Cm3 + Cm4 v²`, within [0, 1] (1 where the drive cannot reach `v`).
+pub fn steady_duty(p: &VehicleParams, v: f64) -> f64 {
+    let drive = p.cm1 - p.cm2 * v;
+    if drive <= 0.0 {
+        return 1.0;
+    }
+    ((p.cm3 + p.cm4 * v * v) / drive).clamp(0.0, 1.0)
 }
 
 #[cfg(test)]
