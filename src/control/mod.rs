@@ -10,6 +10,7 @@
 //! - [`planner`]: the reference generator of eq. (6): `p_d` and the corridor centres `p'_k`.
 //! - [`nmpc`]: problem (7), solved by PANOC inside OpEn's ALM/penalty method; its presets.
 //! - [`pure_pursuit`]: the geometric baseline.
+//! - [`follow_gap`]: the reactive baseline, follow the gap on the lidar scan alone.
 //! - [`scan`]: a lidar scan as a controller reads it.
 //! - [`opponents`]: which other cars enter a solve, and where each will be.
 //! - [`excitation`]: the identification's programme of manoeuvres, and its driver.
@@ -18,6 +19,7 @@
 //! Pure: depends on `model` and `track` only.
 
 pub mod excitation;
+pub mod follow_gap;
 pub mod nmpc;
 pub mod opponents;
 pub mod planner;
