@@ -2,8 +2,9 @@
 //! [`Answer`] out.
 //!
 //! A closed set, so an enum ([`Controller`]): the paper's NMPC (reference generator of eq. (6)
-//! feeding problem (7)), the pure-pursuit baseline, and the system-identification driver. Each
-//! is built once per car and reused every tick.
+//! feeding problem (7)), the pure-pursuit baseline, the follow-the-gap baseline on a lidar
+//! scan, and the system-identification driver. Each is built once per car and reused every
+//! tick.
 //!
 //! - [`view`]: what a car sees of the others at a tick, and its step on it: the one function
 //!   the in-process race, the agent and the benches call.
@@ -34,11 +35,12 @@ use std::time::Instant;
 use serde::Serialize;
 
 use crate::control::excitation::Excitation;
+use crate::control::follow_gap::{FollowTheGap, FollowTheGapTuning};
 use crate::control::nmpc::tuning::NmpcTuning;
 use crate::control::nmpc::{Nmpc, Opponent, SolveReport, SolveStatus};
 use crate::control::planner::{Reference, ReferenceGenerator};
 use crate::control::pure_pursuit::{PurePursuit, PurePursuitTuning};
-use crate::model::{Input, State, VehicleParams};
+use crate::model::{Input, State, VehicleParams, VX};
 use crate::track::{Obstacle, Track};
 use opponents::PlanView;
 use profile::{ControllerConfig, Profile};
@@ -196,6 +198,7 @@ impl NmpcController {
 pub enum Controller {
     Nmpc(Box<NmpcController>),
     PurePursuit(PurePursuit),
+    FollowTheGap(FollowTheGap),
     /// Not a racing controller: the system-identification experiment's driver.
     Excitation(Box<Excitation>),
 }
@@ -213,6 +216,10 @@ impl Controller {
         Controller::PurePursuit(PurePursuit::new(tuning, vehicle, track))
     }
 
+    pub fn follow_the_gap(tuning: FollowTheGapTuning, vehicle: VehicleParams) -> Self {
+        Controller::FollowTheGap(FollowTheGap::new(tuning, vehicle))
+    }
+
     /// The controller a profile asks for, believing the profile's vehicle parameters, on
     /// `track` at the control period `ts`.
     pub fn from_profile(profile: &Profile, track: Arc<Track>, ts: f64) -> Self {
@@ -220,6 +227,7 @@ impl Controller {
         match &profile.controller {
             ControllerConfig::Nmpc(t) => Controller::nmpc(t.clone(), vehicle, track, ts),
             ControllerConfig::PurePursuit(t) => Controller::pure_pursuit(t.clone(), vehicle, track),
+            ControllerConfig::FollowTheGap(t) => Controller::follow_the_gap(t.clone(), vehicle),
             ControllerConfig::Excitation(p) => {
                 Controller::Excitation(Box::new(Excitation::new(p.clone(), vehicle, track)))
             }
@@ -247,6 +255,7 @@ impl Controller {
         match self {
             Controller::Nmpc(_) => "nmpc",
             Controller::PurePursuit(_) => "pure-pursuit",
+            Controller::FollowTheGap(_) => "follow-the-gap",
             Controller::Excitation(_) => "excitation",
         }
     }
@@ -257,6 +266,11 @@ impl Controller {
             Controller::PurePursuit(pp) => {
                 let start = Instant::now();
                 let u = pp.step(&obs.state);
+                Answer { u, compute_s: start.elapsed().as_secs_f64(), solve: None }
+            }
+            Controller::FollowTheGap(f) => {
+                let start = Instant::now();
+                let u = f.step(obs.scan.as_ref(), obs.state[VX]);
                 Answer { u, compute_s: start.elapsed().as_secs_f64(), solve: None }
             }
             Controller::Excitation(e) => {

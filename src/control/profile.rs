@@ -5,6 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::control::excitation::Programme;
+use crate::control::follow_gap::FollowTheGapTuning;
 use crate::control::nmpc::tuning::{NmpcTuning, Preset};
 use crate::control::pure_pursuit::PurePursuitTuning;
 use crate::model::VehicleParams;
@@ -27,15 +28,18 @@ pub struct Profile {
 pub enum ControllerConfig {
     Nmpc(NmpcTuning),
     PurePursuit(PurePursuitTuning),
+    FollowTheGap(FollowTheGapTuning),
     Excitation(Programme),
 }
 
 impl ControllerConfig {
-    /// `"nmpc"` or `"pure-pursuit"`, as written in a profile's `controller` key.
+    /// `"nmpc"`, `"pure-pursuit"`, `"follow-the-gap"` or `"excitation"`, as written in a
+    /// profile's `controller` key.
     pub fn variant_name(&self) -> &'static str {
         match self {
             ControllerConfig::Nmpc(_) => ControllerKind::Nmpc.name(),
             ControllerConfig::PurePursuit(_) => ControllerKind::PurePursuit.name(),
+            ControllerConfig::FollowTheGap(_) => ControllerKind::FollowTheGap.name(),
             ControllerConfig::Excitation(_) => ControllerKind::Excitation.name(),
         }
     }
@@ -51,7 +55,9 @@ impl ControllerConfig {
     pub fn preset(&self) -> Option<Preset> {
         match self {
             ControllerConfig::Nmpc(t) => Some(t.preset),
-            ControllerConfig::PurePursuit(_) | ControllerConfig::Excitation(_) => None,
+            ControllerConfig::PurePursuit(_)
+            | ControllerConfig::FollowTheGap(_)
+            | ControllerConfig::Excitation(_) => None,
         }
     }
 }
@@ -62,6 +68,8 @@ impl ControllerConfig {
 pub enum ControllerKind {
     Nmpc,
     PurePursuit,
+    /// Follow the gap on the lidar scan: needs a car with a lidar.
+    FollowTheGap,
     /// The system-identification driver: plays an excitation programme.
     Excitation,
 }
@@ -71,6 +79,7 @@ impl ControllerKind {
         match self {
             ControllerKind::Nmpc => "nmpc",
             ControllerKind::PurePursuit => "pure-pursuit",
+            ControllerKind::FollowTheGap => "follow-the-gap",
             ControllerKind::Excitation => "excitation",
         }
     }
@@ -80,6 +89,7 @@ impl ControllerKind {
         match self {
             ControllerKind::Nmpc => "nmpc",
             ControllerKind::PurePursuit => "pure_pursuit",
+            ControllerKind::FollowTheGap => "follow_the_gap",
             ControllerKind::Excitation => "excitation",
         }
     }

@@ -81,9 +81,9 @@ impl RaceSetup {
             .map(|(c, info)| {
                 let (u_min, u_max, gamma) = match &c.profile.controller {
                     ControllerConfig::Nmpc(t) => (t.u_min, t.u_max, Some(t.gamma_margin)),
-                    ControllerConfig::PurePursuit(_) | ControllerConfig::Excitation(_) => {
-                        ([0.0, -steer], [1.0, steer], None)
-                    }
+                    ControllerConfig::PurePursuit(_)
+                    | ControllerConfig::FollowTheGap(_)
+                    | ControllerConfig::Excitation(_) => ([0.0, -steer], [1.0, steer], None),
                 };
                 let profile = serde_json::to_value(&c.profile).unwrap_or(serde_json::Value::Null);
                 EntrySetup { info, u_min, u_max, gamma_margin_m: gamma, tuning: profile }

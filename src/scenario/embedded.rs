@@ -18,6 +18,7 @@ const FILES: &[(&str, &str)] = &[
     ("nmpc-paper.toml", include_str!("../../agents/nmpc-paper.toml")),
     ("nmpc-strict.toml", include_str!("../../agents/nmpc-strict.toml")),
     ("pure-pursuit.toml", include_str!("../../agents/pure-pursuit.toml")),
+    ("follow-the-gap.toml", include_str!("../../agents/follow-the-gap.toml")),
     ("sysid-pad.toml", include_str!("../../scenarios/sysid-pad.toml")),
     ("sysid-pad.csv", include_str!("../../tracks/sysid-pad.csv")),
     ("sysid-excitation.toml", include_str!("../../agents/sysid-excitation.toml")),

@@ -39,12 +39,13 @@ pub(crate) fn parse_profile_for(
         Some(n) => n,
         None => file_stem(path),
     };
-    // A tuning table for the other controller is surely a mistake: its numbers would be
+    // A tuning table for another controller is surely a mistake: its numbers would be
     // silently ignored.
     let kind = raw.controller;
     let tables = [
         (raw.nmpc.is_some(), ControllerKind::Nmpc),
         (raw.pure_pursuit.is_some(), ControllerKind::PurePursuit),
+        (raw.follow_the_gap.is_some(), ControllerKind::FollowTheGap),
         (raw.excitation.is_some(), ControllerKind::Excitation),
     ];
     if let Some(&(_, o)) = tables.iter().find(|(present, k)| *present && *k != kind) {
@@ -75,6 +76,13 @@ pub(crate) fn parse_profile_for(
                 .validate()
                 .map_err(|(field, msg)| doc.invalid(&keys!["pure_pursuit", field], msg))?;
             ControllerConfig::PurePursuit(tuning)
+        }
+        ControllerKind::FollowTheGap => {
+            let tuning = raw.follow_the_gap.unwrap_or_default();
+            tuning
+                .validate()
+                .map_err(|(field, msg)| doc.invalid(&keys!["follow_the_gap", field], msg))?;
+            ControllerConfig::FollowTheGap(tuning)
         }
         ControllerKind::Excitation => {
             let Some(programme) = raw.excitation else {

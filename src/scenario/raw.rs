@@ -5,6 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::control::excitation::Programme;
+use crate::control::follow_gap::FollowTheGapTuning;
 use crate::control::nmpc::tuning::TuningOverrides;
 pub use crate::control::profile::ControllerKind;
 use crate::control::pure_pursuit::PurePursuitTuning;
@@ -194,6 +195,9 @@ pub struct RawProfile {
     /// Only with `controller = "pure-pursuit"`; absent means its defaults.
     #[serde(default)]
     pub pure_pursuit: Option<PurePursuitTuning>,
+    /// Only with `controller = "follow-the-gap"`; absent means its defaults.
+    #[serde(default)]
+    pub follow_the_gap: Option<FollowTheGapTuning>,
     /// Only with `controller = "excitation"`, and then required: the programme.
     #[serde(default)]
     pub excitation: Option<Programme>,

@@ -88,6 +88,28 @@ fn profile_errors_name_the_profile_field() {
 }
 
 #[test]
+fn a_follow_the_gap_profile_takes_its_table_and_only_its_own() {
+    use crate::control::follow_gap::FollowTheGapTuning;
+    use crate::control::profile::ControllerConfig;
+    let p = |text: &str| parse_profile(Path::new("p.toml"), text);
+    let plain = p("controller = \"follow-the-gap\"\n").unwrap();
+    assert_eq!(plain.controller, ControllerConfig::FollowTheGap(FollowTheGapTuning::default()));
+    assert_eq!(plain.controller.variant_name(), "follow-the-gap");
+    let tuned = p("controller = \"follow-the-gap\"\n[follow_the_gap]\nv_max = 3.0\n").unwrap();
+    let want = FollowTheGapTuning { v_max: 3.0, ..Default::default() };
+    assert_eq!(tuned.controller, ControllerConfig::FollowTheGap(want));
+    let e = p("controller = \"follow-the-gap\"\n[follow_the_gap]\nv_min = 9.0\n").unwrap_err();
+    assert!(e.to_string().starts_with("p.toml:3:9: follow_the_gap.v_min: must be <="), "{e}");
+    let e = p("controller = \"follow-the-gap\"\n[follow_the_gap]\nbubble = 1\n").unwrap_err();
+    assert!(e.to_string().starts_with("p.toml:3:1: follow_the_gap.bubble: unknown field"), "{e}");
+    // Another controller's table is refused, and this one's with another controller.
+    let e = p("controller = \"follow-the-gap\"\n[pure_pursuit]\n").unwrap_err().to_string();
+    assert!(e.starts_with("p.toml:2:1: pure_pursuit: a [pure_pursuit] table is only read"), "{e}");
+    let e = p("controller = \"nmpc\"\n[follow_the_gap]\n").unwrap_err().to_string();
+    assert!(e.contains("follow_the_gap: a [follow_the_gap] table is only read with controller = \"follow-the-gap\""), "{e}");
+}
+
+#[test]
 fn a_missing_required_key_in_a_profile_is_named() {
     let e = parse_profile(Path::new("p.toml"), "name = \"x\"\n").unwrap_err().to_string();
     assert!(e.contains("controller: missing field `controller`"), "{e}");

@@ -148,6 +148,7 @@ fn the_shipped_profiles_load_with_their_presets() {
         ("nmpc-paper", "nmpc", Some(Preset::Paper)),
         ("nmpc-strict", "nmpc", Some(Preset::Strict)),
         ("pure-pursuit", "pure-pursuit", None),
+        ("follow-the-gap", "follow-the-gap", None),
     ] {
         let p = load_profile(Path::new(&format!("agents/{file}.toml")))
             .unwrap_or_else(|e| panic!("{e}"));
