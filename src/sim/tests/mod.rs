@@ -175,6 +175,7 @@ fn entry(car: &str, status: RaceStatus, laps: u32, progress: f64, total: f64) ->
 }
 
 mod contact;
+mod follow_gap;
 mod laps;
 
 /// (f) The digest is a function of the inputs.
