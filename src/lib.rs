@@ -7,8 +7,8 @@
 //! The pure core (no network, no async, no files):
 //! - [`stats`]: digests, log histograms, summaries and seeded noise, shared by every layer.
 //! - [`model`]: the paper's dynamic bicycle with Pacejka tyres and drivetrain, eqs. (1)–(4):
-//!   the plant (RK4 substeps, low-speed safe) and the prediction model (forward Euler at `Ts`,
-//!   analytic Jacobians).
+//!   the plant (RK4 substeps, low-speed safe; optionally a steering dead time and lags between
+//!   command and tyres) and the prediction model (forward Euler at `Ts`, analytic Jacobians).
 //! - [`track`]: F1TENTH centre lines, resampling, boundaries, projection, progress.
 //! - [`control`]: what drives a car: the controller interface, the reference generator of
 //!   eq. (6), the NMPC of problem (7), pure pursuit, the opponents' predictions, the

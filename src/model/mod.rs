@@ -3,7 +3,8 @@
 //!
 //! One set of equations, two uses:
 //! - [`Plant`]: the simulated car. RK4 in substeps of about 1 ms, with a low-speed treatment
-//!   so that races can start from standstill (see [`LowSpeed`]).
+//!   so that races can start from standstill (see [`LowSpeed`]), and optionally the
+//!   actuators' dead time and lags between command and tyres ([`Actuators`]).
 //! - [`Prediction`]: the NMPC's model. Forward Euler at `Ts`, `vx` floored in the slip angles,
 //!   with analytic Jacobians for the adjoint gradient.
 //!
@@ -14,10 +15,12 @@ use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
+mod actuator;
 pub mod curve;
 mod plant;
 mod prediction;
 
+pub use actuator::{ActuatorLags, Actuators};
 pub use plant::{LowSpeed, Plant};
 pub use prediction::Prediction;
 

@@ -2,6 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::actuator::{ActuatorLags, Actuators};
 use super::*;
 
 /// How the plant behaves near standstill, where eq. (2) is singular and eq. (3) would drive a
@@ -39,6 +40,10 @@ pub struct Plant {
     /// Largest RK4 substep (s).
     pub substep: f64,
     pub low_speed: LowSpeed,
+    /// The actuators' dead time and lags; none by default. [`Plant::advance`] ignores them
+    /// (it holds its input): a caller that keeps [`Actuators`] per car, as the race world
+    /// does, steps through [`Plant::advance_lagged`].
+    pub lags: ActuatorLags,
 }
 
 impl Plant {
@@ -46,7 +51,12 @@ impl Plant {
     pub const V_REST: f64 = 1e-3;
 
     pub fn new(params: VehicleParams) -> Self {
-        Self { params, substep: 1e-3, low_speed: LowSpeed::default() }
+        Self {
+            params,
+            substep: 1e-3,
+            low_speed: LowSpeed::default(),
+            lags: ActuatorLags::default(),
+        }
     }
 
     /// Time derivative used by the plant: eq. (4) blended with the kinematic bicycle at low
@@ -81,26 +91,61 @@ impl Plant {
     /// `self.substep`. Inputs are clamped to their physical range first.
     pub fn advance(&self, x: &State, u: &Input, dt: f64) -> State {
         let u = [u[0].clamp(0.0, 1.0), u[1]];
+        let (n, h) = self.substeps(dt);
+        let mut x = *x;
+        for _ in 0..n {
+            x = self.substep_with(&x, &[u, u, u], h);
+        }
+        x
+    }
+
+    /// The substeps of an advance by `dt`: how many, and how long (s).
+    pub fn substeps(&self, dt: f64) -> (usize, f64) {
         let n = (dt / self.substep).ceil().max(1.0) as usize;
+        (n, dt / n as f64)
+    }
+
+    /// Fresh actuators for a car advanced by `dt` at a time, or none when [`Plant::lags`] are
+    /// all zero (then [`Plant::advance`] is the whole story).
+    pub fn actuators(&self, dt: f64) -> Option<Actuators> {
+        (!self.lags.is_none()).then(|| Actuators::new(self.lags, self.substeps(dt).1))
+    }
+
+    /// [`Plant::advance`] with the command `u` passing through the car's actuators first:
+    /// their dead time and lags decide the input of every RK4 stage. `dt` is a whole number
+    /// of the actuators' substeps (the `dt` they were made for, or one substep).
+    pub fn advance_lagged(&self, x: &State, u: &Input, dt: f64, act: &mut Actuators) -> State {
+        let u = [u[0].clamp(0.0, 1.0), u[1]];
+        let n = (dt / act.substep_s()).round().max(1.0) as usize;
         let h = dt / n as f64;
         let mut x = *x;
         for _ in 0..n {
-            let k1 = self.derivative(&x, &u);
-            let k2 = self.derivative(&axpy(&x, 0.5 * h, &k1), &u);
-            let k3 = self.derivative(&axpy(&x, 0.5 * h, &k2), &u);
-            let k4 = self.derivative(&axpy(&x, h, &k3), &u);
-            for i in 0..NX {
-                x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
-            }
-            x[VX] = x[VX].max(0.0);
-            // Static friction: a car at (near) rest whose drive cannot beat rolling
-            // resistance stays at rest, exactly.
-            let drive = (self.params.cm1 - self.params.cm2 * x[VX]) * u[0];
-            if x[VX] < Self::V_REST && drive <= self.params.cm3 {
-                x[VX] = 0.0;
-                x[VY] = 0.0;
-                x[OMEGA] = 0.0;
-            }
+            x = self.substep_with(&x, &act.substep(&u, h), h);
+        }
+        x
+    }
+
+    /// One RK4 substep of `h` with the inputs at its start, middle and end (`us`), then the
+    /// plant's floor on `vx` and its static friction (judged at the end's input).
+    #[inline]
+    fn substep_with(&self, x: &State, us: &[Input; 3], h: f64) -> State {
+        let [u0, um, u1] = us;
+        let k1 = self.derivative(x, u0);
+        let k2 = self.derivative(&axpy(x, 0.5 * h, &k1), um);
+        let k3 = self.derivative(&axpy(x, 0.5 * h, &k2), um);
+        let k4 = self.derivative(&axpy(x, h, &k3), u1);
+        let mut x = *x;
+        for i in 0..NX {
+            x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        }
+        x[VX] = x[VX].max(0.0);
+        // Static friction: a car at (near) rest whose drive cannot beat rolling
+        // resistance stays at rest, exactly.
+        let drive = (self.params.cm1 - self.params.cm2 * x[VX]) * u1[0];
+        if x[VX] < Self::V_REST && drive <= self.params.cm3 {
+            x[VX] = 0.0;
+            x[VY] = 0.0;
+            x[OMEGA] = 0.0;
         }
         x
     }

@@ -181,3 +181,5 @@ fn prediction_is_finite_at_standstill() {
     let x = pred.step(&[0.0; NX], &[0.0, 0.5]);
     assert!(x.iter().all(|v| v.is_finite()));
 }
+
+mod lags;

@@ -261,13 +261,11 @@ pub fn controller_for(car: &CarEntry, scenario: &Scenario) -> Controller {
 
 /// The loop settings of a scenario.
 pub fn drive_config(scenario: &Scenario) -> DriveConfig {
-    let mut plant = Plant::new(scenario.plant.vehicle);
-    plant.substep = scenario.plant.substep_s;
     DriveConfig {
         ts: scenario.ts,
         laps: scenario.laps,
         time_limit_s: scenario.time_limit_s,
-        plant,
+        plant: scenario.plant.plant(),
         body: Body::default(),
     }
 }

@@ -16,7 +16,7 @@ use super::results::{collisions_page, leaderboard_page, CarInfo, RaceResults};
 use super::run_dir::check_race_id;
 use super::setup::{track_csv, RaceSetup};
 use super::RaceError;
-use crate::model::{Input, Plant, State};
+use crate::model::{Input, State};
 use crate::scenario::{Clock, Scenario};
 use crate::sim::{CarSpec, EventKind, RaceEvent, RaceStatus, RetireReason, SensorNoise, World};
 
@@ -91,8 +91,7 @@ impl Session {
     /// [`super::setup`]), `events.jsonl` and `telemetry.csv` opened.
     pub fn new(scenario: &Scenario, race_id: &str, out_dir: &Path) -> Result<Session, RaceError> {
         check_race_id(race_id)?;
-        let mut plant = Plant::new(scenario.plant.vehicle);
-        plant.substep = scenario.plant.substep_s;
+        let plant = scenario.plant.plant();
         let specs = scenario
             .cars
             .iter()

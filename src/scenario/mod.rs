@@ -33,7 +33,7 @@ pub use profile::{file_stem, load_profile, parse_profile};
 pub use raw::Clock;
 pub use rules::{Credential, RulesConfig, DEFAULT_CONTACT_THRESHOLD_M};
 
-use crate::model::VehicleParams;
+use crate::model::{ActuatorLags, Plant, VehicleParams};
 use crate::sim::SensorNoise;
 use crate::track::{Obstacle, Track};
 
@@ -110,6 +110,19 @@ pub struct PlantConfig {
     pub substep_s: f64,
     /// The true car, which the agents' profiles may or may not believe.
     pub vehicle: VehicleParams,
+    /// The steering's dead time and lag and the motor's lag (`steering_dead_time_s`,
+    /// `steering_tau_s`, `motor_tau_s`; none by default).
+    pub lags: ActuatorLags,
+}
+
+impl PlantConfig {
+    /// The plant the world simulates the cars with.
+    pub fn plant(&self) -> Plant {
+        let mut plant = Plant::new(self.vehicle);
+        plant.substep = self.substep_s;
+        plant.lags = self.lags;
+        plant
+    }
 }
 
 /// Reads a scenario file and every file it names (the track, the profiles), and validates it.

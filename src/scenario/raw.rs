@@ -170,11 +170,26 @@ pub struct RawPlant {
     /// The true car; defaults to the paper's identified parameters.
     #[serde(default)]
     pub vehicle: VehicleParams,
+    /// Time from a steering command to the servo's response (s); 0: none.
+    #[serde(default)]
+    pub steering_dead_time_s: f64,
+    /// Time constant of the steering's first-order lag (s); 0: none.
+    #[serde(default)]
+    pub steering_tau_s: f64,
+    /// Time constant of the duty's first-order lag (s); 0: none.
+    #[serde(default)]
+    pub motor_tau_s: f64,
 }
 
 impl Default for RawPlant {
     fn default() -> Self {
-        Self { substep_s: default_substep_s(), vehicle: VehicleParams::default() }
+        Self {
+            substep_s: default_substep_s(),
+            vehicle: VehicleParams::default(),
+            steering_dead_time_s: 0.0,
+            steering_tau_s: 0.0,
+            motor_tau_s: 0.0,
+        }
     }
 }
 

@@ -12,9 +12,13 @@ use super::profile::{file_stem, parse_profile_for, validate_vehicle};
 use super::raw::{RawCar, RawScenario};
 use super::rules;
 use super::{CarEntry, PlantConfig, Scenario};
+use crate::model::ActuatorLags;
 use crate::track::{Obstacle, Track};
 
 type Read<'a> = &'a dyn Fn(&Path) -> io::Result<String>;
+
+/// Longest steering dead time, in RK4 substeps (0.5 s at the usual 1 ms is 500).
+const MAX_DELAY_SUBSTEPS: f64 = 50_000.0;
 
 pub(super) fn scenario(path: &Path, text: &str, read: Read<'_>) -> Result<Scenario, ConfigError> {
     let doc = Doc { path, text };
@@ -49,6 +53,20 @@ pub(super) fn scenario(path: &Path, text: &str, read: Read<'_>) -> Result<Scenar
         return Err(doc.invalid(&keys!["plant", "substep_s"], msg));
     }
     validate_vehicle(&doc, &raw.plant.vehicle, &keys!["plant", "vehicle"])?;
+    let lags = ActuatorLags {
+        steering_dead_time_s: raw.plant.steering_dead_time_s,
+        steering_tau_s: raw.plant.steering_tau_s,
+        motor_tau_s: raw.plant.motor_tau_s,
+    };
+    lags.validate().map_err(|(field, msg)| doc.invalid(&keys!["plant", field], msg))?;
+    // The dead time is a delay line of substeps: bounded, so that a tiny substep cannot ask
+    // for gigabytes of it.
+    if lags.steering_dead_time_s > MAX_DELAY_SUBSTEPS * substep {
+        let msg = format!(
+            "spans more than {MAX_DELAY_SUBSTEPS} RK4 substeps of {substep} s: lengthen substep_s"
+        );
+        return Err(doc.invalid(&keys!["plant", "steering_dead_time_s"], msg));
+    }
     raw.sensors.validate().map_err(|(field, msg)| doc.invalid(&keys!["sensors", field], msg))?;
     for (i, o) in raw.obstacles.iter().enumerate() {
         check_obstacle(&doc, i, o)?;
@@ -84,7 +102,7 @@ pub(super) fn scenario(path: &Path, text: &str, read: Read<'_>) -> Result<Scenar
         seed: raw.seed,
         obstacles: raw.obstacles,
         cars,
-        plant: PlantConfig { substep_s: substep, vehicle: raw.plant.vehicle },
+        plant: PlantConfig { substep_s: substep, vehicle: raw.plant.vehicle, lags },
         sensors: raw.sensors,
         clock: raw.clock,
         rules: race_rules,

@@ -1,7 +1,8 @@
 //! The race world: the cars, their plants, the clock in ticks, and one [`World::step`].
 //!
 //! A step is one control period Ts, in four phases:
-//! 1. physics: every running car's plant advances once, holding the input it was given;
+//! 1. physics: every running car's plant advances once, holding the input it was given (or,
+//!    with the plant's actuator lags, the input passing through the car's own actuators);
 //! 2. contacts (`contacts`): car–car, car–obstacle and car–edge over the tick's
 //!    motion, incidents opened and closed, retirements for contact;
 //! 3. laps and rules: progress, line crossings, finishes, stuck cars;
@@ -18,7 +19,7 @@
 
 use std::sync::Arc;
 
-use crate::model::{Input, Plant, State, PHI, PX, PY, VX};
+use crate::model::{Actuators, Input, Plant, State, PHI, PX, PY, VX};
 use crate::sim::Body;
 use crate::stats::{Digest, LogHistogram};
 use crate::track::{Obstacle, Track};
@@ -64,6 +65,9 @@ pub(super) enum Status {
 pub(super) struct Car {
     pub spec: CarSpec,
     pub x: State,
+    /// The car's steering and motor between command and tyres, when the plant has lags
+    /// (`None`: the plant holds each command over the tick, as it always did).
+    pub actuators: Option<Actuators>,
     /// The state at the start of the current tick.
     pub prev: State,
     pub status: Status,
@@ -168,6 +172,7 @@ impl World {
                 Car {
                     spec,
                     x,
+                    actuators: plant.actuators(rules.ts),
                     prev: x,
                     status: Status::Running,
                     hint: proj.index,
@@ -281,7 +286,11 @@ impl World {
             if c.running() {
                 let u = inputs.get(i).copied().unwrap_or([0.0, 0.0]);
                 let u = u.map(|v| if v.is_finite() { v } else { 0.0 });
-                let x = self.plant.advance(&c.x, &[u[0], u[1].clamp(-steer, steer)], ts);
+                let u = [u[0], u[1].clamp(-steer, steer)];
+                let x = match c.actuators.as_mut() {
+                    Some(a) => self.plant.advance_lagged(&c.x, &u, ts, a),
+                    None => self.plant.advance(&c.x, &u, ts),
+                };
                 if x.iter().all(|v| v.is_finite()) {
                     c.x = x;
                 } else {

@@ -8,7 +8,7 @@ use super::collide::{clearance, Place, Shapes};
 use super::laps::{LapTracker, StartLine};
 use super::*;
 use crate::control::pure_pursuit::{PurePursuit, PurePursuitTuning};
-use crate::model::{Input, Plant, State, VehicleParams, PHI, PX, PY, VX};
+use crate::model::{ActuatorLags, Input, Plant, State, VehicleParams, PHI, PX, PY, VX};
 use crate::sim::Body;
 use crate::track::{Obstacle, Track};
 
@@ -234,6 +234,31 @@ fn bad_inputs_do_not_break_the_world() {
     // A missing input coasts.
     w.step(&[]);
     assert!(w.observation(5).is_none() && !w.is_running(5));
+}
+
+/// Each car of a world with plant lags steers through its own actuators, which start at rest
+/// with every car; without lags a car's plant holds the command over the tick.
+#[test]
+fn each_car_steers_through_its_own_actuators() {
+    let track = track1();
+    let mut plant = Plant::new(VehicleParams::default());
+    plant.lags =
+        ActuatorLags { steering_dead_time_s: 0.04, steering_tau_s: 0.12, motor_tau_s: 0.0 };
+    let rules = RaceRules::default();
+    let mut w = World::new(track.clone(), vec![], plant, rules, specs(&["a", "b"])).unwrap();
+    let mut plain = world(track, vec![], rules, &["a"]);
+    let (mut xa, mut xb, mut xp) = (obs(&w, 0), obs(&w, 1), obs(&plain, 0));
+    let mut act = [plant.actuators(rules.ts).unwrap(), plant.actuators(rules.ts).unwrap()];
+    for k in 0..60 {
+        let (ua, ub) = ([0.5, 0.1], [0.5, if k < 30 { 0.0 } else { -0.2 }]);
+        w.step(&[ua, ub]);
+        plain.step(&[ua]);
+        xa = plant.advance_lagged(&xa, &ua, rules.ts, &mut act[0]);
+        xb = plant.advance_lagged(&xb, &ub, rules.ts, &mut act[1]);
+        xp = plant.advance(&xp, &ua, rules.ts);
+        assert_eq!((obs(&w, 0), obs(&w, 1), obs(&plain, 0)), (xa, xb, xp), "tick {k}");
+    }
+    assert!(xa[PHI] != xp[PHI], "the lags changed the path");
 }
 
 /// Rear end: the rammer (behind) is at fault, and with a penalty its race time grows by it,
