@@ -32,6 +32,7 @@ use std::time::Instant;
 use serde::Serialize;
 
 use crate::control::excitation::Excitation;
+use crate::control::nmpc::dead_time::DeadTime;
 use crate::control::nmpc::tuning::NmpcTuning;
 use crate::control::nmpc::{Nmpc, Opponent, SolveReport, SolveStatus};
 use crate::control::planner::{Reference, ReferenceGenerator};
@@ -92,13 +93,18 @@ pub struct NmpcController {
     paths: Vec<Vec<[f64; 2]>>,
     /// Opponent predictions made so far: from the opponent's plan, by CTRV.
     predictions: (u64, u64),
+    /// The commands in flight over the steering's dead time, with a tuning that believes in
+    /// one (`dead_time_s > 0`); none: solve from the measured state.
+    dead_time: Option<DeadTime>,
 }
 
 impl NmpcController {
     pub fn new(tuning: NmpcTuning, vehicle: VehicleParams, track: Arc<Track>, ts: f64) -> Self {
         let planner = ReferenceGenerator::new(tuning.lookahead, tuning.n);
         let paths = vec![Vec::with_capacity(tuning.n); tuning.max_opponents];
+        let dead_time_s = tuning.dead_time_s;
         let nmpc = Nmpc::new(tuning, vehicle, ts).with_track(track.clone());
+        let dead_time = (dead_time_s > 0.0).then(|| DeadTime::new(dead_time_s, nmpc.model()));
         let chosen = Vec::new();
         Self {
             nmpc,
@@ -109,6 +115,7 @@ impl NmpcController {
             chosen,
             paths,
             predictions: (0, 0),
+            dead_time,
         }
     }
 
@@ -136,7 +143,12 @@ impl NmpcController {
     pub fn step(&mut self, obs: &Observation) -> Answer {
         let start = Instant::now();
         self.nmpc.shift();
-        let x = obs.state;
+        // Solve from where the car will be when this command reaches it: the measured state
+        // predicted over the dead time through the commands still in flight.
+        let x = match self.dead_time.as_mut() {
+            Some(d) => d.predict(&obs.state, &obs.u_prev),
+            None => obs.state,
+        };
         let plan = self.nmpc.warm_positions(&x);
         self.planner.update(&self.track, [x[0], x[1]], plan, &mut self.reference);
         let (k, n, r_c, margin, vmax) = {
@@ -186,6 +198,9 @@ impl NmpcController {
         let t = self.nmpc.tuning();
         let u = self.nmpc.first_input();
         let u = [u[0].clamp(t.u_min[0], t.u_max[0]), u[1].clamp(t.u_min[1], t.u_max[1])];
+        if let Some(d) = self.dead_time.as_mut() {
+            d.sent(u);
+        }
         Answer { u, compute_s: start.elapsed().as_secs_f64(), solve: Some(solve) }
     }
 }

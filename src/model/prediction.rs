@@ -148,6 +148,14 @@ impl Prediction {
         self.step_forces(x, u).0
     }
 
+    /// One Euler step of `h` seconds instead of Ts, `x + h f_c(x, u)` (`u` as given, not
+    /// clamped): for predicting a state over a part of a period.
+    pub fn step_for(&self, x: &State, u: &Input, h: f64) -> State {
+        let f = self.forces(x, u, x[PHI].sin_cos());
+        let xdot = rhs_with::<true>(&self.params, x, &f);
+        std::array::from_fn(|i| h.mul_add(xdot[i], x[i]))
+    }
+
     /// One Euler step with the discrete Jacobians `A_d = I + Ts A`, `B_d = Ts B`.
     #[inline]
     pub fn step_jacobians(&self, x: &State, u: &Input) -> (State, JacX, JacU) {

@@ -6,10 +6,14 @@
 //! nothing. Non-convergence is a [`SolveStatus`], not an error; `Err` is for a non-finite
 //! computation, after which the caller holds the shifted plan.
 //!
+//! [`dead_time`] predicts the measured state over the steering's dead time, for a tuning
+//! that believes in one (`dead_time_s`).
+//!
 //! With `cost = "progress"` the cost is the MPCC of [`progress`] and the solver also owns the
 //! N virtual speeds v_θ (after the 2N inputs in the decision vector); that cost reads the
 //! centre line, so such an NMPC needs [`Nmpc::with_track`].
 
+pub mod dead_time;
 pub mod ocp;
 pub mod progress;
 pub mod progress_line;
@@ -206,6 +210,11 @@ impl Nmpc {
 
     pub fn tuning(&self) -> &NmpcTuning {
         &self.tuning
+    }
+
+    /// The prediction model the solves roll out (the vehicle it believes, Ts, its vx floor).
+    pub fn model(&self) -> Prediction {
+        self.ocp.borrow().model.clone()
     }
 
     pub fn horizon(&self) -> usize {

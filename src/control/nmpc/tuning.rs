@@ -18,7 +18,10 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::model::Prediction;
+use crate::model::{ActuatorLags, Prediction};
+
+/// Longest dead time a profile may compensate (s): the plant's own bound.
+const MAX_DEAD_TIME_S: f64 = ActuatorLags::MAX_DEAD_TIME_S;
 
 /// Which preset a tuning starts from; named in every result.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -157,6 +160,16 @@ pub struct NmpcTuning {
     /// The progress cost's weights with `cost = "progress"`; none: the paper's cost.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub progress: Option<ProgressWeights>,
+    /// The steering dead time the controller believes the car has (s): each solve starts
+    /// from the measured state predicted this far ahead through the commands already sent
+    /// ([`super::dead_time`]). 0 (the presets'): solve from the measured state. Left out
+    /// of a tuning's record when 0, so that the tunings recorded before it stay the same.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub dead_time_s: f64,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 impl NmpcTuning {
@@ -190,6 +203,7 @@ impl NmpcTuning {
             warm_start_multipliers: false,
             time_budget_s: None,
             progress: None,
+            dead_time_s: 0.0,
         };
         match preset {
             Preset::Paper => paper,
@@ -310,6 +324,13 @@ impl NmpcTuning {
                 ));
             }
         }
+        nonneg("dead_time_s", self.dead_time_s)?;
+        if self.dead_time_s > MAX_DEAD_TIME_S {
+            return Err((
+                "dead_time_s",
+                format!("must be at most {MAX_DEAD_TIME_S} s (got {})", self.dead_time_s),
+            ));
+        }
         if let Some(b) = self.time_budget_s {
             pos("time_budget_s", b)?;
             if b >= ts {
@@ -357,6 +378,7 @@ pub struct TuningOverrides {
     pub lbfgs_memory: Option<usize>,
     pub warm_start_multipliers: Option<bool>,
     pub time_budget_s: Option<f64>,
+    pub dead_time_s: Option<f64>,
     /// `"target"` (the paper's, the default) or `"progress"`; the next eight keys are the
     /// progress cost's and are read only with `cost = "progress"`.
     pub cost: Option<CostKind>,
@@ -437,7 +459,8 @@ impl TuningOverrides {
             initial_tolerance,
             constraint_tolerance,
             lbfgs_memory,
-            warm_start_multipliers
+            warm_start_multipliers,
+            dead_time_s
         );
         match self.du_max {
             Some(RateLimit::Limits(l)) => t.du_max = Some(l),
