@@ -94,6 +94,12 @@ fn overrides_reach_the_scenario() {
     assert_eq!(s.plant.substep_s, 0.002);
     assert_eq!((s.plant.vehicle.m, s.plant.vehicle.cm1), (6.5, 19.0));
     assert_eq!(s.plant.vehicle.lf, pitwall::model::VehicleParams::default().lf);
+    let lags = pitwall::model::ActuatorLags {
+        steering_dead_time_s: 0.04,
+        steering_tau_s: 0.12,
+        motor_tau_s: 0.05,
+    };
+    assert_eq!((s.plant.lags, s.plant.plant().lags), (lags, lags));
     let ids: Vec<&str> = s.cars.iter().map(|c| c.id.as_str()).collect();
     assert_eq!(ids, ["tuned_1", "paper-2"]);
     let tuned = &s.cars[0].profile;
@@ -111,6 +117,7 @@ fn defaults_fill_a_minimal_scenario() {
     assert_eq!((s.laps, s.ts, s.seed, s.plant.substep_s), (1, 0.033, 0, 0.001));
     assert!(s.obstacles.is_empty());
     assert_eq!(s.plant.vehicle, pitwall::model::VehicleParams::default());
+    assert!(s.plant.lags.is_none(), "no lags unless asked for: {:?}", s.plant.lags);
     assert!(s.track_path.ends_with("tracks/oval.csv"));
 }
 
