@@ -17,7 +17,7 @@ use super::run_dir::check_race_id;
 use super::setup::{track_csv, RaceSetup};
 use super::RaceError;
 use crate::control::ScanView;
-use crate::model::{Input, Plant, State};
+use crate::model::{Input, State};
 use crate::scenario::{Clock, Scenario};
 use crate::sim::collide::Place;
 use crate::sim::lidar::{Lidar, Walls};
@@ -142,8 +142,7 @@ impl Session {
     /// [`super::setup`]), `events.jsonl` and `telemetry.csv` opened.
     pub fn new(scenario: &Scenario, race_id: &str, out_dir: &Path) -> Result<Session, RaceError> {
         check_race_id(race_id)?;
-        let mut plant = Plant::new(scenario.plant.vehicle);
-        plant.substep = scenario.plant.substep_s;
+        let plant = scenario.plant.plant();
         let specs = scenario
             .cars
             .iter()

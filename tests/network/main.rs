@@ -21,6 +21,7 @@
 
 mod attacks;
 mod faults;
+mod lidar;
 mod live_view;
 mod plans;
 mod python_client;
