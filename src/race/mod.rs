@@ -20,6 +20,8 @@
 //! - [`setup`]: [`RaceSetup`] (`race.json`) and `track.csv`, written at the start.
 //! - [`read`]: [`read_run`], a run folder back as a [`RunRecord`]; `recover`: the results of
 //!   a race that never wrote them.
+//! - [`scans`]: [`RunScans`], any car's lidar scan at any tick recomputed from a run folder,
+//!   bit for bit.
 //!
 //! # The run folder
 //!
@@ -48,6 +50,7 @@ pub mod read;
 mod recover;
 pub mod results;
 pub mod run_dir;
+pub mod scans;
 pub mod session;
 pub mod setup;
 mod trace;
@@ -59,6 +62,7 @@ pub use log::TELEMETRY_HEADER;
 pub use read::{read_run, Dropped, ReadError, RunRecord};
 pub use results::{CarInfo, RaceResults};
 pub use run_dir::{default_race_id, run_folder};
+pub use scans::RunScans;
 pub use session::{CarCommand, CarScan, CarView, Session, Snapshot};
 pub use setup::{EntrySetup, RaceSetup};
 pub use trace::CarTrace;

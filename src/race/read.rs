@@ -21,6 +21,7 @@ use super::setup::RaceSetup;
 use super::trace::CarTrace;
 use super::TELEMETRY_HEADER;
 use crate::model::{Input, State, PX, PY};
+use crate::sim::lidar::LidarSpec;
 use crate::sim::{RaceEvent, RaceStatus};
 use crate::track::Track;
 
@@ -39,6 +40,9 @@ pub struct RunRecord {
     pub events: Vec<RaceEvent>,
     /// `telemetry.csv` per car, in starting order: one trace for every car of `setup`.
     pub cars: Vec<CarTrace>,
+    /// Each car's lidar, in starting order, from `scenario.toml` (all none in a race without
+    /// `[sensors.lidar]`): what [`super::scans`] recomputes the scans with.
+    pub lidars: Vec<Option<LidarSpec>>,
     /// Lines and files left out, and why.
     pub dropped: Vec<Dropped>,
 }
@@ -98,6 +102,7 @@ pub fn read_run(dir: &Path) -> Result<RunRecord, ReadError> {
     });
     let (path, text) = required(dir, "telemetry.csv", "the race's per-tick telemetry")?;
     let cars = telemetry(&path, &text, &setup, &track, &mut dropped)?;
+    let lidars = lidars(dir, &setup, &mut dropped);
 
     let path = dir.join("results.json");
     let written = match std::fs::read_to_string(&path) {
@@ -115,7 +120,63 @@ pub fn read_run(dir: &Path) -> Result<RunRecord, ReadError> {
     let recovered = written.is_none();
     let results =
         written.unwrap_or_else(|| super::recover::rebuild(&setup, &track, &events, &cars));
-    Ok(RunRecord { dir: dir.to_owned(), setup, track, results, recovered, events, cars, dropped })
+    Ok(RunRecord {
+        dir: dir.to_owned(),
+        setup,
+        track,
+        results,
+        recovered,
+        events,
+        cars,
+        lidars,
+        dropped,
+    })
+}
+
+/// The cars' lidars, from `scenario.toml` (the scenario as run): only `[sensors.lidar]` and
+/// `cars[].lidar` are read, so that a scenario naming files that have moved since, or keys
+/// of another version, still reads. Without a readable one, no car has a lidar (and the
+/// report says why).
+fn lidars(dir: &Path, setup: &RaceSetup, dropped: &mut Vec<Dropped>) -> Vec<Option<LidarSpec>> {
+    #[derive(serde::Deserialize)]
+    struct Doc {
+        #[serde(default)]
+        sensors: Sensors,
+        #[serde(default)]
+        cars: Vec<Car>,
+    }
+    #[derive(serde::Deserialize, Default)]
+    struct Sensors {
+        lidar: Option<LidarSpec>,
+    }
+    #[derive(serde::Deserialize)]
+    struct Car {
+        #[serde(default)]
+        lidar: Option<bool>,
+    }
+    let none = vec![None; setup.cars.len()];
+    let mut drop = |why: String| {
+        dropped.push(Dropped { file: "scenario.toml", line: None, why });
+        none.clone()
+    };
+    let text = match std::fs::read_to_string(dir.join("scenario.toml")) {
+        Ok(text) => text,
+        Err(e) => return drop(format!("cannot be read ({e}): no lidar scans are shown")),
+    };
+    let doc: Doc = match toml::from_str(&text) {
+        Ok(doc) => doc,
+        Err(e) => {
+            let e = e.message().to_owned();
+            return drop(format!("does not parse ({e}): no lidar scans are shown"));
+        }
+    };
+    let Some(spec) = doc.sensors.lidar else { return none };
+    if doc.cars.len() != setup.cars.len() {
+        let (n, m) = (doc.cars.len(), setup.cars.len());
+        return drop(format!("{n} cars, race.json {m}: no lidar scans are shown"));
+    }
+    // As the scenario decides it: every car carries the lidar unless it says `lidar = false`.
+    doc.cars.iter().map(|c| (c.lidar != Some(false)).then_some(spec)).collect()
 }
 
 fn required(dir: &Path, name: &str, why: &'static str) -> Result<(PathBuf, String), ReadError> {

@@ -136,7 +136,7 @@ impl Shapes {
     /// obstacles, and each of [`Track::boundaries`] as a closed polyline (its last point joined
     /// to its first by an explicit index pair).
     pub fn new(body: &Body, obstacles: &[crate::track::Obstacle], track: &Track) -> Self {
-        let (hl, hw) = (0.5 * body.length, 0.5 * body.width);
+        let (car, car_radius) = car_shape(body);
         let b = track.boundaries_ref();
         let edges = [&b.left, &b.right]
             .into_iter()
@@ -150,12 +150,18 @@ impl Shapes {
             })
             .collect();
         Self {
-            car: Cuboid::new(Vector::new(hl as f32, hw as f32)),
-            car_radius: hl.hypot(hw),
+            car,
+            car_radius,
             obstacles: obstacles.iter().map(|o| Ball::new(o.radius as f32)).collect(),
             edges,
         }
     }
+}
+
+/// A car body as a box (half-extents) and its half-diagonal (m).
+pub fn car_shape(body: &Body) -> (Cuboid, f64) {
+    let (hl, hw) = (0.5 * body.length, 0.5 * body.width);
+    (Cuboid::new(Vector::new(hl as f32, hw as f32)), hl.hypot(hw))
 }
 
 /// Signed distance between two posed shapes if it is below `margin` (m): negative is

@@ -21,7 +21,7 @@
 //! - [`laps`]: start/finish crossings, progress, lap and sector times.
 //! - [`rules`]: [`RaceRules`], [`ContactPolicy`], [`RetireReason`], the grid.
 //! - [`sensors`]: [`Sensors`], what the agents are told of the cars' states.
-//! - [`lidar`]: a 2D lidar's scan; `scan`: a car's scan in the world ([`World::scan`]).
+//! - [`lidar`]: a 2D lidar's scan; [`scan`]: a car's scan in the world ([`World::scan`]).
 //! - [`events`]: [`RaceEvent`]s of a step.
 //! - [`results`]: [`Results`] as written to `results.json`, the ranking.
 //! - `standings`: results from the world's state; [`render`]: Markdown tables.
@@ -41,7 +41,7 @@ mod record;
 pub mod render;
 pub mod results;
 pub mod rules;
-mod scan;
+pub mod scan;
 pub mod sensors;
 mod standings;
 pub mod world;

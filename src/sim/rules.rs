@@ -50,6 +50,20 @@ impl RetireReason {
             Self::Withdrawn => "withdrawn",
         }
     }
+
+    /// Whether the caller retires a car for this reason between two steps ([`World::retire`],
+    /// [`World::report_missed`]), rather than the world in a step. Such a car was still on the
+    /// track when the scans of its retirement's tick were taken: they come after the step
+    /// before it.
+    ///
+    /// [`World::retire`]: super::World::retire
+    /// [`World::report_missed`]: super::World::report_missed
+    pub fn between_steps(&self) -> bool {
+        match self {
+            Self::AgentLost | Self::MissedTicks | Self::Withdrawn => true,
+            Self::Stuck | Self::Contact | Self::InvalidState => false,
+        }
+    }
 }
 
 /// A race's rules. Every field has a default; [`RaceRules::validate`] names a bad one.

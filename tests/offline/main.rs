@@ -21,6 +21,7 @@ mod nmpc_allocations;
 mod opponents;
 mod paper_scenarios;
 mod race_inprocess;
+mod scan_replay;
 mod schema;
 mod schema_agreement;
 mod schema_race;
