@@ -143,7 +143,7 @@ pub(super) fn incident_svg(run: &RunRecord, inc: &Incident) -> String {
         let r = |c: f64| (c - MAP_HALF_M)..(c + MAP_HALF_M);
         let (x, y): (Range<f64>, Range<f64>) = (r(inc.x), r(inc.y));
         let mut chart = ChartBuilder::on(root).build_cartesian_2d(x.clone(), y.clone())?;
-        let window = Some(((x.start - 1.0)..(x.end + 1.0), (y.start - 1.0)..(y.end + 1.0)));
+        let window = Some((x.clone(), y.clone()));
         draw_track(&mut chart, &run.track, &run.setup.obstacles, None, window)?;
         for (i, c) in run.cars.iter().enumerate() {
             if !inc.cars.contains(&c.car) {

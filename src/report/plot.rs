@@ -189,35 +189,87 @@ pub(super) fn clip_polygon(poly: &[(f64, f64)], x: &Range<f64>, y: &Range<f64>) 
     out
 }
 
-/// The runs of the closed polyline `line` that come within the window (one point past it at
-/// each end, so that lines leave the frame instead of stopping short).
-fn runs_in(line: &[(f64, f64)], window: Option<&(Range<f64>, Range<f64>)>) -> Vec<Vec<(f64, f64)>> {
+/// The part of the segment `a`–`b` inside the rectangle `x` × `y` (Liang–Barsky); an end
+/// inside is returned as it is, so that consecutive segments still join exactly.
+fn clip_segment(
+    a: (f64, f64),
+    b: (f64, f64),
+    x: &Range<f64>,
+    y: &Range<f64>,
+) -> Option<((f64, f64), (f64, f64))> {
+    let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    for (p, q) in [(-dx, a.0 - x.start), (dx, x.end - a.0), (-dy, a.1 - y.start), (dy, y.end - a.1)]
+    {
+        if p == 0.0 {
+            if q < 0.0 {
+                return None;
+            }
+            continue;
+        }
+        let r = q / p;
+        if p < 0.0 {
+            t0 = t0.max(r);
+        } else {
+            t1 = t1.min(r);
+        }
+        if t0 > t1 {
+            return None;
+        }
+    }
+    let at = |t: f64| match t {
+        0.0 => a,
+        1.0 => b,
+        t => (a.0 + t * dx, a.1 + t * dy),
+    };
+    Some((at(t0), at(t1)))
+}
+
+/// The runs of the closed polyline `line` inside the window, cut where they cross it:
+/// plotters pins a point outside a chart's ranges to its frame, so a line left whole would
+/// be drawn along the frame.
+pub(super) fn runs_in(
+    line: &[(f64, f64)],
+    window: Option<&(Range<f64>, Range<f64>)>,
+) -> Vec<Vec<(f64, f64)>> {
     let mut closed = line.to_vec();
     closed.push(line[0]);
     let Some((x, y)) = window else { return vec![closed] };
-    let inside = |p: &(f64, f64)| x.contains(&p.0) && y.contains(&p.1);
     let mut runs: Vec<Vec<(f64, f64)>> = Vec::new();
     let mut current: Vec<(f64, f64)> = Vec::new();
     for w in closed.windows(2) {
-        if inside(&w[0]) || inside(&w[1]) {
-            if current.is_empty() {
-                current.push(w[0]);
+        let Some((a, b)) = clip_segment(w[0], w[1], x, y) else {
+            if !current.is_empty() {
+                runs.push(std::mem::take(&mut current));
             }
-            current.push(w[1]);
-        } else if !current.is_empty() {
-            runs.push(std::mem::take(&mut current));
+            continue;
+        };
+        if current.last() != Some(&a) {
+            if !current.is_empty() {
+                runs.push(std::mem::take(&mut current));
+            }
+            current.push(a);
         }
+        current.push(b);
     }
     if !current.is_empty() {
         runs.push(current);
+    }
+    // A run through the loop's first point is one run, not two.
+    if runs.len() > 1 && runs.last().and_then(|r| r.last()) == runs[0].first() {
+        if let Some(mut last) = runs.pop() {
+            last.extend_from_slice(&runs[0][1..]);
+            runs[0] = last;
+        }
     }
     runs
 }
 
 /// The track under a trajectory: the surface (grey between the edges), the edges, the
 /// start/finish line across it, and the obstacles (brown discs of radius R_j; a dashed ring at
-/// Γ_j = R_j + `gamma` when the car's NMPC keeps one). With a `window` (x, y ranges) only what
-/// falls in it is drawn, so that a small map does not carry the whole track.
+/// Γ_j = R_j + `gamma` when the car's NMPC keeps one). With a `window` (x, y ranges: the
+/// chart's) only what falls in it is drawn, cut at its edges, so that a small map does not
+/// carry the whole track nor show what lies outside pinned to its frame.
 pub(super) fn draw_track(
     chart: &mut Chart,
     track: &Track,
@@ -247,17 +299,23 @@ pub(super) fn draw_track(
     let (p, h) = (track.point(0), track.heading(0));
     let n = (-h.sin(), h.cos());
     let (wl, wr) = (track.width_left(0), track.width_right(0));
-    chart.draw_series([PathElement::new(
-        vec![(p[0] - wr * n.0, p[1] - wr * n.1), (p[0] + wl * n.0, p[1] + wl * n.1)],
-        BLACK.stroke_width(3),
-    )])?;
+    let line = ((p[0] - wr * n.0, p[1] - wr * n.1), (p[0] + wl * n.0, p[1] + wl * n.1));
+    let line = match &window {
+        Some((x, y)) => clip_segment(line.0, line.1, x, y),
+        None => Some(line),
+    };
+    if let Some((a, b)) = line {
+        chart.draw_series([PathElement::new(vec![a, b], BLACK.stroke_width(3))])?;
+    }
     for o in obstacles {
-        chart
-            .draw_series([Polygon::new(circle(o.x, o.y, o.radius), OBSTACLE.mix(0.85).filled())])?;
+        let disc = fill(circle(o.x, o.y, o.radius));
+        if !disc.is_empty() {
+            chart.draw_series([Polygon::new(disc, OBSTACLE.mix(0.85).filled())])?;
+        }
         if let Some(g) = gamma {
-            let mut ring = circle(o.x, o.y, o.radius + g);
-            ring.push(ring[0]);
-            chart.draw_series(DashedLineSeries::new(ring, 4, 4, OBSTACLE.stroke_width(1)))?;
+            for ring in runs_in(&circle(o.x, o.y, o.radius + g), window.as_ref()) {
+                chart.draw_series(DashedLineSeries::new(ring, 4, 4, OBSTACLE.stroke_width(1)))?;
+            }
         }
     }
     Ok(())
@@ -300,6 +358,22 @@ mod tests {
         assert_eq!(area(&clipped.iter().map(|p| [p.0, p.1]).collect::<Vec<_>>()).abs(), 4.0);
         let away = [(5.0, 5.0), (6.0, 5.0), (6.0, 6.0)];
         assert!(clip_polygon(&away, &(0.0..2.0), &(0.0..2.0)).is_empty());
+    }
+
+    #[test]
+    fn lines_are_cut_at_the_window_and_keep_their_joints() {
+        let (x, y) = (0.0..2.0, 0.0..2.0);
+        assert_eq!(clip_segment((1.0, 1.0), (1.5, 1.5), &x, &y), Some(((1.0, 1.0), (1.5, 1.5))));
+        assert_eq!(clip_segment((1.0, 1.0), (3.0, 1.0), &x, &y), Some(((1.0, 1.0), (2.0, 1.0))));
+        assert_eq!(clip_segment((-1.0, 1.0), (3.0, 1.0), &x, &y), Some(((0.0, 1.0), (2.0, 1.0))));
+        assert_eq!(clip_segment((3.0, 3.0), (4.0, 3.0), &x, &y), None);
+        assert_eq!(clip_segment((-1.0, 1.5), (1.5, 4.0), &x, &y), None, "passes the corner by");
+        // A square crossing the window's right side: one run, from the cut to the cut.
+        let square = [(1.0, 0.5), (3.0, 0.5), (3.0, 1.5), (1.0, 1.5)];
+        let runs = runs_in(&square, Some(&(x.clone(), y.clone())));
+        assert_eq!(runs, vec![vec![(2.0, 1.5), (1.0, 1.5), (1.0, 0.5), (2.0, 0.5)]]);
+        let all_inside = |r: &Vec<(f64, f64)>| r.iter().all(|p| x.contains(&p.0) || p.0 == 2.0);
+        assert!(runs.iter().all(all_inside));
     }
 
     #[test]
