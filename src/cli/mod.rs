@@ -60,7 +60,8 @@ enum Command {
     Race(race::RaceArgs),
     /// Write a run folder's report.html (figures, tables, replay; it opens offline) and record
     /// the race in the results database. A race killed mid-way is reported (and recorded) as
-    /// aborted, from what its logs hold.
+    /// aborted, from what its logs hold. With --scan CAR --at T: that car's lidar scan at
+    /// race time T instead, as an SVG and a CSV in the run folder.
     Report(report::ReportArgs),
     /// Rank the variants (profile and tuning) across the recorded races.
     Leaderboard(report::LeaderboardArgs),

@@ -2,11 +2,12 @@
 //! folder or the results database (they share the filters of `leaderboard` and `runs`; the
 //! report and the record of a run folder are in `common`, as `race` and `sweep` make them too).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 
 use pitwall::db::{self, Db, Filter, RankBy, DEFAULT_DB};
+use pitwall::{race, report};
 
 use super::common::{opt, print_leaderboard, record, write_report, DbArgs};
 
@@ -15,6 +16,13 @@ use super::common::{opt, print_leaderboard, record, write_report, DbArgs};
 pub struct ReportArgs {
     /// The run folder (runs/<race id>/).
     run_dir: PathBuf,
+    /// Instead of the report: this car's lidar scan at --at, recomputed from the run folder,
+    /// into scan-<car>-<tick>.svg (drawn on the track) and scan-<car>-<tick>.csv (its beams).
+    #[arg(long, value_name = "CAR", requires = "at")]
+    scan: Option<String>,
+    /// With --scan: the race time (s); the scan is the car's newest at or before it.
+    #[arg(long, value_name = "T", requires = "scan", allow_negative_numbers = true)]
+    at: Option<f64>,
     #[command(flatten)]
     db: DbArgs,
 }
@@ -73,9 +81,12 @@ impl From<&FilterArgs> for Filter {
     }
 }
 
-/// `pitwall report RUN_DIR`.
+/// `pitwall report RUN_DIR`, or with `--scan CAR --at T` one car's scan.
 pub fn report(args: ReportArgs) -> Result<()> {
     let (dir, db) = (&args.run_dir, &args.db);
+    if let (Some(car), Some(at)) = (&args.scan, args.at) {
+        return scan(dir, car, at);
+    }
     let run = write_report(dir)?;
     if db.no_db {
         return Ok(());
@@ -88,6 +99,23 @@ pub fn report(args: ReportArgs) -> Result<()> {
         return Ok(());
     }
     record(&mut Db::open(&db.db)?, &run)
+}
+
+/// `pitwall report RUN_DIR --scan CAR --at T`: the two files written, their paths printed.
+fn scan(dir: &Path, car: &str, at: f64) -> Result<()> {
+    let run = race::read_run(dir).context("reading the run folder for the scan")?;
+    let scan = report::scan_at(&run, car, at).with_context(|| format!("{}", dir.display()))?;
+    let name = format!("scan-{}-{}", scan.car, scan.tick);
+    for (ext, text) in [("svg", &scan.svg), ("csv", &scan.csv)] {
+        let path = dir.join(format!("{name}.{ext}"));
+        std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;
+        say!("{}", path.display());
+    }
+    eprintln!(
+        "scan of {} at tick {} (t = {:.3} s): {} of {} beams return",
+        scan.car, scan.tick, scan.t_s, scan.returns, scan.beams
+    );
+    Ok(())
 }
 
 /// `pitwall leaderboard`.

@@ -24,7 +24,10 @@
 //! - `page`: the page; `tables`: its tables; `plot`: what the figures share;
 //!   `fig_track`: Fig. 4 and incident maps; `fig_series`: Fig. 5, laps, gaps; `fig_solve`:
 //!   Fig. 6 and Table III; `replay`: the replay's data.
+//! - `fig_scan`: [`scan_at`], one car's lidar scan at a chosen time as an SVG and a CSV of
+//!   its own (`pitwall report RUN_DIR --scan CAR --at T`), not part of the page.
 
+mod fig_scan;
 mod fig_series;
 mod fig_solve;
 mod fig_track;
@@ -33,6 +36,7 @@ mod plot;
 mod replay;
 mod tables;
 
+pub use fig_scan::{scan_at, ScanAt, ScanAtError};
 pub use page::html;
 pub use plot::escape;
 pub use replay::MAX_FRAMES;
