@@ -22,7 +22,7 @@
 //! - [`rules`]: [`RaceRules`], [`ContactPolicy`], [`RetireReason`], the grid.
 //! - [`sensors`]: [`Sensors`], what the agents are told of the cars' states; [`odometry`]:
 //!   that told state kept from tick to tick (a rate, dead reckoning).
-//! - [`lidar`]: a 2D lidar's scan; `scan`: a car's scan in the world ([`World::scan`]).
+//! - [`lidar`]: a 2D lidar's scan; [`scan`]: a car's scan in the world ([`World::scan`]).
 //! - [`events`]: [`RaceEvent`]s of a step.
 //! - [`results`]: [`Results`] as written to `results.json`, the ranking.
 //! - `standings`: results from the world's state; [`render`]: Markdown tables.
@@ -43,7 +43,7 @@ mod record;
 pub mod render;
 pub mod results;
 pub mod rules;
-mod scan;
+pub mod scan;
 pub mod sensors;
 mod standings;
 pub mod world;
