@@ -155,8 +155,8 @@ fn scans_recomputed_from_the_run_folder_are_the_race_s_bit_for_bit() {
         );
     }
     // The retired cars' last scans are those of their retirement's tick.
-    assert_eq!(again.keys().filter(|(c, _)| *c == WITHDRAWN.0).last(), Some(&(0, WITHDRAWN.1)));
-    assert_eq!(again.keys().filter(|(c, _)| *c == SILENT.0).last(), Some(&(2, 304)));
+    assert_eq!(again.keys().rfind(|(c, _)| *c == WITHDRAWN.0), Some(&(0, WITHDRAWN.1)));
+    assert_eq!(again.keys().rfind(|(c, _)| *c == SILENT.0), Some(&(2, 304)));
 
     // Each part of the scene shows in these scans, so the comparison above covers it: the
     // obstacle, and the leader's absence once withdrawn (parked where it stopped, it would
