@@ -8,6 +8,12 @@
 //!    layouts: one agent process per car, and the cars split over as many agent processes as
 //!    the machine has cores (an agent steps its cars on that many threads).
 //!    `PITWALL_THROUGHPUT_AGENTS=K` runs K processes per field instead of both layouts.
+//!    Then the same with a lidar on every car: `follow-the-gap` agents (which drive on their
+//!    scans alone), a 1080-beam scan of every car every tick, taken by the server and
+//!    published to its agent before the tick (`PITWALL_THROUGHPUT_LIDAR_CARS`, default 4 and
+//!    16). A car that stops does not end its run: `stuck_after_s` is out of reach, so that
+//!    every car scans and steps to the end (follow-the-gap cars sometimes stop behind a ghost
+//!    they see in the scan).
 //! 2. The server's step alone — physics and collisions, no agents, no network:
 //!    `sim::World::step` for 1 to 64 cars (inputs from pure pursuit, computed outside the
 //!    timing), per car per tick, best of three runs, and how it grows with the field.
@@ -65,18 +71,36 @@ fn layouts(cars: usize) -> Vec<usize> {
     }
 }
 const NETWORK_CARS: [usize; 3] = [1, 4, 16];
+const LIDAR_CARS: [usize; 2] = [4, 16];
 const STEP_CARS: [usize; 7] = [1, 2, 4, 8, 16, 32, 64];
 const STEP_TICKS: usize = 900;
 
-fn write_scenario(dir: &Path, n: usize) -> PathBuf {
+/// The two fields: every car an `nmpc-paper` agent, or a `follow-the-gap` agent with a lidar.
+#[derive(Clone, Copy, PartialEq)]
+enum Fleet {
+    Nmpc,
+    Lidar,
+}
+
+fn write_scenario(dir: &Path, n: usize, fleet: Fleet) -> PathBuf {
     let keys = format!("laps = 3\ntime_limit_s = {}", race_s());
-    support::ghost_field(dir, &format!("throughput-{n}"), TRACK, n, &keys, "")
+    let name = format!("throughput-{n}");
+    match fleet {
+        Fleet::Nmpc => support::ghost_field(dir, &name, TRACK, n, &keys, ""),
+        Fleet::Lidar => {
+            let field = support::Field {
+                profile: "agents/follow-the-gap.toml",
+                tables: "[sensors.lidar]\nbeams = 1080\nevery = 1\n",
+            };
+            field.write(dir, &name, TRACK, n, &keys, "stuck_after_s = 1000000\n")
+        }
+    }
 }
 
 /// One networked race of `n` cars driven by `processes` agent processes: (ticks, simulated s,
 /// wall s of the race proper).
-fn network_race(n: usize, processes: usize, dir: &Path) -> (u64, f64, f64) {
-    let scenario = load_scenario(&write_scenario(dir, n)).expect("the bench scenario loads");
+fn network_race(n: usize, processes: usize, fleet: Fleet, dir: &Path) -> (u64, f64, f64) {
+    let scenario = load_scenario(&write_scenario(dir, n, fleet)).expect("the bench scenario loads");
     let port = free_loopback_port().expect("a free port");
     let endpoint = loopback_endpoint(port);
     let race = format!("throughput-{n}");
@@ -181,23 +205,29 @@ fn world_step(n: usize) -> f64 {
     best
 }
 
-fn main() {
-    let tmp = tempfile::tempdir().expect("a temporary folder");
-    println!("Lockstep race over Zenoh (loopback), nmpc-paper agents, {} s of race time", race_s());
+/// The field sizes to race: `var` as a comma-separated list, else `default`.
+fn sizes(var: &str, default: &[usize]) -> Vec<usize> {
+    match std::env::var(var) {
+        Ok(v) => v.split(',').filter_map(|n| n.trim().parse().ok()).filter(|n| *n > 0).collect(),
+        Err(_) => default.to_vec(),
+    }
+}
+
+/// One table of networked races: each size in each layout, best of two.
+fn network_table(title: &str, fleet: Fleet, sizes: &[usize], tmp: &Path) {
+    println!("{title}, {} s of race time", race_s());
     println!(
         "{:>5} {:>7} {:>7} {:>10} {:>10} {:>12} {:>12}",
         "cars", "agents", "ticks", "sim (s)", "wall (s)", "sim s / s", "ms / tick"
     );
-    let sizes: Vec<usize> = match std::env::var("PITWALL_THROUGHPUT_CARS") {
-        Ok(v) => v.split(',').filter_map(|n| n.trim().parse().ok()).filter(|n| *n > 0).collect(),
-        Err(_) => NETWORK_CARS.to_vec(),
-    };
-    for n in sizes {
+    let tag = if fleet == Fleet::Lidar { "lidar" } else { "nmpc" };
+    for &n in sizes {
         for processes in layouts(n) {
             // Best of two: the first race of a size also pays for cold caches and process start.
             let (ticks, sim, wall) = (0..2)
                 .map(|k| {
-                    network_race(n, processes, &tmp.path().join(format!("{n}-{processes}-{k}")))
+                    let dir = tmp.join(format!("{tag}-{n}-{processes}-{k}"));
+                    network_race(n, processes, fleet, &dir)
                 })
                 .min_by(|a, b| a.2.total_cmp(&b.2))
                 .expect("two races");
@@ -209,6 +239,22 @@ fn main() {
         }
     }
     println!();
+}
+
+fn main() {
+    let tmp = tempfile::tempdir().expect("a temporary folder");
+    network_table(
+        "Lockstep race over Zenoh (loopback), nmpc-paper agents",
+        Fleet::Nmpc,
+        &sizes("PITWALL_THROUGHPUT_CARS", &NETWORK_CARS),
+        tmp.path(),
+    );
+    network_table(
+        "Lockstep race over Zenoh (loopback), follow-the-gap agents, a 1080-beam lidar each, every tick",
+        Fleet::Lidar,
+        &sizes("PITWALL_THROUGHPUT_LIDAR_CARS", &LIDAR_CARS),
+        tmp.path(),
+    );
     println!("Server step alone (sim::World::step: physics + collisions), best of 3 x {STEP_TICKS} ticks");
     println!(
         "{:>5} {:>12} {:>16} {:>14} {:>12}",

@@ -1,6 +1,6 @@
 //! What the networked benches share: paths in the repository, knobs from the environment, and
-//! the field they race (every car an `nmpc-paper` agent, contact `ghost`, on the paper's
-//! track 1).
+//! the fields they race (every car on one agent profile, `nmpc-paper` unless said, contact
+//! `ghost`).
 
 use std::path::{Path, PathBuf};
 
@@ -29,18 +29,41 @@ pub fn ghost_field(
     race_keys: &str,
     rules_keys: &str,
 ) -> PathBuf {
-    std::fs::create_dir_all(dir).expect("a folder for the race");
-    let mut text = format!(
-        "name = \"{name}\"\ntrack = {:?}\n{race_keys}\n\n[rules]\ncontact = \"ghost\"\n{rules_keys}",
-        repo(track)
-    );
-    for i in 0..cars {
-        text += &format!(
-            "\n[[cars]]\nid = \"car{i}\"\nprofile = {:?}\n",
-            repo("agents/nmpc-paper.toml")
+    let field = Field { profile: "agents/nmpc-paper.toml", tables: "" };
+    field.write(dir, name, track, cars, race_keys, rules_keys)
+}
+
+/// A field of cars on one profile, with contact `ghost`.
+pub struct Field<'a> {
+    /// The agent profile of every car (a path in the repo).
+    pub profile: &'a str,
+    /// More tables of the scenario (e.g. `[sensors.lidar]`), after `[rules]`.
+    pub tables: &'a str,
+}
+
+impl Field<'_> {
+    /// `dir/<name>.toml`: `cars` cars `car0`, `car1`, ... on `track` (a path in the repo),
+    /// the race's own keys in `race_keys` and more `[rules]` in `rules_keys`.
+    pub fn write(
+        &self,
+        dir: &Path,
+        name: &str,
+        track: &str,
+        cars: usize,
+        race_keys: &str,
+        rules_keys: &str,
+    ) -> PathBuf {
+        std::fs::create_dir_all(dir).expect("a folder for the race");
+        let mut text = format!(
+            "name = \"{name}\"\ntrack = {:?}\n{race_keys}\n\n[rules]\ncontact = \"ghost\"\n{rules_keys}\n{}",
+            repo(track),
+            self.tables
         );
+        for i in 0..cars {
+            text += &format!("\n[[cars]]\nid = \"car{i}\"\nprofile = {:?}\n", repo(self.profile));
+        }
+        let path = dir.join(format!("{name}.toml"));
+        std::fs::write(&path, text).expect("writing the scenario");
+        path
     }
-    let path = dir.join(format!("{name}.toml"));
-    std::fs::write(&path, text).expect("writing the scenario");
-    path
 }
