@@ -26,6 +26,7 @@ pub mod opponents;
 pub mod planner;
 pub mod profile;
 pub mod pure_pursuit;
+pub mod recovery;
 pub mod scan;
 pub mod view;
 
@@ -41,6 +42,7 @@ use crate::control::nmpc::tuning::NmpcTuning;
 use crate::control::nmpc::{Nmpc, Opponent, SolveReport, SolveStatus};
 use crate::control::planner::{Reference, ReferenceGenerator};
 use crate::control::pure_pursuit::{PurePursuit, PurePursuitTuning};
+use crate::control::recovery::Recovery;
 use crate::model::{Input, State, VehicleParams, VX};
 use crate::track::{Obstacle, Track};
 use opponents::PlanView;
@@ -100,6 +102,8 @@ pub struct NmpcController {
     /// The commands in flight over the steering's dead time, with a tuning that believes in
     /// one (`dead_time_s > 0`); none: solve from the measured state.
     dead_time: Option<DeadTime>,
+    /// Drives a car at rest facing away from the line, or stalled, until it is going.
+    recovery: Recovery,
 }
 
 impl NmpcController {
@@ -110,6 +114,8 @@ impl NmpcController {
         let nmpc = Nmpc::new(tuning, vehicle, ts).with_track(track.clone());
         let dead_time = (dead_time_s > 0.0).then(|| DeadTime::new(dead_time_s, nmpc.model()));
         let chosen = Vec::new();
+        let delta_max = nmpc.tuning().u_max[1];
+        let recovery = Recovery::new(vehicle, track.clone(), ts, delta_max);
         Self {
             nmpc,
             planner,
@@ -120,6 +126,7 @@ impl NmpcController {
             paths,
             predictions: (0, 0),
             dead_time,
+            recovery,
         }
     }
 
@@ -146,6 +153,9 @@ impl NmpcController {
 
     pub fn step(&mut self, obs: &Observation) -> Answer {
         let start = Instant::now();
+        if let Some(u) = self.recovery.step(&obs.state) {
+            return self.recovering(obs, u, start);
+        }
         self.nmpc.shift();
         // Solve from where the car will be when this command reaches it: the measured state
         // predicted over the dead time through the commands still in flight.
@@ -206,6 +216,23 @@ impl NmpcController {
             d.sent(u);
         }
         Answer { u, compute_s: start.elapsed().as_secs_f64(), solve: Some(solve) }
+    }
+}
+
+impl NmpcController {
+    /// A step that [`Recovery`] drives: its command, no solve. The warm start is dropped for
+    /// the command held, so that the first solve after recovery starts from it, and the plan
+    /// to publish is that command held over the horizon.
+    fn recovering(&mut self, obs: &Observation, u: Input, start: Instant) -> Answer {
+        let t = self.nmpc.tuning();
+        let u = [u[0].clamp(t.u_min[0], t.u_max[0]), u[1].clamp(t.u_min[1], t.u_max[1])];
+        self.nmpc.reset(u);
+        self.nmpc.warm_positions(&obs.state);
+        self.chosen.clear();
+        if let Some(d) = self.dead_time.as_mut() {
+            d.sent(u);
+        }
+        Answer { u, compute_s: start.elapsed().as_secs_f64(), solve: None }
     }
 }
 

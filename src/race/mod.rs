@@ -20,6 +20,8 @@
 //! - [`setup`]: [`RaceSetup`] (`race.json`) and `track.csv`, written at the start.
 //! - [`read`]: [`read_run`], a run folder back as a [`RunRecord`]; `recover`: the results of
 //!   a race that never wrote them.
+//! - [`from_rest`]: starts at rest anywhere on the track, facing any way, and whether a
+//!   controller drives a lap from them (recovery, `cargo bench --bench recovery`).
 //! - [`scans`]: [`RunScans`], any car's lidar scan at any tick recomputed from a run folder,
 //!   bit for bit.
 //!
@@ -44,6 +46,7 @@
 
 pub mod bench;
 pub mod drive;
+pub mod from_rest;
 pub mod inprocess;
 mod log;
 pub mod read;
