@@ -163,6 +163,9 @@ fn incidents(
                         max_penetration_m: 0.0,
                         relative_speed_mps,
                         fault: fault.clone(),
+                        // The events do not carry the impulses: a recovered record has none.
+                        impulse_ns: None,
+                        closing_speed_mps: None,
                     },
                 );
             }

@@ -104,6 +104,8 @@ pub enum ContactMode {
     Ghost,
     /// Penetration beyond `contact_threshold_m` retires the car (both cars, car on car).
     Retire,
+    /// Rigid-body impulses with `restitution` and `friction`; `walls` makes the edges barriers.
+    Physical,
 }
 
 /// The `[rules]` table; the defaults are the world's ([`RaceRules::default`]).
@@ -115,6 +117,15 @@ pub struct RawRules {
     /// Only with `contact = "retire"`; default [`super::rules::DEFAULT_CONTACT_THRESHOLD_M`].
     #[serde(default)]
     pub contact_threshold_m: Option<f64>,
+    /// Only with `contact = "physical"`; default [`crate::sim::rules::DEFAULT_RESTITUTION`].
+    #[serde(default)]
+    pub restitution: Option<f64>,
+    /// Only with `contact = "physical"`; default [`crate::sim::rules::DEFAULT_FRICTION`].
+    #[serde(default)]
+    pub friction: Option<f64>,
+    /// Only with `contact = "physical"`; default false.
+    #[serde(default)]
+    pub walls: Option<bool>,
     #[serde(default = "default_grace_s")]
     pub grace_s: f64,
     #[serde(default = "default_max_missed_ticks")]
@@ -137,6 +148,9 @@ impl Default for RawRules {
         Self {
             contact: ContactMode::default(),
             contact_threshold_m: None,
+            restitution: None,
+            friction: None,
+            walls: None,
             grace_s: default_grace_s(),
             max_missed_ticks: default_max_missed_ticks(),
             stuck_after_s: default_stuck_after_s(),

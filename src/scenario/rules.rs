@@ -11,6 +11,7 @@ use super::error::{ConfigError, Doc};
 use super::locate::keys;
 use super::raw::{ContactMode, RawRules};
 use super::Scenario;
+use crate::sim::rules::{DEFAULT_FRICTION, DEFAULT_RESTITUTION};
 use crate::sim::{ContactPolicy, RaceRules};
 
 /// The scenario's `[rules]`, checked.
@@ -53,26 +54,7 @@ impl fmt::Debug for Credential {
 }
 
 pub(super) fn rules(doc: &Doc<'_>, raw: &RawRules) -> Result<RulesConfig, ConfigError> {
-    let contact = match (raw.contact, raw.contact_threshold_m) {
-        (ContactMode::Ghost, Some(_)) => {
-            let msg = "a contact threshold is only read with contact = \"retire\", and these \
-                       rules say contact = \"ghost\" (the default): remove it or set \
-                       contact = \"retire\"";
-            return Err(doc.invalid(&keys!["rules", "contact_threshold_m"], msg));
-        }
-        (ContactMode::Ghost, None) => ContactPolicy::Ghost,
-        (ContactMode::Retire, t) => {
-            let threshold_m = t.unwrap_or(DEFAULT_CONTACT_THRESHOLD_M);
-            if !(threshold_m.is_finite() && threshold_m >= 0.0) {
-                let msg = format!(
-                    "must be a finite penetration depth in metres >= 0 (got {threshold_m}); \
-                     0 retires a car at the first touch"
-                );
-                return Err(doc.invalid(&keys!["rules", "contact_threshold_m"], msg));
-            }
-            ContactPolicy::Retire { threshold_m }
-        }
-    };
+    let contact = contact(doc, raw)?;
     for (key, v) in [("grace_s", raw.grace_s), ("stuck_after_s", raw.stuck_after_s)] {
         let ok = v.is_finite() && if key == "grace_s" { v >= 0.0 } else { v > 0.0 };
         if !ok {
@@ -107,6 +89,75 @@ pub(super) fn rules(doc: &Doc<'_>, raw: &RawRules) -> Result<RulesConfig, Config
         tick_timeout_ms: timeout,
         rear_end_penalty_s: raw.rear_end_penalty_s,
         blocking_penalty_s: raw.blocking_penalty_s,
+    })
+}
+
+/// The contact policy: its mode and the keys that go with it, each refused under a mode that
+/// does not read it (surely a mistake) or outside its range.
+fn contact(doc: &Doc<'_>, raw: &RawRules) -> Result<ContactPolicy, ConfigError> {
+    let mode = match raw.contact {
+        ContactMode::Ghost => "\"ghost\" (the default)",
+        ContactMode::Retire => "\"retire\"",
+        ContactMode::Physical => "\"physical\"",
+    };
+    let misplaced = |key: &str, wanted: &str| {
+        let msg = format!(
+            "{key} is only read with contact = \"{wanted}\", and these rules say contact = \
+             {mode}: remove it or set contact = \"{wanted}\""
+        );
+        doc.invalid(&keys!["rules", key], msg)
+    };
+    if raw.contact != ContactMode::Retire && raw.contact_threshold_m.is_some() {
+        // As worded since the threshold was the only such key.
+        let msg = format!(
+            "a contact threshold is only read with contact = \"retire\", and these rules say \
+             contact = {mode}: remove it or set contact = \"retire\""
+        );
+        return Err(doc.invalid(&keys!["rules", "contact_threshold_m"], msg));
+    }
+    if raw.contact != ContactMode::Physical {
+        for (key, set) in [
+            ("restitution", raw.restitution.is_some()),
+            ("friction", raw.friction.is_some()),
+            ("walls", raw.walls.is_some()),
+        ] {
+            if set {
+                return Err(misplaced(key, "physical"));
+            }
+        }
+    }
+    Ok(match raw.contact {
+        ContactMode::Ghost => ContactPolicy::Ghost,
+        ContactMode::Retire => {
+            let threshold_m = raw.contact_threshold_m.unwrap_or(DEFAULT_CONTACT_THRESHOLD_M);
+            if !(threshold_m.is_finite() && threshold_m >= 0.0) {
+                let msg = format!(
+                    "must be a finite penetration depth in metres >= 0 (got {threshold_m}); \
+                     0 retires a car at the first touch"
+                );
+                return Err(doc.invalid(&keys!["rules", "contact_threshold_m"], msg));
+            }
+            ContactPolicy::Retire { threshold_m }
+        }
+        ContactMode::Physical => {
+            let restitution = raw.restitution.unwrap_or(DEFAULT_RESTITUTION);
+            if !(0.0..=1.0).contains(&restitution) {
+                let msg = format!(
+                    "must be a coefficient of restitution in [0, 1] (got {restitution}); 0 \
+                     gives no rebound, 1 an elastic one"
+                );
+                return Err(doc.invalid(&keys!["rules", "restitution"], msg));
+            }
+            let friction = raw.friction.unwrap_or(DEFAULT_FRICTION);
+            if !(friction.is_finite() && friction >= 0.0) {
+                let msg = format!(
+                    "must be a finite Coulomb friction coefficient >= 0 (got {friction}); 0 \
+                     is a frictionless contact"
+                );
+                return Err(doc.invalid(&keys!["rules", "friction"], msg));
+            }
+            ContactPolicy::Physical { restitution, friction, walls: raw.walls.unwrap_or(false) }
+        }
     })
 }
 

@@ -134,6 +134,8 @@ pub(super) fn scenario(path: &Path, text: &str, read: Read<'_>) -> Result<Scenar
         let key: Vec<PathSeg> = match field {
             "ts" | "laps" | "time_limit_s" => keys![field].to_vec(),
             "contact.threshold_m" => keys!["rules", "contact_threshold_m"].to_vec(),
+            "contact.restitution" => keys!["rules", "restitution"].to_vec(),
+            "contact.friction" => keys!["rules", "friction"].to_vec(),
             other => keys!["rules", other].to_vec(),
         };
         doc.invalid(&key, msg)

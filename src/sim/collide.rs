@@ -176,6 +176,24 @@ pub fn clearance(
     contact_at(p1, g1, p2, g2, margin).map(|(d, _)| d)
 }
 
+/// Where two posed shapes touch, if their gap is below `margin` (m): the signed distance
+/// (negative inside), the point midway between parry's witnesses, and the unit normal from
+/// shape 1 towards shape 2 (world frame).
+pub fn touch(
+    p1: &Place,
+    g1: &dyn Shape,
+    p2: &Place,
+    g2: &dyn Shape,
+    margin: f64,
+) -> Option<(f64, [f64; 2], [f64; 2])> {
+    let c = query::contact(&p1.pose(), g1, &p2.pose(), g2, margin as f32).ok()??;
+    let m = [0.5 * (c.point1.x + c.point2.x), 0.5 * (c.point1.y + c.point2.y)];
+    let n = [f64::from(c.normal1.x), f64::from(c.normal1.y)];
+    let len = n[0].hypot(n[1]);
+    let n = if len > 0.0 { [n[0] / len, n[1] / len] } else { [1.0, 0.0] };
+    Some((f64::from(c.dist), [f64::from(m[0]), f64::from(m[1])], n))
+}
+
 fn contact_at(
     p1: &Place,
     g1: &dyn Shape,

@@ -28,8 +28,9 @@ use super::world::{car_ids, World};
 /// resampled widths' interpolation, both well under a centimetre.
 const EDGE_MARGIN_M: f64 = 0.05;
 
-#[derive(Debug, Clone, Copy)]
-enum Slot {
+/// Where a contact's open incident is kept: a car pair, a car and an obstacle, a car's limits.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) enum Slot {
     Pair(usize),
     Obstacle(usize),
     Limits(usize),
@@ -58,6 +59,7 @@ impl World {
         let threshold = match self.rules.contact {
             ContactPolicy::Ghost => f64::INFINITY,
             ContactPolicy::Retire { threshold_m } => threshold_m,
+            ContactPolicy::Physical { .. } => f64::INFINITY,
         };
         for i in 0..n {
             for j in i + 1..n {
@@ -187,6 +189,12 @@ impl World {
     ) -> f64 {
         let ts = self.rules.ts;
         let open = *self.slot(slot);
+        let push = self.pushes.iter().find(|p| p.slot == slot).copied();
+        // An impulse at a gap under the response's margin is a contact the geometry, at a
+        // zero margin, may not see: it began and ended then.
+        let hit = hit.or_else(|| {
+            push.map(|p| Hit { first: p.t, last: Some(p.t), depth: 0.0, point: p.point })
+        });
         let Some(h) = hit else {
             if let Some(id) = open {
                 // Touching at the last tick's end but not during this one: f32 disagreeing
@@ -206,6 +214,10 @@ impl World {
         });
         let inc = &mut self.incidents[id];
         inc.max_penetration_m = inc.max_penetration_m.max(h.depth);
+        if let Some(p) = push {
+            inc.impulse_ns = Some(inc.impulse_ns.unwrap_or(0.0) + p.impulse);
+            inc.closing_speed_mps = Some(inc.closing_speed_mps.unwrap_or(0.0).max(p.closing));
+        }
         match h.last {
             Some(l) => {
                 self.close(id, t0 + l * ts, events);
@@ -245,6 +257,8 @@ impl World {
             max_penetration_m: 0.0,
             relative_speed_mps: speed,
             judgement,
+            impulse_ns: None,
+            closing_speed_mps: None,
         };
         events.push(RaceEvent {
             t_s: t,

@@ -17,6 +17,9 @@
 //! - `body`: [`Body`], the box a car is measured by.
 //! - [`collide`]: parry2d shapes and the continuous check over a tick.
 //! - `contacts`: the contact phase of a step, edge-triggered incidents.
+//! - [`impulse`]: the rigid-body impulse of a contact (restitution, Coulomb friction);
+//!   `physical`: the response phase of a step under physical contact (time of impact,
+//!   impulses, walls).
 //! - [`fault`]: who was at fault in a car–car contact (rear end, blocking), and penalties.
 //! - [`laps`]: start/finish crossings, progress, lap and sector times.
 //! - [`rules`]: [`RaceRules`], [`ContactPolicy`], [`RetireReason`], the grid.
@@ -35,10 +38,12 @@ pub mod collide;
 mod contacts;
 pub mod events;
 pub mod fault;
+pub mod impulse;
 pub mod laps;
 pub mod lidar;
 pub mod odometry;
 mod overtakes;
+mod physical;
 mod record;
 pub mod render;
 pub mod results;

@@ -30,6 +30,10 @@ pub(super) struct IncidentRecord {
     pub max_penetration_m: f64,
     pub relative_speed_mps: f64,
     pub judgement: Option<Judgement>,
+    /// Under physical contact, once an impulse was applied: their sum and the largest
+    /// normal closing speed (see [`Incident`]).
+    pub impulse_ns: Option<f64>,
+    pub closing_speed_mps: Option<f64>,
 }
 
 impl IncidentRecord {
@@ -57,6 +61,8 @@ impl IncidentRecord {
             max_penetration_m: self.max_penetration_m,
             relative_speed_mps: self.relative_speed_mps,
             fault: self.judgement.map(|j| j.to_fault(id)),
+            impulse_ns: self.impulse_ns,
+            closing_speed_mps: self.closing_speed_mps,
         }
     }
 }

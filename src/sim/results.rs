@@ -54,6 +54,13 @@ pub struct Incident {
     /// For `car_car`: who was behind, who was at fault, and the penalty (see `fault`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fault: Option<super::fault::Fault>,
+    /// Under `contact = "physical"`: the sum of the impulses' magnitudes the contact took
+    /// (N·s), and the largest normal closing speed at the contact point when one was applied
+    /// (m/s). Absent under ghost and retire, and for a contact that never closed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub impulse_ns: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub closing_speed_mps: Option<f64>,
 }
 
 impl Incident {

@@ -8,7 +8,7 @@ use crate::sim::Body;
 use crate::track::Track;
 
 /// What happens when cars touch each other or an obstacle. Track limits are recorded under
-/// either policy and never retire a car.
+/// every policy and never retire a car.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "mode", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ContactPolicy {
@@ -19,7 +19,26 @@ pub enum ContactPolicy {
     /// retired (reason `contact`); in a car–car contact both cars are, since the world does
     /// not judge fault.
     Retire { threshold_m: f64 },
+    /// Rigid bodies: a contact is an impulse that changes both cars' speeds and yaw rates
+    /// (obstacles, and with `walls` the track's edges, are fixed); see `impulse`.
+    Physical {
+        /// Coefficient of restitution in [0, 1]: the share of the normal closing speed
+        /// that comes back as separating speed (0: no rebound, 1: elastic).
+        restitution: f64,
+        /// Coulomb friction coefficient at the contact (≥ 0): the tangential impulse is at
+        /// most `friction` times the normal one.
+        friction: f64,
+        /// Whether the track's edges are barriers (the same contact model, fixed bodies).
+        walls: bool,
+    },
 }
+
+/// Restitution of `contact = "physical"` when the scenario does not say: plastic bumpers
+/// and a light shell give a little back.
+pub const DEFAULT_RESTITUTION: f64 = 0.3;
+/// Contact friction of `contact = "physical"` when the scenario does not say: plastic on
+/// plastic or on a foam barrier.
+pub const DEFAULT_FRICTION: f64 = 0.5;
 
 /// Why a car stopped racing.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, JsonSchema)]
@@ -148,6 +167,20 @@ impl RaceRules {
                 return Err((
                     "contact.threshold_m",
                     format!("must be a finite number >= 0 (got {threshold_m})"),
+                ));
+            }
+        }
+        if let ContactPolicy::Physical { restitution, friction, .. } = self.contact {
+            if !(0.0..=1.0).contains(&restitution) {
+                return Err((
+                    "contact.restitution",
+                    format!("must be a number in [0, 1] (got {restitution})"),
+                ));
+            }
+            if !friction.is_finite() || friction < 0.0 {
+                return Err((
+                    "contact.friction",
+                    format!("must be a finite number >= 0 (got {friction})"),
                 ));
             }
         }

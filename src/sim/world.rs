@@ -3,7 +3,7 @@
 //! A step is one control period Ts, in four phases:
 //! 1. physics: every running car's plant advances once, holding the input it was given (or,
 //!    with the plant's actuator lags, the input passing through the car's own actuators);
-//! 2. contacts (`contacts`): car–car, car–obstacle and car–edge over the tick's
+//! 2. contacts (`contacts`), after the response under physical contact (`physical`): car–car, car–obstacle and car–edge over the tick's
 //!    motion, incidents opened and closed, retirements for contact;
 //! 3. laps and rules: progress, line crossings, finishes, stuck cars;
 //! 4. the race-over check, and the digest.
@@ -12,10 +12,12 @@
 //! stopped, its inputs are ignored and it takes no part in collisions (a retired car is towed
 //! away, not left as a wreck for the next car).
 //!
-//! There are no contact dynamics: touching shapes do not push each other. Under
-//! [`ContactPolicy::Ghost`](super::ContactPolicy) that is the point (cars drive through each
-//! other and through obstacles, and the contacts are only recorded); under `Retire` a deep
-//! enough contact ends the car's race instead of deflecting it.
+//! Under [`ContactPolicy::Ghost`](super::ContactPolicy) and `Retire` there are no contact
+//! dynamics: touching shapes do not push each other (ghost: cars drive through each other and
+//! through obstacles, and the contacts are only recorded; retire: a deep enough contact ends
+//! the car's race instead of deflecting it). Under `Physical` a response phase (`physical`)
+//! comes between the plant and the contacts: impacts stop the cars and impulses set their
+//! speeds, and the contact phase records what is left.
 
 use std::sync::Arc;
 
@@ -26,11 +28,13 @@ use crate::track::{Obstacle, Track};
 
 use super::collide::{Motion, Place, Shapes};
 use super::events::{EventKind, RaceEvent};
+use super::impulse::Material;
 use super::laps::{LapTracker, StartLine};
 use super::overtakes::{PassTracker, PassView};
+use super::physical::{Other, Push, Touch};
 use super::record::IncidentRecord;
 use super::results::OverReason;
-use super::rules::{grid, RaceRules, RetireReason};
+use super::rules::{grid, ContactPolicy, RaceRules, RetireReason};
 
 /// A car entered in the race.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -135,6 +139,12 @@ pub struct World {
     pub(super) passes: PassTracker,
     /// Scratch: overtakes made per car this tick.
     pub(super) made: Vec<u32>,
+    /// Scratch of the physical response: what each car may hit, where each stopped (tick
+    /// fraction), the contacts at the end poses, and the impulses for the incidents.
+    pub(super) candidates: Vec<(usize, Other)>,
+    pub(super) cut: Vec<f64>,
+    pub(super) touches: Vec<Touch>,
+    pub(super) pushes: Vec<Push>,
 }
 
 impl World {
@@ -218,6 +228,10 @@ impl World {
             finishers: 0,
             passes,
             made: vec![0; n],
+            candidates: Vec::new(),
+            cut: Vec::new(),
+            touches: Vec::new(),
+            pushes: Vec::new(),
         })
     }
 
@@ -309,6 +323,9 @@ impl World {
             }
         }
 
+        if let ContactPolicy::Physical { restitution, friction, walls } = self.rules.contact {
+            self.respond(Material { restitution, friction }, walls);
+        }
         self.contacts(t0, &mut events);
         self.laps_and_rules(t0, &mut events);
         self.overtakes(t1, &mut events);

@@ -177,6 +177,7 @@ fn entry(car: &str, status: RaceStatus, laps: u32, progress: f64, total: f64) ->
 mod contact;
 mod follow_gap;
 mod laps;
+mod physical;
 
 /// (f) The digest is a function of the inputs.
 #[test]
