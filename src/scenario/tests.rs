@@ -137,6 +137,33 @@ fn race_keys_default_to_a_lockstep_ghost_race_with_the_worlds_rules() {
 }
 
 #[test]
+fn physical_contact_reaches_the_rules_with_its_defaults() {
+    use crate::sim::rules::{DEFAULT_FRICTION, DEFAULT_RESTITUTION};
+    use crate::sim::ContactPolicy;
+    let track = circle();
+    let read = files(&[("c.csv", &track), ("p.toml", "controller = \"nmpc\"")]);
+    let scenario = |rules: &str| {
+        let text = format!(
+            "track = \"c.csv\"\n[rules]\ncontact = \"physical\"\n{rules}\n\
+             [[cars]]\nid = \"a\"\nprofile = \"p.toml\"\n"
+        );
+        parse_scenario(Path::new("s.toml"), &text, &read).map(|s| s.race_rules().contact)
+    };
+    let (restitution, friction) = (DEFAULT_RESTITUTION, DEFAULT_FRICTION);
+    let walls = false;
+    assert_eq!(scenario("").unwrap(), ContactPolicy::Physical { restitution, friction, walls });
+    let set = scenario("restitution = 1.0\nfriction = 0\nwalls = true").unwrap();
+    let expect = ContactPolicy::Physical { restitution: 1.0, friction: 0.0, walls: true };
+    assert_eq!(set, expect);
+    let e = scenario("restitution = -0.1").unwrap_err().to_string();
+    assert!(e.contains("s.toml:4:") && e.contains("rules.restitution"), "{e}");
+    let e = scenario("friction = inf").unwrap_err().to_string();
+    assert!(e.contains("s.toml:4:") && e.contains("rules.friction"), "{e}");
+    let e = scenario("contact_threshold_m = 0.1").unwrap_err().to_string();
+    assert!(e.contains("rules.contact_threshold_m") && e.contains("\"physical\""), "{e}");
+}
+
+#[test]
 fn race_keys_reach_the_rules() {
     let track = circle();
     let read = files(&[("c.csv", &track), ("p.toml", "controller = \"nmpc\"")]);
