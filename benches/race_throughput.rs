@@ -16,7 +16,10 @@
 //!    they see in the scan).
 //! 2. The server's step alone — physics and collisions, no agents, no network:
 //!    `sim::World::step` for 1 to 64 cars (inputs from pure pursuit, computed outside the
-//!    timing), per car per tick, best of three runs, and how it grows with the field.
+//!    timing), per car per tick, best of three runs, and how it grows with the field; and the
+//!    same cars under `contact = "physical"` with walls (cars that do not see each other run
+//!    into each other, and bounce), against ghost. `PITWALL_THROUGHPUT_CARS=
+//!    PITWALL_THROUGHPUT_LIDAR_CARS=` (empty) leaves out the networked races.
 //!
 //! Run: `cargo bench --bench race_throughput`. A plain `main` (`harness = false`): the figures
 //! are printed as tables.
@@ -160,8 +163,8 @@ fn network_race(n: usize, processes: usize, fleet: Fleet, dir: &Path) -> (u64, f
     (results.results.ticks, results.results.time_s, wall.as_secs_f64())
 }
 
-/// Best of three: µs per tick of `World::step` with `n` cars.
-fn world_step(n: usize) -> f64 {
+/// Best of three: µs per tick of `World::step` with `n` cars under `contact`.
+fn world_step(n: usize, contact: ContactPolicy) -> f64 {
     let path = Path::new("scenarios/paper-track1-obstacles.toml");
     let scenario = parse_scenario(path, &embedded::read(path).unwrap(), embedded::read).unwrap();
     let track: Arc<Track> = scenario.track.clone();
@@ -169,7 +172,7 @@ fn world_step(n: usize) -> f64 {
         laps: None,
         time_limit_s: 1e9,
         stuck_after_s: 1e9,
-        contact: ContactPolicy::Ghost,
+        contact,
         ..RaceRules::default()
     };
     let mut best = f64::INFINITY;
@@ -256,19 +259,32 @@ fn main() {
         tmp.path(),
     );
     println!("Server step alone (sim::World::step: physics + collisions), best of 3 x {STEP_TICKS} ticks");
+    println!("(ghost contacts; physical: restitution 0.3, friction 0.5, walls, the same cars)");
     println!(
-        "{:>5} {:>12} {:>16} {:>14} {:>12}",
-        "cars", "µs / tick", "µs / car / tick", "vs 1 car", "vs half"
+        "{:>5} {:>12} {:>16} {:>14} {:>12} {:>18} {:>10}",
+        "cars",
+        "µs / tick",
+        "µs / car / tick",
+        "vs 1 car",
+        "vs half",
+        "physical µs / car",
+        "vs ghost"
     );
+    let physical = ContactPolicy::Physical { restitution: 0.3, friction: 0.5, walls: true };
     // One discarded run first, so that the 1-car row does not pay for cold caches.
-    std::hint::black_box(world_step(8));
+    std::hint::black_box(world_step(8, ContactPolicy::Ghost));
     let (mut first, mut prev) = (None, None);
     for n in STEP_CARS {
-        let per_tick = world_step(n);
+        let per_tick = world_step(n, ContactPolicy::Ghost);
         let per_car = per_tick / n as f64;
         let base = *first.get_or_insert(per_car);
         let half = prev.map_or("-".to_owned(), |p: f64| format!("{:.2}x", per_car / p));
-        println!("{n:>5} {per_tick:>12.2} {per_car:>16.3} {:>13.2}x {half:>12}", per_car / base);
+        let phys = world_step(n, physical) / n as f64;
+        println!(
+            "{n:>5} {per_tick:>12.2} {per_car:>16.3} {:>13.2}x {half:>12} {phys:>18.3} {:>9.2}x",
+            per_car / base,
+            phys / per_car
+        );
         prev = Some(per_car);
     }
 }
