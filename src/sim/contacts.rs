@@ -191,10 +191,10 @@ impl World {
         let open = *self.slot(slot);
         let push = self.pushes.iter().find(|p| p.slot == slot).copied();
         // An impulse at a gap under the response's margin is a contact the geometry, at a
-        // zero margin, may not see: it began and ended then.
-        let hit = hit.or_else(|| {
-            push.map(|p| Hit { first: p.t, last: Some(p.t), depth: 0.0, point: p.point })
-        });
+        // zero margin, may not see: it holds the incident open (a car resting or sliding
+        // against another, or a wall, is one incident until the impulses stop).
+        let hit = hit
+            .or_else(|| push.map(|p| Hit { first: p.t, last: None, depth: 0.0, point: p.point }));
         let Some(h) = hit else {
             if let Some(id) = open {
                 // Touching at the last tick's end but not during this one: f32 disagreeing

@@ -19,8 +19,10 @@
 //! - **Penetration** left by f32 geometry or by a car that touched in its last millimetre is
 //!   pushed out along the normal beyond [`SLOP_M`], by moving the poses only: the correction
 //!   never changes a velocity, so it cannot inject energy or make a resting contact jitter.
-//! - A car touching at the start of the tick whose motion deepens the contact (one held
-//!   against a wall by its own drive) is an impact at the start: it stays where it was.
+//! - A car touching at the start of the tick slides: its motion goes on, and the
+//!   penetration at the end is pushed out (poses only). Only a motion that deepens the contact
+//!   by more than [`SLIDE_M`] over the tick (a car driven on into what it touches) is an
+//!   impact at the start, and the car stays where it was.
 //!
 //! Why parry and not rapier2d: the plant (the dynamic bicycle with Pacejka tyres) must own
 //! the cars' motion, and rapier's pipeline integrates its bodies itself; only its contact
@@ -41,8 +43,12 @@ use super::world::World;
 const MARGIN_M: f64 = 1e-3;
 /// Penetration (m) left alone: f32 geometry disagrees with itself by less.
 const SLOP_M: f64 = 2e-3;
-/// A contact at a motion's start is an impact when the motion deepens it by more (m).
-const DEEPEN_M: f64 = 5e-4;
+/// A contact at a motion's start deepened by less than this over the tick (m) does not stop
+/// the car: it slides, and [`World::separate`] pushes it back out. Deeper (a car driven
+/// straight on into what it touches) stops it where it was. A car pressed on by its drive
+/// goes about `a·Ts²` ≈ 5 mm a tick deeper; one sliding at 10 m/s along a wall it touches,
+/// next to nothing.
+const SLIDE_M: f64 = 0.02;
 /// A first touch with less of the motion left after it (m) is not worth stopping for: the
 /// contact at the end pose takes it.
 const MIN_TRAVEL_M: f64 = 1e-3;
@@ -129,7 +135,10 @@ fn impact(m1: &Motion, g1: &dyn Shape, m2: &Motion, g2: &dyn Shape) -> Option<f6
     let reach = rel + 1.0;
     let d0 = touch(&m1.a, g1, &m2.a, g2, reach)?.0;
     let d1 = touch(&m1.b, g1, &m2.b, g2, reach).map_or(f64::INFINITY, |c| c.0);
-    (d1 < d0 - DEEPEN_M).then_some(0.0)
+    // A contact deepened by less than SLIDE_M over the tick is a car sliding along (or
+    // pressed against) what it touches: it moves, and is pushed back out at the end.
+    let deepening = d0 - d1;
+    (deepening > SLIDE_M).then_some(0.0)
 }
 
 impl World {
