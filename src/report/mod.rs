@@ -3,9 +3,10 @@
 //! `String` out; the CLI writes it.
 //!
 //! What the page holds, in order: the leaderboard; an animated replay (play, pause, scrub,
-//! speed) from the telemetry; per car, the trajectory on the track coloured by speed with the
-//! obstacles (Fig. 4 of the paper), the inputs `d` and `δ` over time against their bounds
-//! (Fig. 5), the histogram of solve time per step with `Ts` marked (Fig. 6); the table of
+//! speed) from the telemetry, which in a race with lidar can show a chosen car's scans; per
+//! car, the trajectory on the track coloured by speed with the obstacles (Fig. 4 of the
+//! paper), the inputs `d` and `δ` over time against their bounds (Fig. 5), the histogram of
+//! solve time per step with `Ts` marked (Fig. 6); the table of
 //! average solve times (Table III); lap times (chart and table); the gaps between the cars over
 //! the race; the incidents, each with a small map of where it happened; the entries with their
 //! tunings; notes on what was left out.
@@ -23,7 +24,8 @@
 //!
 //! - `page`: the page; `tables`: its tables; `plot`: what the figures share;
 //!   `fig_track`: Fig. 4 and incident maps; `fig_series`: Fig. 5, laps, gaps; `fig_solve`:
-//!   Fig. 6 and Table III; `replay`: the replay's data.
+//!   Fig. 6 and Table III; `replay`: the replay's data; `replay_scans`: the lidar scans it
+//!   can show.
 //! - `fig_scan`: [`scan_at`], one car's lidar scan at a chosen time as an SVG and a CSV of
 //!   its own (`pitwall report RUN_DIR --scan CAR --at T`), not part of the page.
 
@@ -34,6 +36,7 @@ mod fig_track;
 mod page;
 mod plot;
 mod replay;
+mod replay_scans;
 mod tables;
 
 pub use fig_scan::{scan_at, ScanAt, ScanAtError};

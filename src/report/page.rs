@@ -12,6 +12,8 @@ use crate::race::RunRecord;
 
 const CSS: &str = include_str!("assets/report.css");
 const REPLAY_JS: &str = include_str!("assets/replay.js");
+/// The replay's lidar layer: only on the page of a race with lidar.
+const REPLAY_SCAN_JS: &str = include_str!("assets/replay_scan.js");
 
 /// `report.html` of `run`.
 pub fn html(run: &RunRecord) -> String {
@@ -44,6 +46,7 @@ pub fn html(run: &RunRecord) -> String {
             data.frames
         )
     };
+    let (scan_select, scan_caption) = scan_control(&data, run);
     section(&mut out, "replay", "Replay", "");
     let _ = writeln!(
         out,
@@ -54,14 +57,16 @@ pub fn html(run: &RunRecord) -> String {
          <span id=\"replay-time\">0.0 s</span>\
          <label>speed <select id=\"replay-speed\"><option value=\"0.5\">½×</option>\
          <option value=\"1\" selected>1×</option><option value=\"2\">2×</option>\
-         <option value=\"4\">4×</option><option value=\"8\">8×</option></select></label></div>\
+         <option value=\"4\">4×</option><option value=\"8\">8×</option></select></label>{}</div>\
          <svg id=\"replay-svg\" xmlns=\"http://www.w3.org/2000/svg\" width=\"900\" height=\"480\"></svg>\
          <div id=\"replay-cars\" class=\"legend\"></div>\
          <figcaption>The race from its telemetry: cars at their true positions (markers drawn \
          1.6× their 0.40 × 0.25 m size so that they show), the last 2 s as a trail, obstacles \
-         in brown, the start/finish line in black.{}</figcaption></figure>",
+         in brown, the start/finish line in black.{}{}</figcaption></figure>",
         (data.frames.max(1) - 1) as f64 * data.dt,
-        thinned
+        scan_select,
+        thinned,
+        scan_caption
     );
     out.push_str("</section>\n");
 
@@ -156,13 +161,37 @@ pub fn html(run: &RunRecord) -> String {
     out.push_str("</section>\n");
 
     notes(&mut out, run);
+    let scan_js = if data.scans.is_empty() { "" } else { REPLAY_SCAN_JS };
     let _ = write!(
         out,
-        "<script type=\"application/json\" id=\"replay-data\">{}</script>\n<script>{REPLAY_JS}</script>\n\
-         </body></html>\n",
+        "<script type=\"application/json\" id=\"replay-data\">{}</script>\n\
+         <script>{scan_js}{REPLAY_JS}</script>\n</body></html>\n",
         replay_json(&data)
     );
     out
+}
+
+/// The replay's "scan" select (off, or one of the lidar cars) and what the caption says of
+/// it; both empty in a race without lidar.
+fn scan_control(data: &super::replay::Replay, run: &RunRecord) -> (String, String) {
+    let Some(first) = data.scans.first() else { return (String::new(), String::new()) };
+    let mut select = String::from(
+        "<label>scan <select id=\"replay-scan\"><option value=\"\" selected>off</option>",
+    );
+    for (k, s) in data.scans.iter().enumerate() {
+        let id = escape(&data.cars[s.car].id);
+        let _ = write!(select, "<option value=\"{k}\">{id}</option>");
+    }
+    select.push_str("</select></label>");
+    let beams = run.lidars.iter().flatten().next().map_or(0, |l| l.beams);
+    let caption = format!(
+        " With a scan chosen, that car's lidar scan at the replayed time, drawn where it was \
+         taken: a red dot where a beam met something, {} of its {beams} beams, a scan every \
+         {:.2} s (recomputed from the run folder as the race took it).",
+        first.beams,
+        first.step as f64 * run.setup.ts
+    );
+    (select, caption)
 }
 
 fn section(out: &mut String, id: &str, title: &str, intro: &str) {

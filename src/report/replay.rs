@@ -13,6 +13,7 @@
 use serde::Serialize;
 
 use super::plot::{car_colour, hex};
+use super::replay_scans::{replay_scans, ReplayScans};
 use crate::model::{PHI, PX, PY, VX, VY};
 use crate::race::RunRecord;
 use crate::sim::{EventKind, RaceStatus};
@@ -38,6 +39,9 @@ pub(super) struct Replay {
     /// `[x, y, r]` of each obstacle.
     pub obstacles: Vec<[f64; 3]>,
     pub cars: Vec<ReplayCar>,
+    /// The lidar cars' scans (see `replay_scans`); absent in a race without lidar.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub scans: Vec<ReplayScans>,
 }
 
 #[derive(Serialize)]
@@ -124,6 +128,7 @@ pub(super) fn replay(run: &RunRecord) -> Replay {
             .map(|q| q.map(|v| round(v, 100.0))),
         obstacles: run.setup.obstacles.iter().map(|o| [o.x, o.y, o.radius]).collect(),
         cars,
+        scans: replay_scans(run),
     }
 }
 

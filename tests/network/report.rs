@@ -100,6 +100,9 @@ fn the_report_of_a_real_race_has_every_figure_and_table() {
     let end = start + page[start..].find("</script>").unwrap();
     let data: serde_json::Value = serde_json::from_str(&page[start..end]).expect("replay JSON");
     assert_eq!(data["cars"].as_array().unwrap().len(), 3);
+    assert!(data.get("scans").is_none(), "a race without lidar embeds no scans");
+    let layer = ["id=\"replay-scan\"", "function pitwallScanLayer"];
+    assert!(!layer.iter().any(|l| page.contains(l)), "and no scan control or layer");
     assert_eq!(
         data["frames"].as_u64(),
         Some(results.results.ticks),

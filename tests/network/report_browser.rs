@@ -2,7 +2,8 @@
 //! opened in headless Chromium by `tests/browser/report.mjs` (playwright-core driving Debian's
 //! /usr/bin/chromium): no console error, every figure rendered with a size, a screenshot of each
 //! figure type into `target/report-screenshots/` (beside the report itself), and the replay's
-//! Play button moves a car.
+//! Play button moves a car. And the replay of a race with lidar draws a car's scan when asked
+//! (`tests/browser/report_scan.mjs`).
 //!
 //! What it needs, and when it may skip: `support/browser.rs`.
 
@@ -41,11 +42,29 @@ fn the_report_renders_in_chromium_and_its_replay_plays() {
     let report = run.join("report.html");
     std::fs::write(&report, pitwall::report::html(&read_run(&run).unwrap())).unwrap();
 
+    let summary = node(&browser_dir, "report.mjs", &report, &out);
+    for kind in pitwall::report::FIGURE_KINDS {
+        assert!(summary["figures"][kind].as_u64().unwrap_or(0) > 0, "{kind}: {summary}");
+        assert!(
+            out.read_dir()
+                .unwrap()
+                .any(|e| { e.unwrap().file_name().to_string_lossy().starts_with(kind) }),
+            "a screenshot of {kind}"
+        );
+    }
+    assert_eq!(summary["errors"].as_array().map(Vec::len), Some(0), "{summary}");
+    assert_ne!(summary["replay"]["before"], summary["replay"]["moved"], "Play moves the car");
+    eprintln!("screenshots in {}", out.display());
+}
+
+/// Runs `tests/browser/<script> REPORT OUTDIR` and returns the JSON summary it prints last;
+/// fails on its failure.
+fn node(browser_dir: &Path, script: &str, report: &Path, out: &Path) -> serde_json::Value {
     let child = Command::new("node")
-        .arg(browser_dir.join("report.mjs"))
-        .arg(&report)
-        .arg(&out)
-        .current_dir(&browser_dir)
+        .arg(browser_dir.join(script))
+        .arg(report)
+        .arg(out)
+        .current_dir(browser_dir)
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
@@ -61,22 +80,55 @@ fn the_report_renders_in_chromium_and_its_replay_plays() {
         panic!("the browser test did not finish within {LIMIT:?}");
     };
     let output = output.unwrap();
-    let status = output.status;
     let (stdout, stderr) =
         (String::from_utf8_lossy(&output.stdout), String::from_utf8_lossy(&output.stderr));
-    assert!(status.success(), "report.mjs failed:\n{stdout}\n{stderr}");
-    let summary: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap_or(""))
-        .expect("report.mjs prints its summary");
-    for kind in pitwall::report::FIGURE_KINDS {
-        assert!(summary["figures"][kind].as_u64().unwrap_or(0) > 0, "{kind}: {summary}");
-        assert!(
-            out.read_dir()
-                .unwrap()
-                .any(|e| { e.unwrap().file_name().to_string_lossy().starts_with(kind) }),
-            "a screenshot of {kind}"
-        );
-    }
+    assert!(output.status.success(), "{script} failed:\n{stdout}\n{stderr}");
+    serde_json::from_str(stdout.lines().last().unwrap_or(""))
+        .unwrap_or_else(|e| panic!("{script} prints its summary ({e}):\n{stdout}"))
+}
+
+/// A two-lap race of the paper's track with obstacles: pure pursuit with the default lidar
+/// (1080 beams, every tick), the paper's NMPC without one.
+const LIDAR_RACE: &str = "name = \"lidar-replay\"\ntrack = \"tracks/paper-track1.csv\"\nlaps = 2\n\
+    time_limit_s = 120\nseed = 3\n[[obstacles]]\nx = 31.0\ny = -4.0\nradius = 1.0\n\
+    [sensors.lidar]\nsigma_m = 0.01\n\
+    [[cars]]\nid = \"pp\"\nprofile = \"agents/pure-pursuit.toml\"\n\
+    [[cars]]\nid = \"paper\"\nprofile = \"agents/nmpc-paper.toml\"\nlidar = false\n";
+
+#[test]
+fn the_replay_draws_a_lidar_car_s_scan_in_chromium() {
+    let _turn = shared();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let Some(browser_dir) = browser::browser_dir() else { return };
+    let out = Path::new(env!("CARGO_TARGET_TMPDIR")).parent().unwrap().join("report-screenshots");
+    std::fs::create_dir_all(&out).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let path = root.join("lidar-replay.toml");
+    let read = |p: &Path| std::fs::read_to_string(p);
+    let scenario = pitwall::scenario::parse_scenario(&path, LIDAR_RACE, read).unwrap();
+    run_in_process(&scenario, "lidar-replay-browser", &run, |_| {}).unwrap();
+    let record = read_run(&run).unwrap();
+    let page = pitwall::report::html(&record);
+    // What the scans add: the page without them is the same race read without its lidar.
+    let mut blind = record.clone();
+    blind.lidars.iter_mut().for_each(|l| *l = None);
+    let without = pitwall::report::html(&blind);
+    eprintln!(
+        "report of a 2-lap race with one lidar car: {} kB, {} kB of it the scans",
+        page.len() / 1000,
+        (page.len() - without.len()) / 1000
+    );
+    assert!(
+        !without.contains("id=\"replay-scan\"") && !without.contains("function pitwallScanLayer")
+    );
+    let report = run.join("report.html");
+    std::fs::write(&report, &page).unwrap();
+
+    let summary = node(&browser_dir, "report_scan.mjs", &report, &out);
+    assert_eq!(summary["options"], serde_json::json!(["off", "pp"]), "{summary}");
+    assert!(summary["on"]["points"].as_u64().unwrap_or(0) > 10, "{summary}");
+    assert!(summary["later"]["points"].as_u64().unwrap_or(0) > 10, "{summary}");
+    assert_eq!(summary["offAgain"]["points"], 0, "{summary}");
     assert_eq!(summary["errors"].as_array().map(Vec::len), Some(0), "{summary}");
-    assert_ne!(summary["replay"]["before"], summary["replay"]["moved"], "Play moves the car");
-    eprintln!("screenshots in {}", out.display());
 }

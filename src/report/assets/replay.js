@@ -1,6 +1,7 @@
 // The race replay of report.html: plain JS over the JSON in #replay-data (see
 // src/report/replay.rs for its fields). Builds the track in #replay-svg, moves one marker per
-// car, interpolating between frames; play/pause, scrub and speed. No library, no network.
+// car, interpolating between frames; play/pause, scrub and speed; with #replay-scan set, the
+// chosen lidar car's scan (replay_scan.js). No library, no network.
 (function () {
   "use strict";
   var NS = "http://www.w3.org/2000/svg";
@@ -39,6 +40,9 @@
   data.obstacles.forEach(function (o) {
     el("circle", { cx: o[0], cy: o[1], r: o[2], fill: "#965f2d", "fill-opacity": 0.85 }, world);
   });
+
+  // The chosen lidar car's scan (replay_scan.js, on the page of a race with lidar only).
+  var scanLayer = typeof pitwallScanLayer === "function" ? pitwallScanLayer(data, world, el) : null;
 
   var trailFrames = Math.max(1, Math.round(TRAIL_S / data.dt));
   var cars = data.cars.map(function (c) {
@@ -102,6 +106,7 @@
         ? " lap " + Math.min(done + 1, data.laps) + "/" + data.laps + ", " + v.toFixed(2) + " m/s"
         : " " + STATUS[st] + ", " + done + (done === 1 ? " lap" : " laps"));
     });
+    if (scanLayer) { scanLayer.draw(t); }
     clock.textContent = t.toFixed(1) + " s";
     scrub.value = t;
   }
@@ -125,5 +130,6 @@
   }
   play.addEventListener("click", function () { setPlaying(!playing); });
   scrub.addEventListener("input", function () { t = parseFloat(scrub.value) || 0; draw(); });
+  if (scanLayer) { scanLayer.select.addEventListener("change", draw); }
   draw();
 })();
