@@ -1,6 +1,7 @@
 //! The Zenoh side of the view: a client session, the race info (asked until the server
-//! answers), and subscribers on `tick`, `events`, `standings` and `car/*/plan` whose
-//! callbacks decode and hand over to the [`Hub`] without waiting (see `hub`).
+//! answers), and subscribers on `tick`, `events`, `standings`, `car/*/plan` and, when the
+//! info says a car has a lidar, `car/*/scan`, whose callbacks decode and hand over to the
+//! [`Hub`] without waiting (see `hub`).
 //!
 //! The view publishes nothing and claims no car: the race does not know it is watched.
 
@@ -17,7 +18,7 @@ use zenoh::Session;
 use super::hub::Hub;
 use super::{msg, LiveError};
 use crate::net::{self, Mode, NetArgs, NetError};
-use crate::proto::{keys, Event, Message, Plan, RaceId, RaceInfo, Standings, Tick};
+use crate::proto::{keys, CarId, Event, Message, Plan, RaceId, RaceInfo, Standings, Tick};
 
 /// How long one `info` or `standings` query waits for its reply.
 const QUERY_TIMEOUT: Duration = Duration::from_secs(2);
@@ -108,7 +109,13 @@ pub async fn connect(
     }
     let page_info = msg::info(&info)
         .map_err(|e| LiveError::Protocol(format!("the race's track does not build: {e}")))?;
-    hub.set_info(page_info, info.cars.iter().map(|c| c.id.clone()).collect());
+    let lidars: Vec<CarId> =
+        info.cars.iter().filter(|c| c.lidar.is_some()).map(|c| c.id.clone()).collect();
+    let mut subscribers = subscribers;
+    if !lidars.is_empty() {
+        subscribers.push(subscribe_scans(&session, race, hub.clone()).await?);
+    }
+    hub.set_info(page_info, info.cars.iter().map(|c| c.id.clone()).collect(), lidars);
 
     // Standings of the race so far, for a view started mid-race (or after its end).
     match net::query_json::<Standings>(&session, &keys::standings(race), QUERY_TIMEOUT).await {
@@ -146,6 +153,27 @@ async fn subscribe<T: Message + 'static>(
         .callback(move |sample: Sample| match net::decode_sample::<T>(&sample) {
             Ok(m) => f(&hub, m),
             Err(e) => tracing::debug!(key = %sample.key_expr(), error = %e, "dropped a sample"),
+        })
+        .await
+        .map_err(zerr(what))?;
+    Ok(sub)
+}
+
+/// `car/*/scan`, for a race with lidar cars: binary, not a JSON [`Message`], so its own
+/// callback, which learns the car from the key and hands the bytes to the hub.
+async fn subscribe_scans(
+    session: &Session,
+    race: &RaceId,
+    hub: Arc<Hub>,
+) -> Result<Subscriber<()>, LiveError> {
+    let key = keys::scan_all(race);
+    let what = format!("subscribing to {key}");
+    let race = race.clone();
+    let sub = session
+        .declare_subscriber(key)
+        .callback(move |sample: Sample| {
+            let car = keys::car_of(&race, sample.key_expr().as_str());
+            hub.scan(car, &sample.payload().to_bytes());
         })
         .await
         .map_err(zerr(what))?;

@@ -6,18 +6,21 @@
 //! messages) and a `watch` update (which keeps only the latest value). So however slow or
 //! hostile a browser is, it cannot hold up the Zenoh side or grow memory: ticks reach it as the
 //! latest frame, at most one per [`TICK_EVERY`], and the other messages through a queue of
-//! [`UPDATES`] that drops the oldest for it alone. A browser that connects late gets the
+//! [`UPDATES`] that drops the oldest for it alone. A lidar car's newest scan rides on the
+//! frames, at most one per [`SCAN_EVERY`] a car, once the tick it was taken at is here (its
+//! pose then places it). A browser that connects late gets the
 //! picture so far first: the info, the latest standings, the last [`KEPT_EVENTS`] events and
 //! the end if it came.
 
 use std::collections::{HashMap, VecDeque};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use tokio::sync::{broadcast, watch, OwnedSemaphorePermit, Semaphore};
 
-use super::msg;
-use crate::proto::{CarId, Plan, Tick};
+use super::msg::{self, LiveScan};
+use crate::proto::{CarId, Plan, Scan, Tick};
 
 /// At most one tick frame per this (about 30 Hz): a paced race publishes ticks every Ts =
 /// 33 ms, an unpaced lockstep race some thousand a second, which no page can draw.
@@ -28,6 +31,9 @@ pub const UPDATES: usize = 256;
 pub const KEPT_EVENTS: usize = 200;
 /// Browsers streaming at once; more are refused (HTTP 503).
 pub const MAX_VIEWERS: usize = 32;
+/// At most one scan per car per this (10 a second): a page cannot show more, and a lockstep
+/// race scans far faster than that.
+pub const SCAN_EVERY: Duration = Duration::from_millis(100);
 
 pub type Msg = Arc<str>;
 
@@ -44,6 +50,17 @@ struct State {
     /// peer inventing car ids cannot grow this).
     plans: HashMap<CarId, Plan>,
     cars: Vec<CarId>,
+    /// The cars with a lidar, and each one's newest scan (scans naming other cars are
+    /// dropped, as plans are).
+    lidars: Vec<CarId>,
+    scans: HashMap<CarId, HeldScan>,
+}
+
+/// A car's newest scan, and whether (and when) a frame carried one.
+struct HeldScan {
+    scan: LiveScan,
+    sent: bool,
+    sent_at: Option<Instant>,
 }
 
 /// The shared state; `Arc` it.
@@ -56,6 +73,8 @@ pub struct Hub {
     /// True when the view stops: every stream ends.
     stop: watch::Sender<bool>,
     viewers: Arc<Semaphore>,
+    /// Scans that did not decode or named a car without a lidar.
+    scans_dropped: AtomicU64,
 }
 
 /// One browser's stream: what it is owed first, then the live channels.
@@ -76,6 +95,7 @@ impl Default for Hub {
             over: watch::channel(false).0,
             stop: watch::channel(false).0,
             viewers: Arc::new(Semaphore::new(MAX_VIEWERS)),
+            scans_dropped: AtomicU64::new(0),
         }
     }
 }
@@ -93,12 +113,13 @@ impl Hub {
         let _ = self.updates.send(m);
     }
 
-    /// The race's `info` message, and its cars (in starting order).
-    pub fn set_info(&self, info: String, cars: Vec<CarId>) {
+    /// The race's `info` message, its cars (in starting order) and those with a lidar.
+    pub fn set_info(&self, info: String, cars: Vec<CarId>, lidars: Vec<CarId>) {
         let mut s = self.lock();
         let m: Msg = info.into();
         s.info = Some(m.clone());
         s.cars = cars;
+        s.lidars = lidars;
         self.send(&s, m);
     }
 
@@ -148,8 +169,53 @@ impl Hub {
         if s.tick.as_ref().is_some_and(|t| t.tick > tick.tick) {
             return; // a late copy of an old tick (lockstep republishes)
         }
+        // A car's scan is published before the tick it was taken at: place it now.
+        for c in &tick.cars {
+            if let Some(h) = s.scans.get_mut(&c.id).filter(|h| h.scan.tick == tick.tick) {
+                h.scan.set_pose(&c.state);
+            }
+        }
         s.tick = Some(tick);
         s.fresh = true;
+    }
+
+    /// The bytes of `car/<car>/scan` (`car`: none when the key names no car of the race):
+    /// kept as the car's newest scan if they decode, the car has a lidar and the scan is
+    /// newer than the one held; a scan that does not decode or names another car is counted
+    /// ([`Self::scans_dropped`]), an old copy ignored.
+    pub fn scan(&self, car: Option<CarId>, bytes: &[u8]) {
+        let scan = Scan::decode(bytes).map_err(|e| e.to_string());
+        let mut s = self.lock();
+        let kept = scan.and_then(|scan| match car {
+            Some(car) if s.lidars.contains(&car) => Ok((car, LiveScan::of(&scan))),
+            Some(car) => Err(format!("car {car} has no lidar in this race")),
+            None => Err("the key names no car of this race".to_owned()),
+        });
+        let (car, mut scan) = match kept {
+            Ok(k) => k,
+            Err(why) => {
+                self.scans_dropped.fetch_add(1, Ordering::Relaxed);
+                tracing::debug!(%why, "dropped a scan");
+                return;
+            }
+        };
+        if let Some(t) = s.tick.as_ref().filter(|t| t.tick == scan.tick) {
+            if let Some(c) = t.cars.iter().find(|c| c.id == car) {
+                scan.set_pose(&c.state);
+            }
+        }
+        match s.scans.get_mut(&car) {
+            Some(h) if h.scan.tick >= scan.tick => {}
+            Some(h) => (h.scan, h.sent) = (scan, false),
+            None => {
+                s.scans.insert(car, HeldScan { scan, sent: false, sent_at: None });
+            }
+        }
+    }
+
+    /// Scans dropped so far (see [`Self::scan`]).
+    pub fn scans_dropped(&self) -> u64 {
+        self.scans_dropped.load(Ordering::Relaxed)
     }
 
     pub fn plan(&self, plan: Plan) {
@@ -161,12 +227,30 @@ impl Hub {
 
     /// Frames the latest tick for the viewers, if a new one came since the last frame.
     pub fn frame(&self) {
+        self.frame_at(Instant::now());
+    }
+
+    /// [`Self::frame`] at `now`, with the scans due by then: placed, not framed yet, and
+    /// [`SCAN_EVERY`] after the car's last one.
+    fn frame_at(&self, now: Instant) {
         let mut s = self.lock();
         if !std::mem::take(&mut s.fresh) {
             return;
         }
+        let due: Vec<CarId> = s
+            .scans
+            .iter_mut()
+            .filter(|(_, h)| !h.sent && h.scan.pose.is_some())
+            .filter(|(_, h)| h.sent_at.is_none_or(|at| now.duration_since(at) >= SCAN_EVERY))
+            .map(|(car, h)| {
+                (h.sent, h.sent_at) = (true, Some(now));
+                car.clone()
+            })
+            .collect();
+        let scans: Vec<(&CarId, &LiveScan)> =
+            due.iter().filter_map(|c| Some((c, &s.scans.get(c)?.scan))).collect();
         if let Some(t) = &s.tick {
-            let m: Msg = msg::tick(t, &s.plans).into();
+            let m: Msg = msg::tick(t, &s.plans, &scans).into();
             self.frames.send_replace(Some(m));
         }
     }
@@ -264,7 +348,7 @@ mod tests {
     #[tokio::test]
     async fn a_late_viewer_gets_the_picture_so_far_then_the_latest_tick_only() {
         let hub = Hub::default();
-        hub.set_info(r#"{"type":"info"}"#.into(), vec!["a".parse().unwrap()]);
+        hub.set_info(r#"{"type":"info"}"#.into(), vec!["a".parse().unwrap()], vec![]);
         let plan = |car: &str| Plan {
             v: Version,
             car: car.parse().unwrap(),
@@ -287,6 +371,55 @@ mod tests {
         assert!(frame.contains(r#""plans":{"a":"#) && !frame.contains("intruder"), "{frame}");
         hub.stop();
         assert!(v.next().await.is_none());
+    }
+
+    fn scan_bytes(k: u64) -> Vec<u8> {
+        let ranges = vec![2.5; 1080];
+        let (angle_min_rad, angle_step_rad) = (-2.35, 4.7 / 1079.0);
+        Scan { tick: k, angle_min_rad, angle_step_rad, range_m: 10.0, mount_m: 0.2, ranges }
+            .encode()
+    }
+
+    /// The scans of the frame that `frame_at(now)` sends, by car.
+    fn framed(hub: &Hub, v: &mut Viewer, now: Instant) -> Option<serde_json::Value> {
+        hub.frame_at(now);
+        let m = v.frames.borrow_and_update().clone()?;
+        let m: serde_json::Value = serde_json::from_str(&m).unwrap();
+        m.get("scans").cloned()
+    }
+
+    #[tokio::test]
+    async fn scans_ride_on_frames_placed_thinned_and_at_most_ten_a_second() {
+        let hub = Hub::default();
+        let a: CarId = "a".parse().unwrap();
+        hub.set_info(r#"{"type":"info"}"#.into(), vec![a.clone()], vec![a.clone()]);
+        let mut v = hub.viewer().unwrap();
+        let t0 = Instant::now();
+        // Published before its tick: framed once the tick places it.
+        hub.scan(Some(a.clone()), &scan_bytes(0));
+        hub.tick(tick(0));
+        let scans = framed(&hub, &mut v, t0).expect("the scan of tick 0");
+        assert_eq!(scans["a"]["tick"], 0);
+        assert_eq!(scans["a"]["pose"][0], 0.0);
+        assert_eq!(scans["a"]["r"].as_array().map(Vec::len), Some(msg::SCAN_BEAMS));
+        assert_eq!(scans["a"]["r"][0], 250);
+        // The next within 100 ms waits; a tick without a new scan carries none.
+        hub.scan(Some(a.clone()), &scan_bytes(1));
+        hub.tick(tick(1));
+        assert_eq!(framed(&hub, &mut v, t0 + Duration::from_millis(40)), None);
+        hub.tick(tick(2));
+        let later = t0 + SCAN_EVERY;
+        assert_eq!(framed(&hub, &mut v, later).expect("due now")["a"]["tick"], 1);
+        hub.tick(tick(3));
+        assert_eq!(framed(&hub, &mut v, later + SCAN_EVERY), None, "nothing new");
+        // Bad bytes, a car without a lidar, a key of no car: dropped and counted; an old copy
+        // ignored.
+        hub.scan(Some(a.clone()), &scan_bytes(5)[..40]);
+        hub.scan(Some("b".parse().unwrap()), &scan_bytes(5));
+        hub.scan(None, &scan_bytes(5));
+        hub.scan(Some(a.clone()), &scan_bytes(1));
+        assert_eq!(hub.scans_dropped(), 3);
+        assert_eq!(hub.lock().scans[&a].scan.tick, 1);
     }
 
     #[tokio::test]

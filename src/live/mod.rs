@@ -2,10 +2,11 @@
 //! `pitwall race --view`).
 //!
 //! A Zenoh client session, like an agent's but claiming no car, reads the race's `info` (the
-//! track and obstacles) and follows `tick`, `events`, `standings` and `car/*/plan`; a small
-//! HTTP server on 127.0.0.1 serves a self-contained page and a stream of server-sent events
-//! that the page draws: the cars moving on the track, their plans when agents publish them,
-//! the leaderboard, the incidents, the race time. When the race is over the page shows the
+//! track and obstacles) and follows `tick`, `events`, `standings`, `car/*/plan` and, in a race
+//! with lidar, `car/*/scan`; a small HTTP server on 127.0.0.1 serves a self-contained page and
+//! a stream of server-sent events that the page draws: the cars moving on the track, their
+//! plans when agents publish them, a lidar car's scan when chosen, the leaderboard, the
+//! incidents, the race time. When the race is over the page shows the
 //! final leaderboard and says so; the view lingers a few seconds so that a browser gets the
 //! last state, then stops.
 //!
@@ -182,6 +183,9 @@ impl View {
                 _ = tokio::time::sleep(opts.linger) => {}
                 _ = &mut shutdown => {}
             }
+        }
+        if hub.scans_dropped() > 0 {
+            tracing::warn!(dropped = hub.scans_dropped(), "scans that did not decode were dropped");
         }
         hub.stop();
         let mut http = http;

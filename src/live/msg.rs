@@ -2,8 +2,8 @@
 //!
 //! | type | when | what |
 //! | --- | --- | --- |
-//! | `info` | first, once per connection | race, laps, Ts, clock, cars, obstacles, the body size, and the track as the page draws it: centre line, both edges, start line, bounds |
-//! | `tick` | at most [`super::hub::TICK_EVERY`] apart | tick, race time, each car's pose, speed, status and laps, and the plans the agents publish (absent when they do not) |
+//! | `info` | first, once per connection | race, laps, Ts, clock, cars (and whether each has a lidar), obstacles, the body size, and the track as the page draws it: centre line, both edges, start line, bounds |
+//! | `tick` | at most [`super::hub::TICK_EVERY`] apart | tick, race time, each car's pose, speed, status and laps, the plans the agents publish (absent when they do not), and the lidar cars' newest scans (absent without; see [`LiveScan`]) |
 //! | `standings` | as the server publishes them (about once a second) | the server's live leaderboard, as it sent it |
 //! | `event` | as they happen | a race event (lap, incident, retirement, finish, overtake, race over), as the server sent it |
 //! | `over` | once, at the end | why the race ended (`no_car_running`, `time_limit`, `aborted`, `server_gone`, ...) |
@@ -16,13 +16,54 @@ use std::collections::HashMap;
 use serde::Serialize;
 use serde_json::{json, Value};
 
-use crate::proto::{CarId, CarStatus, ClockMode, Event, Plan, RaceInfo, Standings, Tick};
+use crate::proto::{CarId, CarStatus, ClockMode, Event, Plan, RaceInfo, Scan, Standings, Tick};
 use crate::sim::laps::StartLine;
 use crate::sim::Body;
 use crate::track::{Obstacle, Track, TrackError};
 
 /// A plan older than this many ticks is not drawn: its agent stopped publishing plans.
 pub const PLAN_STALE_TICKS: u64 = 30;
+/// Most beams of a scan sent to the page (every `k`-th beam, `k` the smallest that fits).
+pub const SCAN_BEAMS: usize = 120;
+
+/// A scan as the page draws it: at most [`SCAN_BEAMS`] beams, ranges in centimetres, and the
+/// car's pose at the scan's tick (from that tick's message) so that it is drawn where it was
+/// taken.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LiveScan {
+    pub tick: u64,
+    /// `[x, y, phi]` of the car at `tick` (m, rad); none until that tick is here.
+    pub pose: Option<[f64; 3]>,
+    pub mount: f64,
+    /// Bearing of the first beam kept from the heading, and between two kept (rad).
+    pub a0: f64,
+    pub da: f64,
+    /// A range of this many centimetres or more met nothing.
+    pub max: u32,
+    pub r: Vec<u32>,
+}
+
+impl LiveScan {
+    /// The car's pose at the scan's tick, from its state then.
+    pub fn set_pose(&mut self, state: &[f64; 6]) {
+        self.pose = Some([mm(state[0]), mm(state[1]), mm(state[2])]);
+    }
+
+    /// Every `k`-th beam of `scan`, to the centimetre.
+    pub fn of(scan: &Scan) -> LiveScan {
+        let stride = scan.ranges.len().div_ceil(SCAN_BEAMS).max(1);
+        let cm = |r: f64| (r * 100.0).round() as u32;
+        LiveScan {
+            tick: scan.tick,
+            pose: None,
+            mount: mm(scan.mount_m),
+            a0: scan.angle_min_rad,
+            da: scan.angle_step_rad * stride as f64,
+            max: cm(scan.range_m),
+            r: scan.ranges.iter().step_by(stride).map(|&r| cm(f64::from(r))).collect(),
+        }
+    }
+}
 
 fn mm(v: f64) -> f64 {
     (v * 1000.0).round() / 1000.0
@@ -91,7 +132,11 @@ pub fn info(info: &RaceInfo) -> Result<String, TrackError> {
         ts: info.ts,
         time_limit_s: info.time_limit_s,
         clock: info.clock,
-        cars: info.cars.iter().map(|c| json!({ "id": c.id, "profile": c.profile })).collect(),
+        cars: info
+            .cars
+            .iter()
+            .map(|c| json!({ "id": c.id, "profile": c.profile, "lidar": c.lidar.is_some() }))
+            .collect(),
         obstacles: &info.obstacles,
         body: [body.length, body.width],
         track: TrackMsg {
@@ -106,8 +151,9 @@ pub fn info(info: &RaceInfo) -> Result<String, TrackError> {
     Ok(to_string(&msg))
 }
 
-/// The `tick` message, with the plans that are about this tick's neighbourhood.
-pub fn tick(tick: &Tick, plans: &HashMap<CarId, Plan>) -> String {
+/// The `tick` message, with the plans that are about this tick's neighbourhood and the scans
+/// given (a race without lidar gives none: no `scans` key).
+pub fn tick(tick: &Tick, plans: &HashMap<CarId, Plan>, scans: &[(&CarId, &LiveScan)]) -> String {
     let cars: Vec<Value> = tick
         .cars
         .iter()
@@ -134,9 +180,14 @@ pub fn tick(tick: &Tick, plans: &HashMap<CarId, Plan>) -> String {
             (car.to_string(), json!(pts))
         })
         .collect();
-    to_string(
-        &json!({ "type": "tick", "tick": tick.tick, "t": mm(tick.t), "cars": cars, "plans": plans }),
-    )
+    let mut msg =
+        json!({ "type": "tick", "tick": tick.tick, "t": mm(tick.t), "cars": cars, "plans": plans });
+    if !scans.is_empty() {
+        let scans: serde_json::Map<String, Value> =
+            scans.iter().map(|(car, s)| (car.to_string(), json!(s))).collect();
+        msg["scans"] = Value::Object(scans);
+    }
+    to_string(&msg)
 }
 
 /// The `standings` message: the server's leaderboard, passed on.
@@ -238,12 +289,36 @@ mod tests {
         };
         let plans: HashMap<CarId, Plan> =
             [("a".parse().unwrap(), plan("a", 99)), ("b".parse().unwrap(), plan("b", 10))].into();
-        let v: Value = serde_json::from_str(&tick(&t, &plans)).unwrap();
+        let v: Value = serde_json::from_str(&tick(&t, &plans, &[])).unwrap();
         assert_eq!(v["cars"][0]["x"], 1.235);
         assert_eq!(v["cars"][0]["v"], 5.0);
         assert_eq!(v["cars"][0]["status"], "running");
         assert!(v["plans"]["a"].is_array());
         assert!(v["plans"].get("b").is_none(), "a stale plan is not drawn: {v}");
+        assert!(v.get("scans").is_none(), "no scans, no key: {v}");
+    }
+
+    #[test]
+    fn a_scan_is_thinned_to_whole_centimetres() {
+        let scan = Scan {
+            tick: 6,
+            angle_min_rad: -2.35,
+            angle_step_rad: 4.7 / 1079.0,
+            range_m: 10.0,
+            mount_m: 0.2,
+            ranges: (0..1080).map(|i| if i % 9 == 0 { 1.23456 } else { 9.0 }).collect(),
+        };
+        let s = LiveScan::of(&scan);
+        assert_eq!(s.r.len(), SCAN_BEAMS);
+        assert!(s.r.iter().all(|&r| r == 123), "every 9th beam: {:?}", &s.r[..3]);
+        assert_eq!((s.max, s.tick), (1000, 6));
+        assert!((s.da - 9.0 * 4.7 / 1079.0).abs() < 1e-12);
+        let few = Scan { ranges: vec![1.0; 50], ..scan };
+        assert_eq!(LiveScan::of(&few).r.len(), 50, "a small scan is sent whole");
+        let car: CarId = "a".parse().unwrap();
+        let t = Tick { v: Version, tick: 6, t: 0.2, cars: vec![] };
+        let v: Value = serde_json::from_str(&tick(&t, &HashMap::new(), &[(&car, &s)])).unwrap();
+        assert_eq!(v["scans"]["a"]["r"].as_array().map(Vec::len), Some(SCAN_BEAMS), "{v}");
     }
 
     #[test]

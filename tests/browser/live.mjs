@@ -4,6 +4,7 @@
 // - no console error, no page error, no request leaves the view's own origin;
 // - the track is drawn (its surface, both edges), a car's drawn position moves, the
 //   leaderboard fills with every car, the race time runs;
+// - in a race with lidar, choosing a car in "lidar scan" draws its scan, and a newer one;
 // - at the end the page says the race is over and keeps the final leaderboard;
 // - screenshots of the page during the race and after it into OUTDIR.
 // Chromium is Debian's (/usr/bin/chromium, or $PITWALL_CHROMIUM), driven by playwright-core.
@@ -71,6 +72,28 @@ try {
     (n) => document.querySelectorAll("#leaderboard tbody tr[data-car]").length >= n,
     cars, { timeout: TIMEOUT_MS });
   summary.cars = cars;
+
+  // A race with lidar: choosing a car draws its scans (#scan-points counts the dots).
+  if (await page.locator("#scan-pick").isVisible()) {
+    const pick = page.locator("#scan-car");
+    summary.scan = { options: await pick.locator("option").allTextContents() };
+    summary.scan.off = Number(await page.locator("#scan-points").getAttribute("data-points"));
+    if (summary.scan.off !== 0) fail(`scan points drawn while off: ${summary.scan.off}`);
+    await pick.selectOption({ index: 1 });
+    summary.scan.car = await pick.inputValue();
+    await page.waitForFunction(
+      () => Number(document.querySelector("#scan-points").dataset.points) > 0,
+      null, { timeout: TIMEOUT_MS });
+    const first = await page.locator("#scan-points").getAttribute("data-tick");
+    await page.waitForFunction(
+      (t) => document.querySelector("#scan-points").dataset.tick !== t,
+      first, { timeout: TIMEOUT_MS });
+    summary.scan.points = Number(await page.locator("#scan-points").getAttribute("data-points"));
+    summary.scan.ticks = [first, await page.locator("#scan-points").getAttribute("data-tick")];
+    const shot = join(outdir, "live-scan.png");
+    await page.screenshot({ path: shot });
+    summary.screenshots.push(shot);
+  }
   summary.time_racing = await page.locator("#race-time").textContent();
   const racing = join(outdir, "live-racing.png");
   await page.screenshot({ path: racing });

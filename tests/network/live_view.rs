@@ -3,7 +3,8 @@
 //! view, each on a free port, multicast scouting off; the view's stream read by a plain
 //! HTTP/1.0 client. Every wait is bounded; readiness comes from the processes' lines and the
 //! stream's messages, never from sleeping. Then pacing: a paced race is the same race. And the
-//! browser: the page during a paced race in headless Chromium (`tests/browser/live.mjs`).
+//! browser: the page during a paced race with lidar in headless Chromium
+//! (`tests/browser/live.mjs`), which draws a chosen car's scans.
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::TcpStream;
@@ -83,7 +84,12 @@ fn view(race: &str, connect: &str, extra: &[&str]) -> Proc {
 fn the_view_streams_the_track_cars_standings_and_finish_then_exits() {
     let _turn = shared();
     let tmp = tempfile::tempdir().unwrap();
-    let path = scenario(tmp.path(), "watched", KEYS, &TWO);
+    // The pure-pursuit car alone carries the lidar: its scans ride on the ticks.
+    let keys = format!("{KEYS}[sensors.lidar]\n");
+    let path = scenario(tmp.path(), "watched", &keys, &TWO);
+    let text = std::fs::read_to_string(&path).unwrap();
+    let text = text.replace("id = \"paper\"\n", "id = \"paper\"\nlidar = false\n");
+    std::fs::write(&path, text).unwrap();
     let endpoint = loopback_endpoint(free_loopback_port().unwrap());
     let mut srv = server(&path, "watched", &tmp.path().join("run"), &endpoint, &[]);
     let mut v = view("watched", &endpoint, &["--linger-s", "1"]);
@@ -106,8 +112,11 @@ fn the_view_streams_the_track_cars_standings_and_finish_then_exits() {
         assert!(info["track"][side].as_array().unwrap().len() > 100, "{side}");
     }
     assert_eq!(info["obstacles"][0]["radius"], 0.5);
+    let lidar: Vec<&Value> = info["cars"].as_array().unwrap().iter().map(|c| &c["lidar"]).collect();
+    assert_eq!(lidar, [&Value::Bool(false), &Value::Bool(true)], "{info}");
     let mut agents: Vec<Proc> =
         TWO.iter().map(|(car, profile)| agent("watched", car, profile, &endpoint, &[])).collect();
+    let started = Instant::now();
 
     let (mut ticks, mut standings, mut events) = (Vec::new(), Vec::new(), Vec::new());
     let over = loop {
@@ -121,6 +130,19 @@ fn the_view_streams_the_track_cars_standings_and_finish_then_exits() {
         }
     };
     assert_eq!(over["reason"], "no_car_running", "{over}");
+    // The lidar car's scans: thinned, placed, newer each time, at most ten a second.
+    let scans: Vec<&Value> = ticks.iter().filter_map(|t| t.get("scans")).collect();
+    let wall = started.elapsed().as_secs_f64();
+    assert!(scans.len() >= 5, "{} scans in {wall:.1} s", scans.len());
+    assert!(scans.len() as f64 <= 10.0 * wall + 2.0, "{} scans in {wall:.1} s", scans.len());
+    assert!(scans.iter().all(|s| s.get("paper").is_none()), "a car without a lidar scans not");
+    let pp: Vec<&Value> = scans.iter().map(|s| &s["pp"]).collect();
+    assert!(pp.iter().all(|s| s["r"].as_array().map(Vec::len) == Some(120)), "{:?}", pp[0]);
+    assert!(pp.iter().all(|s| s["pose"].as_array().map(Vec::len) == Some(3)), "{:?}", pp[0]);
+    assert!(
+        pp.windows(2).all(|w| w[0]["tick"].as_u64() < w[1]["tick"].as_u64()),
+        "newer each time"
+    );
     assert!(events.iter().any(|e| e["kind"] == "finished"), "{events:?}");
     assert!(events.iter().any(|e| e["kind"] == "lap_completed"), "{events:?}");
     assert!(ticks.len() >= 5, "{} ticks", ticks.len());
@@ -234,7 +256,8 @@ fn the_live_page_draws_a_paced_race_in_chromium() {
     let _turn = shared();
     let Some(browser_dir) = browser::browser_dir() else { return };
     let tmp = tempfile::tempdir().unwrap();
-    let path = scenario(tmp.path(), "live", KEYS, &TWO);
+    // Both cars with the default lidar: the page draws a chosen car's scans.
+    let path = scenario(tmp.path(), "live", &format!("{KEYS}[sensors.lidar]\n"), &TWO);
     let out = tmp.path().join("run");
     let args = strings(&[
         "race",
@@ -282,6 +305,8 @@ fn the_live_page_draws_a_paced_race_in_chromium() {
         .expect("live.mjs prints its summary");
     assert_ne!(summary["car"]["before"], summary["car"]["moved"], "{summary}");
     assert_eq!(summary["rows"], 2, "{summary}");
+    assert_eq!(summary["scan"]["options"], serde_json::json!(["off", "paper", "pp"]), "{summary}");
+    assert!(summary["scan"]["points"].as_u64().unwrap_or(0) > 10, "{summary}");
     assert_eq!(summary["errors"].as_array().map(Vec::len), Some(0), "{summary}");
     race.succeeds();
     assert!(out.join("results.json").is_file());

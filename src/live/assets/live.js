@@ -1,5 +1,6 @@
 // pitwall live view: reads the server-sent events of /stream (one JSON message each, tagged by
-// "type": info, tick, standings, event, over) and draws the race. Plain JS, no libraries.
+// "type": info, tick, standings, event, over) and draws the race, and a lidar car's scans
+// when one is chosen. Plain JS, no libraries.
 "use strict";
 
 const NS = "http://www.w3.org/2000/svg";
@@ -9,7 +10,10 @@ const $ = (id) => document.getElementById(id);
 // A 0.40 m car is a few pixels on a 30 m track: drawn larger, as the page says.
 const CAR_SCALE = 2.5;
 
-const view = { info: null, colour: {}, cars: {}, plans: {}, over: null, laps: 0, lastT: 0 };
+const view = { info: null, colour: {}, cars: {}, plans: {}, scans: {}, over: null, laps: 0,
+  lastT: 0, lastTick: 0 };
+// A scan older than this (s of race time) is not drawn: its car stopped scanning.
+const SCAN_STALE_S = 1.0;
 let stream = null;
 
 function svg(name, attrs, parent) {
@@ -44,6 +48,7 @@ function onInfo(m) {
   view.info = m;
   view.cars = {};
   view.plans = {};
+  view.scans = {};
   view.colour = {};
   m.cars.forEach((c, i) => { view.colour[c.id] = COLOURS[i % COLOURS.length]; });
   $("race-name").textContent =
@@ -66,6 +71,13 @@ function onInfo(m) {
   }
   svg("g", { id: "incident-marks" }, map);
   svg("g", { id: "plans" }, map);
+  const scan = svg("g", { id: "scan" }, map);
+  svg("path", { class: "scan-rays", id: "scan-rays" }, scan);
+  svg("path", { class: "scan-points", id: "scan-points", "data-points": 0 }, scan);
+  const pick = $("scan-car");
+  pick.replaceChildren(new Option("off", ""));
+  for (const c of m.cars.filter((c) => c.lidar)) pick.add(new Option(c.id, c.id));
+  $("scan-pick").hidden = pick.options.length < 2;
   svg("g", { id: "cars" }, map);
   svg("g", { id: "labels" }, map);
   $("incidents").replaceChildren(emptyItem());
@@ -91,9 +103,38 @@ function carShape(id) {
   return (view.cars[id] = { g, label, plan });
 }
 
+// The chosen car's newest scan, where it was taken: a dot where a beam met something (ranges
+// in cm; `max` or more met nothing) and a faint ray to it. #scan-points counts its dots.
+function drawScan() {
+  const points = $("scan-points");
+  if (!points) return;
+  const s = view.scans[$("scan-car").value];
+  const fresh = s && s.pose && (view.lastTick - s.tick) * view.info.ts <= SCAN_STALE_S;
+  const dots = [], rays = [];
+  if (fresh) {
+    const [x, y, phi] = s.pose;
+    const ox = x + s.mount * Math.cos(phi), oy = y + s.mount * Math.sin(phi);
+    const o = `${ox.toFixed(2)},${(-oy).toFixed(2)}`;
+    s.r.forEach((cm, b) => {
+      if (cm >= s.max) return;
+      const a = phi + s.a0 + b * s.da, d = cm / 100;
+      const p = `${(ox + d * Math.cos(a)).toFixed(2)},${(-(oy + d * Math.sin(a))).toFixed(2)}`;
+      dots.push(`M${p}h0`);
+      rays.push(`M${o}L${p}`);
+    });
+  }
+  points.setAttribute("d", dots.join(""));
+  $("scan-rays").setAttribute("d", rays.join(""));
+  points.dataset.points = dots.length;
+  points.dataset.tick = fresh ? s.tick : "";
+}
+
 function onTick(m) {
   if (!view.info) return;
   view.lastT = m.t;
+  view.lastTick = m.tick;
+  Object.assign(view.scans, m.scans || {});
+  drawScan();
   $("race-time").textContent = clock(m.t);
   let lead = 0;
   for (const c of m.cars) {
@@ -221,4 +262,5 @@ function connect() {
   };
 }
 
+$("scan-car").addEventListener("change", drawScan);
 connect();
