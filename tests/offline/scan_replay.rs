@@ -3,15 +3,18 @@
 //! runner does, so that every scan can be kept as it is taken: three pure-pursuit cars with a
 //! noisy lidar scanning every other tick, an obstacle ahead of the grid, the leader withdrawn
 //! early (the others drive past its parked body) and the last car silent until too many missed
-//! ticks retire it. Both retirements fall on scan ticks, whose scans still see the car.
+//! ticks retire it. Both retirements fall on scan ticks, whose scans still see the car. And
+//! `pitwall report RUN_DIR --scan CAR --at T` on that run folder: its files, its refusals.
 
 use std::collections::BTreeMap;
 use std::fs;
 use std::path::Path;
+use std::process::Command;
 
 use pitwall::control::view::{step_car, FieldCar};
 use pitwall::race::drive::controller_for;
 use pitwall::race::{read_run, CarCommand, RunRecord, RunScans, Session};
+use pitwall::report::{scan_at, ScanAtError};
 use pitwall::scenario::{parse_scenario, Scenario};
 use pitwall::sim::{RaceStatus, RetireReason};
 use pitwall::track::Track;
@@ -186,4 +189,62 @@ fn the_newest_scan_at_or_before_a_tick_skips_the_ticks_without_one() {
     assert_eq!(scans.newest(1, 7), Some(6), "every other tick");
     assert_eq!(scans.newest(0, 200), Some(WITHDRAWN.1), "a withdrawn car scans no more");
     assert_eq!(scans.newest(1, 10_000), Some(418), "the last scan of the telemetry (rows to 419)");
+}
+
+#[test]
+fn report_scan_writes_the_scan_at_a_time_and_names_what_is_wrong() {
+    let scenario = scenario();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    let taken = race(&scenario, &dir);
+    let pitwall = |args: &[&str]| {
+        let mut command = Command::new(env!("CARGO_BIN_EXE_pitwall"));
+        let out = command.arg("report").arg(&dir).args(args).output().expect("pitwall runs");
+        let text = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
+        (out.status.success(), text(&out.stdout), text(&out.stderr))
+    };
+
+    // 5 s is tick 151.5: the newest scan at or before it is tick 150's.
+    let (ok, stdout, stderr) = pitwall(&["--scan", "mid", "--at", "5"]);
+    assert!(ok, "{stderr}");
+    let paths: Vec<&str> = stdout.lines().collect();
+    let name = |ext: &str| dir.join(format!("scan-mid-150.{ext}")).display().to_string();
+    assert_eq!(paths, [name("svg"), name("csv")], "{stdout}");
+    let svg = fs::read_to_string(name("svg")).unwrap();
+    assert!(svg.starts_with("<svg") && svg.contains("mid, tick 150"), "{}", &svg[..200]);
+    let csv = fs::read_to_string(name("csv")).unwrap();
+    let mut rows = csv.lines();
+    assert_eq!(rows.next(), Some("beam,angle_rad,range_m,x_m,y_m"));
+    let ranges: Vec<f32> =
+        rows.map(|r| r.split(',').nth(2).unwrap().parse::<f32>().unwrap()).collect();
+    assert_eq!(bits(&ranges), bits(&taken[&(1, 150)]), "the CSV holds the race's ranges");
+    assert!(!dir.join("report.html").exists(), "a scan is asked for, not the report");
+
+    for (args, expect) in [
+        (
+            &["--scan", "nope", "--at", "1"][..],
+            "no car \"nope\" in this race; its cars are lead, mid, last",
+        ),
+        (
+            &["--scan", "mid", "--at", "99"],
+            "--at 99 s is outside the race: its telemetry runs from 0 to 13.827 s",
+        ),
+        (&["--scan", "mid", "--at", "-1"], "is outside the race"),
+        (&["--scan", "last", "--at", "13"], "scan-last-304"),
+    ] {
+        let (ok, stdout, stderr) = pitwall(args);
+        assert!(stdout.contains(expect) || stderr.contains(expect), "{args:?}: {stdout}{stderr}");
+        assert_eq!(ok, expect.starts_with("scan-"), "{args:?}: {stderr}");
+    }
+
+    // A car without a lidar, in a race with one and in a race without.
+    let mut run = read_run(&dir).unwrap();
+    run.lidars[1] = None;
+    let with = vec!["lead".to_owned(), "last".to_owned()];
+    let err = scan_at(&run, "mid", 1.0).unwrap_err();
+    assert_eq!(err, ScanAtError::NoLidar { car: "mid".into(), with });
+    assert!(err.to_string().contains("lidar = false; the cars with one are lead, last"), "{err}");
+    run.lidars.iter_mut().for_each(|l| *l = None);
+    let err = scan_at(&run, "mid", 1.0).unwrap_err().to_string();
+    assert!(err.contains("its scenario.toml has no [sensors.lidar]"), "{err}");
 }
