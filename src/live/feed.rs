@@ -18,7 +18,9 @@ use zenoh::Session;
 use super::hub::Hub;
 use super::{msg, LiveError};
 use crate::net::{self, Mode, NetArgs, NetError};
-use crate::proto::{keys, CarId, Event, Message, Plan, RaceId, RaceInfo, Standings, Tick};
+use crate::proto::{
+    keys, CarId, Event, LidarInfo, Message, Plan, RaceId, RaceInfo, Standings, Tick,
+};
 
 /// How long one `info` or `standings` query waits for its reply.
 const QUERY_TIMEOUT: Duration = Duration::from_secs(2);
@@ -109,13 +111,15 @@ pub async fn connect(
     }
     let page_info = msg::info(&info)
         .map_err(|e| LiveError::Protocol(format!("the race's track does not build: {e}")))?;
-    let lidars: Vec<CarId> =
-        info.cars.iter().filter(|c| c.lidar.is_some()).map(|c| c.id.clone()).collect();
+    let lidars: Vec<(CarId, LidarInfo)> =
+        info.cars.iter().filter_map(|c| Some((c.id.clone(), c.lidar?))).collect();
+    let any_lidar = !lidars.is_empty();
+    hub.set_info(page_info, info.cars.iter().map(|c| c.id.clone()).collect(), lidars);
+    // After the info, so that the hub knows the lidars of the first scans.
     let mut subscribers = subscribers;
-    if !lidars.is_empty() {
+    if any_lidar {
         subscribers.push(subscribe_scans(&session, race, hub.clone()).await?);
     }
-    hub.set_info(page_info, info.cars.iter().map(|c| c.id.clone()).collect(), lidars);
 
     // Standings of the race so far, for a view started mid-race (or after its end).
     match net::query_json::<Standings>(&session, &keys::standings(race), QUERY_TIMEOUT).await {

@@ -8,7 +8,11 @@
 //! latest frame, at most one per [`TICK_EVERY`], and the other messages through a queue of
 //! [`UPDATES`] that drops the oldest for it alone. A lidar car's newest scan rides on the
 //! frames, at most one per [`SCAN_EVERY`] a car, once the tick it was taken at is here (its
-//! pose then places it). A browser that connects late gets the
+//! pose then places it). A scan is untrusted network input, checked as the agent checks its
+//! own (`agent::scans`): it must decode, name a car with a lidar, have the beams the race
+//! info announced and be no further ahead of the newest tick than the lidar's period (a scan
+//! "from the future" would otherwise hide the real ones); anything else is dropped, counted
+//! and, the first time, logged as a warning. A browser that connects late gets the
 //! picture so far first: the info, the latest standings, the last [`KEPT_EVENTS`] events and
 //! the end if it came.
 
@@ -20,7 +24,7 @@ use std::time::{Duration, Instant};
 use tokio::sync::{broadcast, watch, OwnedSemaphorePermit, Semaphore};
 
 use super::msg::{self, LiveScan};
-use crate::proto::{CarId, Plan, Scan, Tick};
+use crate::proto::{CarId, LidarInfo, Plan, Scan, Tick};
 
 /// At most one tick frame per this (about 30 Hz): a paced race publishes ticks every Ts =
 /// 33 ms, an unpaced lockstep race some thousand a second, which no page can draw.
@@ -50,9 +54,9 @@ struct State {
     /// peer inventing car ids cannot grow this).
     plans: HashMap<CarId, Plan>,
     cars: Vec<CarId>,
-    /// The cars with a lidar, and each one's newest scan (scans naming other cars are
-    /// dropped, as plans are).
-    lidars: Vec<CarId>,
+    /// The cars with a lidar (as the race info describes it), and each one's newest scan
+    /// (scans naming other cars are dropped, as plans are).
+    lidars: HashMap<CarId, LidarInfo>,
     scans: HashMap<CarId, HeldScan>,
 }
 
@@ -73,7 +77,7 @@ pub struct Hub {
     /// True when the view stops: every stream ends.
     stop: watch::Sender<bool>,
     viewers: Arc<Semaphore>,
-    /// Scans that did not decode or named a car without a lidar.
+    /// Scans dropped by [`Hub::scan`]'s checks.
     scans_dropped: AtomicU64,
 }
 
@@ -114,12 +118,12 @@ impl Hub {
     }
 
     /// The race's `info` message, its cars (in starting order) and those with a lidar.
-    pub fn set_info(&self, info: String, cars: Vec<CarId>, lidars: Vec<CarId>) {
+    pub fn set_info(&self, info: String, cars: Vec<CarId>, lidars: Vec<(CarId, LidarInfo)>) {
         let mut s = self.lock();
         let m: Msg = info.into();
         s.info = Some(m.clone());
         s.cars = cars;
-        s.lidars = lidars;
+        s.lidars = lidars.into_iter().collect();
         self.send(&s, m);
     }
 
@@ -180,22 +184,40 @@ impl Hub {
     }
 
     /// The bytes of `car/<car>/scan` (`car`: none when the key names no car of the race):
-    /// kept as the car's newest scan if they decode, the car has a lidar and the scan is
-    /// newer than the one held; a scan that does not decode or names another car is counted
-    /// ([`Self::scans_dropped`]), an old copy ignored.
+    /// kept, thinned, as the car's newest scan if they pass the checks (see the module) and
+    /// the scan is newer than the one held. One that fails them is counted
+    /// ([`Self::scans_dropped`]; the first one is logged as a warning with its reason), an
+    /// old copy ignored.
     pub fn scan(&self, car: Option<CarId>, bytes: &[u8]) {
         let scan = Scan::decode(bytes).map_err(|e| e.to_string());
         let mut s = self.lock();
-        let kept = scan.and_then(|scan| match car {
-            Some(car) if s.lidars.contains(&car) => Ok((car, LiveScan::of(&scan))),
-            Some(car) => Err(format!("car {car} has no lidar in this race")),
-            None => Err("the key names no car of this race".to_owned()),
+        let now = s.tick.as_ref().map_or(0, |t| t.tick);
+        let kept = scan.and_then(|scan| {
+            let Some(car) = car else { return Err("the key names no car of this race".into()) };
+            let Some(lidar) = s.lidars.get(&car) else {
+                return Err(format!("car {car} has no lidar in this race"));
+            };
+            if scan.ranges.len() != lidar.beams as usize {
+                let (got, beams) = (scan.ranges.len(), lidar.beams);
+                return Err(format!("car {car}: {got} beams, the race info says {beams}"));
+            }
+            let ahead = now + u64::from(lidar.every.max(1));
+            if scan.tick > ahead {
+                let tick = scan.tick;
+                return Err(format!(
+                    "car {car}: tick {tick} is ahead of the race (at most {ahead})"
+                ));
+            }
+            Ok((car, LiveScan::of(&scan)))
         });
         let (car, mut scan) = match kept {
             Ok(k) => k,
             Err(why) => {
-                self.scans_dropped.fetch_add(1, Ordering::Relaxed);
-                tracing::debug!(%why, "dropped a scan");
+                if self.scans_dropped.fetch_add(1, Ordering::Relaxed) == 0 {
+                    tracing::warn!(%why, "dropped a scan (later ones are counted)");
+                } else {
+                    tracing::debug!(%why, "dropped a scan");
+                }
                 return;
             }
         };
@@ -374,7 +396,11 @@ mod tests {
     }
 
     fn scan_bytes(k: u64) -> Vec<u8> {
-        let ranges = vec![2.5; 1080];
+        scan_bytes_of(k, 1080)
+    }
+
+    fn scan_bytes_of(k: u64, beams: usize) -> Vec<u8> {
+        let ranges = vec![2.5; beams];
         let (angle_min_rad, angle_step_rad) = (-2.35, 4.7 / 1079.0);
         Scan { tick: k, angle_min_rad, angle_step_rad, range_m: 10.0, mount_m: 0.2, ranges }
             .encode()
@@ -392,7 +418,15 @@ mod tests {
     async fn scans_ride_on_frames_placed_thinned_and_at_most_ten_a_second() {
         let hub = Hub::default();
         let a: CarId = "a".parse().unwrap();
-        hub.set_info(r#"{"type":"info"}"#.into(), vec![a.clone()], vec![a.clone()]);
+        let lidar = LidarInfo {
+            beams: 1080,
+            fov_rad: 4.7,
+            range_m: 10.0,
+            sigma_m: 0.0,
+            mount_m: 0.2,
+            every: 1,
+        };
+        hub.set_info(r#"{"type":"info"}"#.into(), vec![a.clone()], vec![(a.clone(), lidar)]);
         let mut v = hub.viewer().unwrap();
         let t0 = Instant::now();
         // Published before its tick: framed once the tick places it.
@@ -412,14 +446,19 @@ mod tests {
         assert_eq!(framed(&hub, &mut v, later).expect("due now")["a"]["tick"], 1);
         hub.tick(tick(3));
         assert_eq!(framed(&hub, &mut v, later + SCAN_EVERY), None, "nothing new");
-        // Bad bytes, a car without a lidar, a key of no car: dropped and counted; an old copy
-        // ignored.
-        hub.scan(Some(a.clone()), &scan_bytes(5)[..40]);
-        hub.scan(Some("b".parse().unwrap()), &scan_bytes(5));
-        hub.scan(None, &scan_bytes(5));
+        // Bad bytes, a car without a lidar, a key of no car, beams other than the race
+        // info's, a tick further ahead of the race (at 3) than the lidar's period: dropped
+        // and counted; an old copy ignored.
+        hub.scan(Some(a.clone()), &scan_bytes(4)[..40]);
+        hub.scan(Some("b".parse().unwrap()), &scan_bytes(4));
+        hub.scan(None, &scan_bytes(4));
+        hub.scan(Some(a.clone()), &scan_bytes_of(4, 1079));
+        hub.scan(Some(a.clone()), &scan_bytes(5));
         hub.scan(Some(a.clone()), &scan_bytes(1));
-        assert_eq!(hub.scans_dropped(), 3);
+        assert_eq!(hub.scans_dropped(), 5);
         assert_eq!(hub.lock().scans[&a].scan.tick, 1);
+        hub.scan(Some(a.clone()), &scan_bytes(4));
+        assert_eq!((hub.scans_dropped(), hub.lock().scans[&a].scan.tick), (5, 4), "the next one");
     }
 
     #[tokio::test]

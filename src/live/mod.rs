@@ -185,7 +185,10 @@ impl View {
             }
         }
         if hub.scans_dropped() > 0 {
-            tracing::warn!(dropped = hub.scans_dropped(), "scans that did not decode were dropped");
+            tracing::warn!(
+                dropped = hub.scans_dropped(),
+                "scans that failed the checks were dropped"
+            );
         }
         hub.stop();
         let mut http = http;
