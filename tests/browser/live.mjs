@@ -1,10 +1,12 @@
 // Opens the live view of a running race (`pitwall race --view`) in headless Chromium and
 // watches it as a person would:
-//   node live.mjs URL OUTDIR
+//   node live.mjs URL OUTDIR [SCAN_CAR]
 // - no console error, no page error, no request leaves the view's own origin;
 // - the track is drawn (its surface, both edges), a car's drawn position moves, the
 //   leaderboard fills with every car, the race time runs;
-// - in a race with lidar, choosing a car in "lidar scan" draws its scan, and a newer one;
+// - in a race with lidar, choosing a car in "lidar scan" (SCAN_CAR, or the first) draws its
+//   scan, and a newer one: a car that has finished scans no more, so SCAN_CAR should be one
+//   still racing by the time the page is up;
 // - at the end the page says the race is over and keeps the final leaderboard;
 // - screenshots of the page during the race and after it into OUTDIR.
 // Chromium is Debian's (/usr/bin/chromium, or $PITWALL_CHROMIUM), driven by playwright-core.
@@ -14,9 +16,9 @@ import { mkdirSync, mkdtempSync, rmSync } from "node:fs";
 import { tmpdir } from "node:os";
 import { join } from "node:path";
 
-const [url, outdir] = process.argv.slice(2);
+const [url, outdir, scanCar] = process.argv.slice(2);
 if (!url || !outdir) {
-  console.error("usage: node live.mjs URL OUTDIR");
+  console.error("usage: node live.mjs URL OUTDIR [SCAN_CAR]");
   process.exit(2);
 }
 const TIMEOUT_MS = 30000;
@@ -79,7 +81,7 @@ try {
     summary.scan = { options: await pick.locator("option").allTextContents() };
     summary.scan.off = Number(await page.locator("#scan-points").getAttribute("data-points"));
     if (summary.scan.off !== 0) fail(`scan points drawn while off: ${summary.scan.off}`);
-    await pick.selectOption({ index: 1 });
+    await pick.selectOption(scanCar ? { value: scanCar } : { index: 1 });
     summary.scan.car = await pick.inputValue();
     await page.waitForFunction(
       () => Number(document.querySelector("#scan-points").dataset.points) > 0,

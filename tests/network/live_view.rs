@@ -282,6 +282,9 @@ fn the_live_page_draws_a_paced_race_in_chromium() {
         .arg(browser_dir.join("live.mjs"))
         .arg(format!("http://127.0.0.1:{port}/"))
         .arg(&shots)
+        // pp laps slower than paper and so scans to the race's end: the page, up a few
+        // seconds into the race, still gets its scans.
+        .arg("pp")
         .current_dir(&browser_dir)
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
@@ -306,6 +309,7 @@ fn the_live_page_draws_a_paced_race_in_chromium() {
     assert_ne!(summary["car"]["before"], summary["car"]["moved"], "{summary}");
     assert_eq!(summary["rows"], 2, "{summary}");
     assert_eq!(summary["scan"]["options"], serde_json::json!(["off", "paper", "pp"]), "{summary}");
+    assert_eq!(summary["scan"]["car"], "pp", "{summary}");
     assert!(summary["scan"]["points"].as_u64().unwrap_or(0) > 10, "{summary}");
     assert_eq!(summary["errors"].as_array().map(Vec::len), Some(0), "{summary}");
     race.succeeds();
