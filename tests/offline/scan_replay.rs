@@ -12,6 +12,7 @@ use std::path::Path;
 use std::process::Command;
 
 use pitwall::control::view::{step_car, FieldCar};
+use pitwall::model::{PX, PY};
 use pitwall::race::drive::controller_for;
 use pitwall::race::{read_run, CarCommand, RunRecord, RunScans, Session};
 use pitwall::report::{scan_at, ScanAtError};
@@ -247,4 +248,82 @@ fn report_scan_writes_the_scan_at_a_time_and_names_what_is_wrong() {
     run.lidars.iter_mut().for_each(|l| *l = None);
     let err = scan_at(&run, "mid", 1.0).unwrap_err().to_string();
     assert!(err.contains("its scenario.toml has no [sensors.lidar]"), "{err}");
+}
+
+/// Standard base64 (with padding) decoded, as the page's `atob` reads the replay's ranges.
+fn unbase64(s: &str) -> Vec<u8> {
+    const ABC: &[u8] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    let six: Vec<u32> = s
+        .bytes()
+        .filter(|&b| b != b'=')
+        .map(|b| ABC.iter().position(|&a| a == b).expect("a base64 letter") as u32)
+        .collect();
+    let mut out = Vec::new();
+    for q in six.chunks(4) {
+        let n = q.iter().enumerate().fold(0, |n, (i, &v)| n | v << (18 - 6 * i));
+        out.extend((0..q.len() - 1).map(|i| (n >> (16 - 8 * i)) as u8));
+    }
+    out
+}
+
+#[test]
+fn the_replay_shows_the_scans_as_raced_thinned_and_none_after_a_car_left() {
+    let scenario = scenario();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    let taken = race(&scenario, &dir);
+    let run = read_run(&dir).unwrap();
+    let page = pitwall::report::html(&run);
+    let start = page.find("id=\"replay-data\">").unwrap() + "id=\"replay-data\">".len();
+    let end = start + page[start..].find("</script>").unwrap();
+    let data: serde_json::Value = serde_json::from_str(&page[start..end]).unwrap();
+    let scans = data["scans"].as_array().expect("the lidar cars' scans");
+    assert_eq!(scans.len(), 3, "every car carries the lidar");
+    assert!(page.contains("id=\"replay-scan\"") && page.contains("function pitwallScanLayer"));
+
+    let last = run.cars[0].tick.last().copied().unwrap();
+    for s in scans {
+        let car = s["car"].as_u64().unwrap() as usize;
+        // About 0.1 s apart, on the lidar's ticks (every other one).
+        let step = s["step"].as_u64().unwrap();
+        let dt = step as f64 * run.setup.ts;
+        assert!(step % 2 == 0 && (0.1..0.1 + 2.0 * run.setup.ts).contains(&dt), "step {step}");
+        // 541 beams: every 5th, 109 of them, 1 cm a unit.
+        let stride = 541_usize.div_ceil(120);
+        assert_eq!(s["beams"], 109);
+        assert_eq!(s["max_cm"], 1000);
+        let r = s["r"].as_array().unwrap();
+        assert_eq!(r.len() as u64, (last + 1).div_ceil(step), "a slot per kept tick");
+        let mut shown = 0;
+        for (j, packed) in r.iter().enumerate() {
+            let tick = j as u64 * step;
+            let packed = packed.as_str().unwrap();
+            let Some(raced) = taken.get(&(car, tick)) else {
+                assert_eq!(packed, "", "car {car} took no scan at tick {tick}");
+                continue;
+            };
+            let cm: Vec<u16> =
+                unbase64(packed).chunks(2).map(|b| u16::from_le_bytes([b[0], b[1]])).collect();
+            let want: Vec<u16> = raced
+                .iter()
+                .step_by(stride)
+                .map(|&m| (f64::from(m) * 100.0).round() as u16)
+                .collect();
+            assert_eq!(cm, want, "car {car} tick {tick}");
+            // Drawn from where it was taken: the telemetry's pose, to the cm.
+            let row = run.cars[car].tick.binary_search(&tick).unwrap();
+            let (x, y) = (run.cars[car].x[row][PX], run.cars[car].x[row][PY]);
+            assert!((s["x"][j].as_f64().unwrap() - x).abs() <= 0.005, "car {car} tick {tick}");
+            assert!((s["y"][j].as_f64().unwrap() - y).abs() <= 0.005, "car {car} tick {tick}");
+            shown += 1;
+        }
+        // The two retired cars, retired between steps: no scan once they left.
+        let gone = [WITHDRAWN, (SILENT.0, 304)].iter().find(|(c, _)| *c == car).map(|w| w.1);
+        let kept_last = r.iter().rposition(|p| p != "").unwrap() as u64 * step;
+        match gone {
+            Some(k) => assert!(kept_last <= k && k - kept_last < step, "car {car}: {kept_last}"),
+            None => assert!(last - kept_last < step, "car {car} scans to the end: {kept_last}"),
+        }
+        assert!(shown > 20, "car {car}: {shown} scans shown");
+    }
 }
