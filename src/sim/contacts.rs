@@ -22,19 +22,12 @@ use super::fault::{judge, velocity, FaultKind, Party};
 use super::record::{IncidentRecord, Judgement};
 use super::results::IncidentKind;
 use super::rules::{ContactPolicy, RetireReason};
+use super::touches::Slot;
 use super::world::{car_ids, World};
 
 /// Extra reach (m) before edges are checked: covers the polyline's chord error and the
 /// resampled widths' interpolation, both well under a centimetre.
 const EDGE_MARGIN_M: f64 = 0.05;
-
-/// Where a contact's open incident is kept: a car pair, a car and an obstacle, a car's limits.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(super) enum Slot {
-    Pair(usize),
-    Obstacle(usize),
-    Limits(usize),
-}
 
 fn dist(a: &Place, b: &Place) -> f64 {
     (a.x - b.x).hypot(a.y - b.y)

@@ -51,6 +51,7 @@ pub mod rules;
 pub mod scan;
 pub mod sensors;
 mod standings;
+mod touches;
 pub mod world;
 
 pub use body::Body;

@@ -35,8 +35,8 @@ use parry2d::shape::Shape;
 use crate::model::{PHI, PX, PY};
 
 use super::collide::{check, touch, Motion, Place};
-use super::contacts::Slot;
 use super::impulse::{resolve, Material, Rigid};
+use super::touches::{Other, Push, Slot, Touch};
 use super::world::World;
 
 /// Gap (m) within which two shapes at the tick's end are in contact.
@@ -58,36 +58,6 @@ const PATCH_M: f64 = 3e-3;
 const PASSES: usize = 4;
 /// Extra reach (m) for edges: as in the contact phase.
 const EDGE_MARGIN_M: f64 = 0.05;
-
-/// What car `i` may run into.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(super) enum Other {
-    Car(usize),
-    Obstacle(usize),
-    Edge(usize),
-}
-
-/// A contact of this tick that took an impulse: for the incident it belongs to.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(super) struct Push {
-    pub slot: Slot,
-    /// When it touched (fraction of the tick) and where.
-    pub t: f64,
-    pub point: [f64; 2],
-    /// Sum of the impulses' magnitudes (N·s) and the largest normal closing speed (m/s).
-    pub impulse: f64,
-    pub closing: f64,
-}
-
-/// A contact at the tick's end poses.
-#[derive(Debug, Clone, Copy)]
-pub(super) struct Touch {
-    i: usize,
-    other: Other,
-    dist: f64,
-    point: [f64; 2],
-    normal: [f64; 2],
-}
 
 /// parry's contact is one point, and between two flat faces it is one end of the face: an
 /// impulse there would spin a car pushed square into a wall. The point used is the middle of

@@ -31,10 +31,10 @@ use super::events::{EventKind, RaceEvent};
 use super::impulse::Material;
 use super::laps::{LapTracker, StartLine};
 use super::overtakes::{PassTracker, PassView};
-use super::physical::{Other, Push, Touch};
 use super::record::IncidentRecord;
 use super::results::OverReason;
 use super::rules::{grid, ContactPolicy, RaceRules, RetireReason};
+use super::touches::{Other, Push, Touch};
 
 /// A car entered in the race.
 #[derive(Debug, Clone, PartialEq, Eq)]
