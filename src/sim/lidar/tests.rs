@@ -1,6 +1,7 @@
 use std::f64::consts::{FRAC_PI_2, PI, TAU};
 
 use super::*;
+use crate::stats::hash_uniform;
 
 const KEY: NoiseKey = NoiseKey { seed: 7, tick: 3, car: 1 };
 
@@ -184,4 +185,179 @@ fn bearings_are_within_their_error_all_round() {
     }
     assert!(worst < BEARING_ERROR / 2.0, "{worst}");
     assert_eq!(bearing(0.0, 0.0), 0.0);
+}
+
+/// The scan as it was first written, kept as the reference the fast path must equal bit for
+/// bit: every wall segment within range swept in turn, with no culling at all.
+fn scan_all_segments(lidar: &Lidar, scene: &Scene, me: &Place, out: &mut Vec<f32>) {
+    fn wrap_pi(a: f64) -> f64 {
+        (a + PI).rem_euclid(TAU) - PI
+    }
+    fn for_beams(first: f64, step: f64, n: usize, from: f64, span: f64, mut f: impl FnMut(usize)) {
+        let hair = 5.0 * BEARING_ERROR;
+        let lo = (from - first).rem_euclid(TAU) - hair;
+        let hi = lo + span + 2.0 * hair;
+        for shift in [-TAU, 0.0, TAU] {
+            let (a, b) = (((lo + shift) / step).ceil(), ((hi + shift) / step).floor());
+            let (a, b) = (a.max(0.0), b.min((n - 1) as f64));
+            if a > b {
+                continue;
+            }
+            for i in a as usize..=b as usize {
+                f(i);
+            }
+        }
+    }
+    let spec = &lidar.spec;
+    assert_eq!(spec.sigma_m, 0.0, "the reference has no noise");
+    let (s, c) = me.phi.sin_cos();
+    let o = [me.x + spec.mount_m * c, me.y + spec.mount_m * s];
+    let range = spec.range_m;
+    let mut best = vec![range; spec.beams];
+    let dirs: Vec<[f64; 2]> =
+        lidar.beams.iter().map(|&(bc, bs)| [c * bc - s * bs, s * bc + c * bs]).collect();
+    let first = me.phi - 0.5 * spec.fov_rad;
+    let step = spec.fov_rad / (spec.beams - 1) as f64;
+    let reach = range + scene.walls.longest;
+    for w in &scene.walls.segments {
+        let (p, q) = ([w[0] - o[0], w[1] - o[1]], [w[2] - o[0], w[3] - o[1]]);
+        if p[0].abs() > reach || p[1].abs() > reach {
+            continue;
+        }
+        let e = [q[0] - p[0], q[1] - p[1]];
+        let (bp, bq) = (bearing(p[1], p[0]), bearing(q[1], q[0]));
+        let mut span = wrap_pi(bq - bp);
+        let mut from = bp;
+        if span < 0.0 {
+            (from, span) = (bq, -span);
+        }
+        for_beams(first, step, spec.beams, from, span, |i| {
+            let d = dirs[i];
+            let den = d[0] * e[1] - d[1] * e[0];
+            if den == 0.0 {
+                return;
+            }
+            let t = (p[0] * e[1] - p[1] * e[0]) / den;
+            let u = (p[0] * d[1] - p[1] * d[0]) / den;
+            if t >= 0.0 && (0.0..=1.0).contains(&u) && t < best[i] {
+                best[i] = t;
+            }
+        });
+    }
+    let mut shapes = |x: f64, y: f64, r: f64, cast: &dyn Fn(&Ray, f32) -> Option<f32>| {
+        let (dx, dy) = (x - o[0], y - o[1]);
+        let dist = dx.hypot(dy);
+        if dist - r > range {
+            return;
+        }
+        let (from, span) = if dist <= r {
+            (0.0, TAU)
+        } else {
+            let half = (r / dist).asin();
+            (dy.atan2(dx) - half, 2.0 * half)
+        };
+        let origin = Vector::new(o[0] as f32, o[1] as f32);
+        for_beams(first, step, spec.beams, from, span, |i| {
+            let ray = Ray::new(origin, Vector::new(dirs[i][0] as f32, dirs[i][1] as f32));
+            if let Some(t) = cast(&ray, best[i] as f32) {
+                best[i] = best[i].min(f64::from(t));
+            }
+        });
+    };
+    for b in scene.obstacles {
+        let (pose, ball) = (Pose::translation(b.x as f32, b.y as f32), Ball::new(b.radius as f32));
+        shapes(b.x, b.y, b.radius, &|ray, max| ball.cast_ray(&pose, ray, max, true));
+    }
+    for p in scene.others {
+        let pose = Pose::new(Vector::new(p.x as f32, p.y as f32), p.phi as f32);
+        let body = scene.body;
+        shapes(p.x, p.y, scene.body_radius, &|ray, max| body.cast_ray(&pose, ray, max, true));
+    }
+    out.clear();
+    out.extend(best.iter().map(|&r| r as f32));
+}
+
+/// The three paper tracks, built as a race builds them.
+fn paper_tracks() -> Vec<Track> {
+    ["paper-track1", "paper-track2", "paper-track3"]
+        .iter()
+        .map(|name| {
+            let path = format!("{}/tracks/{name}.csv", env!("CARGO_MANIFEST_DIR"));
+            let text = std::fs::read_to_string(&path).unwrap();
+            Track::from_csv_str(name, &text, Track::DEFAULT_SPACING).unwrap()
+        })
+        .collect()
+}
+
+#[test]
+fn a_scan_equals_the_sweep_over_every_segment_on_and_off_the_track() {
+    // Random poses on every paper track: on the track, past either edge (the half-width is
+    // 2 m), exactly on an edge's vertex or on a segment between two, and anywhere in the
+    // track's box (the infield, outside); headings at random. Every range must be the
+    // all-segments sweep's to the bit, with and without other cars and obstacles near by.
+    let b = body();
+    let u = |k: u64, j: u64| hash_uniform(11, k, j);
+    let specs = [
+        LidarSpec::default(),
+        LidarSpec {
+            beams: 1081,
+            fov_rad: TAU,
+            range_m: 30.0,
+            mount_m: 0.0,
+            ..LidarSpec::default()
+        },
+        LidarSpec { beams: 90, fov_rad: 1.0, range_m: 3.0, ..LidarSpec::default() },
+    ];
+    let (mut got, mut want) = (Vec::new(), Vec::new());
+    let mut poses = 0;
+    for (t, track) in paper_tracks().iter().enumerate() {
+        let walls = Walls::new(track);
+        let edges = track.boundaries();
+        let points: Vec<[f64; 2]> = edges.left.iter().chain(&edges.right).copied().collect();
+        let (lo, hi) = points.iter().fold(([f64::MAX; 2], [f64::MIN; 2]), |(lo, hi), p| {
+            ([lo[0].min(p[0]), lo[1].min(p[1])], [hi[0].max(p[0]), hi[1].max(p[1])])
+        });
+        for k in 0..400u64 {
+            let key = (t as u64) << 32 | k;
+            let phi = TAU * u(key, 0) - PI + TAU * (u(key, 6) * 4.0).floor();
+            let spec = &specs[k as usize % specs.len()];
+            let lidar = Lidar::new(*spec);
+            // The lidar's own point, then the car's centre behind it.
+            let o = match k % 4 {
+                0 | 1 => {
+                    let i = (u(key, 1) * track.len() as f64) as usize;
+                    let [x, y] = track.point(i);
+                    let (s, c) = track.heading(i).sin_cos();
+                    let off = 6.0 * u(key, 2) - 3.0;
+                    [x - s * off, y + c * off]
+                }
+                2 => {
+                    let i = (u(key, 1) * points.len() as f64) as usize;
+                    let (p, q) = (points[i], points[(i + 1) % points.len()]);
+                    let f = if k % 8 == 2 { 0.0 } else { u(key, 2) };
+                    [p[0] + f * (q[0] - p[0]), p[1] + f * (q[1] - p[1])]
+                }
+                _ => [lo[0] + (hi[0] - lo[0]) * u(key, 1), lo[1] + (hi[1] - lo[1]) * u(key, 2)],
+            };
+            let (s, c) = phi.sin_cos();
+            let me = at(o[0] - spec.mount_m * c, o[1] - spec.mount_m * s, phi);
+            let near = |j: u64| {
+                let (r, a) = (4.0 * u(key, 10 + j), TAU * u(key, 20 + j));
+                (o[0] + r * a.cos(), o[1] + r * a.sin())
+            };
+            let others: Vec<Place> =
+                (0..3).map(near).map(|(x, y)| at(x, y, TAU * u(key, 30))).collect();
+            let obstacles: Vec<Obstacle> =
+                (3..5).map(near).map(|(x, y)| Obstacle { x, y, radius: 0.3 }).collect();
+            for (others, obstacles) in [(&[][..], &[][..]), (&others[..], &obstacles[..])] {
+                let s = scene(&walls, obstacles, others, &b);
+                lidar.scan(&s, &me, KEY, &mut got);
+                scan_all_segments(&lidar, &s, &me, &mut want);
+                let bits = |v: &[f32]| v.iter().map(|r| r.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&got), bits(&want), "track {t}, pose {k} at {o:?}, {phi} rad");
+                poses += 1;
+            }
+        }
+    }
+    assert_eq!(poses, 2400);
 }
