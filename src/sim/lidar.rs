@@ -3,10 +3,16 @@
 //! other cars' bodies), with seeded range noise. Pure: the caller passes the scene of the tick.
 //!
 //! The walls are the track's two edges ([`crate::track::Track::boundaries`]), every segment
-//! of both closed loops, built once ([`Walls::new`]). A scan sweeps them: each segment within
-//! range is met by the beams between the bearings of its two ends, each at its exact
-//! ray–segment distance in f64 ([`Lidar::scan`]); segments overlap by a micrometre at the
-//! joints, so that no beam passes between two of them. Obstacles (balls) and the other cars
+//! of both closed loops, built once ([`Walls::new`]) and grouped by the cell of a 1 m grid
+//! that holds their midpoint. A scan sweeps them: each segment within range is met by the
+//! beams between the bearings of its two ends, each at its exact ray–segment distance in f64
+//! ([`Lidar::scan`]); segments overlap by a micrometre at the joints, so that no beam passes
+//! between two of them. The cells are swept ring by ring outwards from the lidar, and a cell
+//! is passed over when every beam that could meet the box around its segments already reads
+//! nearer than that box, by a millimetre (far above the rounding of a distance): none of its
+//! segments could shorten a beam, so the ranges are those of the sweep over every segment,
+//! bit for bit, for a fraction of the segments (on a paper track, about 30 of the 110 cells
+//! within 10 m, some 250 of the 2200 segments). Obstacles (balls) and the other cars
 //! (boxes) are parry2d ray casts (f32), for the beams within the bearing of their bounding
 //! circle. A beam that meets nothing reads the range, as a real lidar's "no return" is
 //! reported at its maximum. parry2d's own ray cast against a polyline, through its BVH, was
@@ -22,6 +28,7 @@ use parry2d::math::{Pose, Vector};
 use parry2d::query::{Ray, RayCast};
 use parry2d::shape::{Ball, Cuboid};
 use serde::{Deserialize, Serialize};
+use std::cmp::Ordering;
 
 use super::collide::Place;
 use crate::stats::hash_normal;
@@ -110,12 +117,86 @@ impl LidarSpec {
 /// good for.
 pub const JOINT_OVERLAP_M: f64 = 1e-6;
 
-/// The track's walls, built once per race: every segment of both closed edges.
+/// The track's walls, built once per race: every segment of both closed edges, grouped by the
+/// grid cell of their midpoint so that a scan can pass over the groups it cannot see.
 pub struct Walls {
-    /// `[ax, ay, bx, by]`, stretched by [`JOINT_OVERLAP_M`] past both ends.
+    /// `[ax, ay, bx, by]`, stretched by [`JOINT_OVERLAP_M`] past both ends; the segments of
+    /// one bucket are contiguous.
     segments: Vec<[f64; 4]>,
     /// The longest segment (m), for the range test on its first end.
     longest: f64,
+    /// The non-empty cells' groups of segments.
+    buckets: Vec<Bucket>,
+    grid: Grid,
+}
+
+/// The side of a grid cell (m). Small enough that a far cell is seen by few beams, large
+/// enough that the cells a scan walks over, empty or not, cost little (measured with
+/// `cargo bench --bench lidar_scan`).
+const CELL_M: f64 = 1.0;
+
+/// A scan passes over a bucket only when every beam that could meet it already reads at
+/// least this much (m) less than the bucket's distance: far above the rounding of a
+/// ray–segment distance, so that no segment passed over would have shortened a beam.
+const CULL_MARGIN_M: f64 = 1e-3;
+
+/// The segments whose midpoints fall in one grid cell.
+struct Bucket {
+    /// The box `[x_min, y_min, x_max, y_max]` around its segments (stretched ends included).
+    bounds: [f64; 4],
+    /// Its segments, `segments[start..end]`.
+    start: usize,
+    end: usize,
+}
+
+/// A uniform grid of [`CELL_M`] cells over the segments' midpoints.
+struct Grid {
+    /// The corner of cell (0, 0).
+    origin: [f64; 2],
+    nx: usize,
+    ny: usize,
+    /// Per cell, row by row: its bucket, or [`Grid::EMPTY`].
+    cells: Vec<u32>,
+}
+
+impl Grid {
+    const EMPTY: u32 = u32::MAX;
+
+    /// The cell `(x, y)` holding `p`, of a grid with its corner at `origin`, unbounded (the
+    /// cast saturates, and the clamp keeps the rings' arithmetic from overflowing however far
+    /// `p` is).
+    fn cell_of(origin: [f64; 2], p: [f64; 2]) -> (i64, i64) {
+        let c = |v: f64, o: f64| (((v - o) / CELL_M).floor() as i64).clamp(-1 << 40, 1 << 40);
+        (c(p[0], origin[0]), c(p[1], origin[1]))
+    }
+
+    /// Calls `f` with the bucket of every non-empty cell within `reach` (m) of `o`'s cell,
+    /// ring by ring outwards from it, so that near walls are swept before far ones.
+    fn rings(&self, o: [f64; 2], reach: f64, mut f: impl FnMut(usize)) {
+        if self.cells.is_empty() {
+            return;
+        }
+        let (cx, cy) = Self::cell_of(self.origin, o);
+        let (nx, ny) = (self.nx as i64, self.ny as i64);
+        let mut visit = |x: i64, y: i64| {
+            if (0..nx).contains(&x) {
+                let b = self.cells[(y * nx + x) as usize];
+                if b != Self::EMPTY {
+                    f(b as usize);
+                }
+            }
+        };
+        for k in 0..=(reach / CELL_M).ceil() as i64 + 1 {
+            for y in (cy - k).max(0)..=(cy + k).min(ny - 1) {
+                if y == cy - k || y == cy + k {
+                    ((cx - k).max(0)..=(cx + k).min(nx - 1)).for_each(|x| visit(x, y));
+                } else {
+                    visit(cx - k, y);
+                    visit(cx + k, y);
+                }
+            }
+        }
+    }
 }
 
 impl Walls {
@@ -141,7 +222,40 @@ impl Walls {
                 longest = longest.max(length);
             }
         }
-        Self { segments, longest }
+        let mid = |w: &[f64; 4]| [0.5 * (w[0] + w[2]), 0.5 * (w[1] + w[3])];
+        let (lo, hi) =
+            segments.iter().map(mid).fold(([f64::MAX; 2], [f64::MIN; 2]), |(l, h), m| {
+                ([l[0].min(m[0]), l[1].min(m[1])], [h[0].max(m[0]), h[1].max(m[1])])
+            });
+        let (nx, ny) = if segments.is_empty() {
+            (0, 0)
+        } else {
+            let n = |k: usize| ((hi[k] - lo[k]) / CELL_M).floor() as usize + 1;
+            (n(0), n(1))
+        };
+        // Each segment in the cell of its midpoint (clamped: the top and right rows hold the
+        // midpoints on the far edges); sorted by cell, a bucket is a run of segments.
+        let cell = |w: &[f64; 4]| {
+            let (x, y) = Grid::cell_of(lo, mid(w));
+            (y as usize).min(ny - 1) * nx + (x as usize).min(nx - 1)
+        };
+        segments.sort_by_cached_key(cell);
+        let mut grid = Grid { origin: lo, nx, ny, cells: vec![Grid::EMPTY; nx * ny] };
+        let mut buckets: Vec<Bucket> = Vec::new();
+        for (k, w) in segments.iter().enumerate() {
+            let c = cell(w);
+            let [x0, y0] = [w[0].min(w[2]), w[1].min(w[3])];
+            let [x1, y1] = [w[0].max(w[2]), w[1].max(w[3])];
+            if grid.cells[c] == Grid::EMPTY {
+                grid.cells[c] = buckets.len() as u32;
+                buckets.push(Bucket { bounds: [x0, y0, x1, y1], start: k, end: k });
+            }
+            let b = buckets.last_mut().expect("the bucket of this cell");
+            let r = &mut b.bounds;
+            *r = [r[0].min(x0), r[1].min(y0), r[2].max(x1), r[3].max(y1)];
+            b.end = k + 1;
+        }
+        Self { segments, longest, buckets, grid }
     }
 }
 
@@ -181,10 +295,11 @@ impl Lidar {
 
     /// One scan from the car at `me`: `spec.beams` ranges (m) into `out` (cleared first).
     ///
-    /// The walls by an angular sweep: each segment within range is met by the beams between
-    /// its two ends' bearings, and each of those gets the exact ray–segment distance (f64).
-    /// Obstacles and cars by parry2d ray casts (f32), for the beams within the bearing of
-    /// their bounding circle.
+    /// The walls by an angular sweep, cell by cell outwards: each segment within range is met
+    /// by the beams between its two ends' bearings, and each of those gets the exact
+    /// ray–segment distance (f64); a cell none of whose segments could shorten a beam is
+    /// passed over (`Bucket::may_shorten`). Obstacles and cars by parry2d ray casts (f32),
+    /// for the beams within the bearing of their bounding circle.
     pub fn scan(&self, scene: &Scene, me: &Place, key: NoiseKey, out: &mut Vec<f32>) {
         let spec = &self.spec;
         let (s, c) = me.phi.sin_cos();
@@ -196,32 +311,39 @@ impl Lidar {
             self.beams.iter().map(|&(bc, bs)| [c * bc - s * bs, s * bc + c * bs]).collect();
         let first = me.phi - 0.5 * spec.fov_rad;
         let step = spec.fov_rad / (spec.beams - 1) as f64;
-        let reach = range + scene.walls.longest;
-        for w in &scene.walls.segments {
-            let (p, q) = ([w[0] - o[0], w[1] - o[1]], [w[2] - o[0], w[3] - o[1]]);
-            if p[0].abs() > reach || p[1].abs() > reach {
-                continue;
+        let walls = scene.walls;
+        let reach = range + walls.longest;
+        walls.grid.rings(o, reach, |b| {
+            let bucket = &walls.buckets[b];
+            if !bucket.may_shorten(o, (first, step), range, &best) {
+                return;
             }
-            let e = [q[0] - p[0], q[1] - p[1]];
-            let (bp, bq) = (bearing(p[1], p[0]), bearing(q[1], q[0]));
-            let mut span = wrap_pi(bq - bp);
-            let mut from = bp;
-            if span < 0.0 {
-                (from, span) = (bq, -span);
+            for w in &walls.segments[bucket.start..bucket.end] {
+                let (p, q) = ([w[0] - o[0], w[1] - o[1]], [w[2] - o[0], w[3] - o[1]]);
+                if p[0].abs() > reach || p[1].abs() > reach {
+                    continue;
+                }
+                let e = [q[0] - p[0], q[1] - p[1]];
+                let (bp, bq) = (bearing(p[1], p[0]), bearing(q[1], q[0]));
+                let mut span = wrap_pi(bq - bp);
+                let mut from = bp;
+                if span < 0.0 {
+                    (from, span) = (bq, -span);
+                }
+                for_beams(first, step, spec.beams, from, span, |i| {
+                    let d = dirs[i];
+                    let den = d[0] * e[1] - d[1] * e[0];
+                    if den == 0.0 {
+                        return;
+                    }
+                    let t = (p[0] * e[1] - p[1] * e[0]) / den;
+                    let u = (p[0] * d[1] - p[1] * d[0]) / den;
+                    if t >= 0.0 && (0.0..=1.0).contains(&u) && t < best[i] {
+                        best[i] = t;
+                    }
+                });
             }
-            for_beams(first, step, spec.beams, from, span, |i| {
-                let d = dirs[i];
-                let den = d[0] * e[1] - d[1] * e[0];
-                if den == 0.0 {
-                    return;
-                }
-                let t = (p[0] * e[1] - p[1] * e[0]) / den;
-                let u = (p[0] * d[1] - p[1] * d[0]) / den;
-                if t >= 0.0 && (0.0..=1.0).contains(&u) && t < best[i] {
-                    best[i] = t;
-                }
-            });
-        }
+        });
         let mut shapes = |x: f64, y: f64, r: f64, cast: &dyn Fn(&Ray, f32) -> Option<f32>| {
             let (dx, dy) = (x - o[0], y - o[1]);
             let dist = dx.hypot(dy);
@@ -301,24 +423,91 @@ fn wrap_pi(a: f64) -> f64 {
     (a + std::f64::consts::PI).rem_euclid(tau) - std::f64::consts::PI
 }
 
-/// Calls `f` with every beam (of `n`, the first at bearing `first`, `step` apart) whose
-/// bearing is within `[from, from + span]` (span ≥ 0), widened by more than [`bearing`]'s
-/// error so that a beam on an end is never lost (the exact test decides).
-fn for_beams(first: f64, step: f64, n: usize, from: f64, span: f64, mut f: impl FnMut(usize)) {
+/// The beams (of `n`, the first at bearing `first`, `step` apart) whose bearing is within
+/// `[from, from + span]` (span ≥ 0), widened by more than [`bearing`]'s error so that a beam on
+/// an end is never lost (the exact test decides): up to three runs of beam indices.
+fn beam_runs(
+    first: f64,
+    step: f64,
+    n: usize,
+    from: f64,
+    span: f64,
+) -> impl Iterator<Item = std::ops::RangeInclusive<usize>> {
     let tau = std::f64::consts::TAU;
     let hair = 5.0 * BEARING_ERROR;
     let lo = (from - first).rem_euclid(tau) - hair;
     let hi = lo + span + 2.0 * hair;
     // The interval, and its copies a turn either way: bearings are in [0, fov], fov ≤ 2π.
-    for shift in [-tau, 0.0, tau] {
+    [-tau, 0.0, tau].into_iter().filter_map(move |shift| {
         let (a, b) = (((lo + shift) / step).ceil(), ((hi + shift) / step).floor());
         let (a, b) = (a.max(0.0), b.min((n - 1) as f64));
-        if a > b {
-            continue;
+        (a <= b).then(|| a as usize..=b as usize)
+    })
+}
+
+/// Calls `f` with every beam of [`beam_runs`].
+fn for_beams(first: f64, step: f64, n: usize, from: f64, span: f64, mut f: impl FnMut(usize)) {
+    beam_runs(first, step, n, from, span).flatten().for_each(&mut f);
+}
+
+impl Bucket {
+    /// Whether a segment of this bucket could shorten a beam of `best` (the ranges so far, none
+    /// above `range`; the fan's first beam at bearing `first`, the others `step` apart) from
+    /// `o`: not when every beam that can meet the bucket's box already reads less than the
+    /// box's distance, by [`CULL_MARGIN_M`] (every beam, when the box is beyond the range). A bucket passed over holds only segments whose every exact test
+    /// would have failed on `t < best`: the ranges are the sweep over all segments', bit for
+    /// bit.
+    fn may_shorten(
+        &self,
+        o: [f64; 2],
+        (first, step): (f64, f64),
+        range: f64,
+        best: &[f64],
+    ) -> bool {
+        let [x0, y0] = [self.bounds[0] - o[0], self.bounds[1] - o[1]];
+        let [x1, y1] = [self.bounds[2] - o[0], self.bounds[3] - o[1]];
+        // Where the box is from `o`, on each axis: ahead of it (+), behind it (−) or across.
+        let side = |lo: f64, hi: f64| {
+            if lo > 0.0 {
+                Ordering::Greater
+            } else if hi < 0.0 {
+                Ordering::Less
+            } else {
+                Ordering::Equal
+            }
+        };
+        let (sx, sy) = (side(x0, x1), side(y0, y1));
+        let gap = |s, lo: f64, hi: f64| match s {
+            Ordering::Greater => lo,
+            Ordering::Less => -hi,
+            Ordering::Equal => 0.0,
+        };
+        let near = gap(sx, x0, x1).hypot(gap(sy, y0, y1));
+        let below = near - CULL_MARGIN_M;
+        if below >= range {
+            return false;
         }
-        for i in a as usize..=b as usize {
-            f(i);
-        }
+        // The corners that bound the box's bearings from `o`, clockwise-most then
+        // counter-clockwise-most (a box around `o` is seen by every beam).
+        use Ordering::{Equal as Across, Greater as Pos, Less as Neg};
+        let (cw, ccw) = match (sx, sy) {
+            (Across, Across) => return true,
+            (Pos, Across) => ([x0, y0], [x0, y1]),
+            (Neg, Across) => ([x1, y1], [x1, y0]),
+            (Across, Pos) => ([x1, y0], [x0, y0]),
+            (Across, Neg) => ([x0, y1], [x1, y1]),
+            (Pos, Pos) => ([x1, y0], [x0, y1]),
+            (Neg, Pos) => ([x1, y1], [x0, y0]),
+            (Neg, Neg) => ([x0, y1], [x1, y0]),
+            (Pos, Neg) => ([x0, y0], [x1, y1]),
+        };
+        let from = bearing(cw[1], cw[0]);
+        // Less than a half turn; across the ±π cut, a turn less; slightly below 0 only by
+        // the bearings' error.
+        let span = bearing(ccw[1], ccw[0]) - from;
+        let span = if span < -1.0 { span + std::f64::consts::TAU } else { span.max(0.0) };
+        let mut runs = beam_runs(first, step, best.len(), from, span);
+        !runs.all(|run| best[run].iter().all(|&r| r <= below))
     }
 }
 

@@ -353,8 +353,12 @@ fn a_scan_equals_the_sweep_over_every_segment_on_and_off_the_track() {
                 let s = scene(&walls, obstacles, others, &b);
                 lidar.scan(&s, &me, KEY, &mut got);
                 scan_all_segments(&lidar, &s, &me, &mut want);
-                let bits = |v: &[f32]| v.iter().map(|r| r.to_bits()).collect::<Vec<_>>();
-                assert_eq!(bits(&got), bits(&want), "track {t}, pose {k} at {o:?}, {phi} rad");
+                assert_eq!(got.len(), want.len());
+                let differ = got.iter().zip(&want).position(|(g, w)| g.to_bits() != w.to_bits());
+                if let Some(i) = differ {
+                    let (g, w) = (got[i], want[i]);
+                    panic!("track {t}, pose {k} at {o:?}, {phi} rad: beam {i} reads {g}, not {w}");
+                }
                 poses += 1;
             }
         }
