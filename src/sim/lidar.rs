@@ -441,7 +441,7 @@ fn beam_runs(
     [-tau, 0.0, tau].into_iter().filter_map(move |shift| {
         let (a, b) = (((lo + shift) / step).ceil(), ((hi + shift) / step).floor());
         let (a, b) = (a.max(0.0), b.min((n - 1) as f64));
-        (a <= b).then(|| a as usize..=b as usize)
+        (a <= b).then_some(a as usize..=b as usize)
     })
 }
 
