@@ -23,6 +23,7 @@ mod prediction;
 pub use actuator::{ActuatorLags, Actuators};
 pub use plant::{LowSpeed, Plant};
 pub use prediction::Prediction;
+pub(crate) use prediction::{fused, has_fma};
 
 /// Number of states.
 pub const NX: usize = 6;

@@ -214,7 +214,7 @@ impl Prediction {
 /// Runs `f` compiled for the FMA instructions when `fma` says the CPU has them (what
 /// [`has_fma`] found), so that its `mul_add`s are single instructions instead of libm calls.
 #[inline(always)]
-fn fused<R>(fma: bool, f: impl FnOnce() -> R) -> R {
+pub(crate) fn fused<R>(fma: bool, f: impl FnOnce() -> R) -> R {
     #[cfg(target_arch = "x86_64")]
     if fma {
         #[target_feature(enable = "fma")]
@@ -229,7 +229,7 @@ fn fused<R>(fma: bool, f: impl FnOnce() -> R) -> R {
 }
 
 /// Whether this CPU has fused multiply-add instructions (baseline on aarch64).
-fn has_fma() -> bool {
+pub(crate) fn has_fma() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
         std::is_x86_feature_detected!("fma")

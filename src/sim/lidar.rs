@@ -3,21 +3,24 @@
 //! other cars' bodies), with seeded range noise. Pure: the caller passes the scene of the tick.
 //!
 //! The walls are the track's two edges ([`crate::track::Track::boundaries`]), every segment
-//! of both closed loops, built once ([`Walls::new`]) and grouped by the cell of a 1 m grid
-//! that holds their midpoint. A scan sweeps them: each segment within range is met by the
-//! beams between the bearings of its two ends, each at its exact ray–segment distance in f64
-//! ([`Lidar::scan`]); segments overlap by a micrometre at the joints, so that no beam passes
-//! between two of them. The cells are swept ring by ring outwards from the lidar, and a cell
-//! is passed over when every beam that could meet the box around its segments already reads
-//! nearer than that box, by a millimetre (far above the rounding of a distance): none of its
-//! segments could shorten a beam, so the ranges are those of the sweep over every segment,
-//! bit for bit, for a fraction of the segments (on a paper track, about 30 of the 110 cells
-//! within 10 m, some 250 of the 2200 segments). Obstacles (balls) and the other cars
-//! (boxes) are parry2d ray casts (f32), for the beams within the bearing of their bounding
-//! circle. A beam that meets nothing reads the range, as a real lidar's "no return" is
-//! reported at its maximum. parry2d's own ray cast against a polyline, through its BVH, was
-//! the first way: it let beams aimed exactly at a vertex through, and costs several times
-//! as much (the baseline of `cargo bench --bench lidar_scan`).
+//! of both closed loops, built once ([`Walls::new`]) and grouped into buckets by the cell of a
+//! 1.5 m grid that holds their midpoint. A scan sweeps them: each segment within range is met
+//! by the beams between the bearings of its two ends, each at its exact ray–segment distance
+//! in f64 ([`Lidar::scan`]); segments overlap by a micrometre at the joints, so that no beam
+//! passes between two of them. The buckets are swept nearest first, and one is passed over
+//! when every beam that could meet the box around its segments already reads nearer than
+//! that box, by a millimetre: none of its segments could have shortened a beam. So the ranges
+//! are the sweep over every segment's, bit for bit (each segment swept is met by the same
+//! beams, with the same arithmetic), for a fraction of the segments: on a paper track, some
+//! 20 of the 50 buckets within 10 m, 270 of the 2200 segments. (Bit for bit unless a computed
+//! ray–segment distance is a millimetre off the true one: a beam along a wall's line, within
+//! about 1e-10 m of it at the lidar and 1e-7 rad of its direction, where the sweep's own
+//! reading is rounding.) Obstacles (balls) and the other cars (boxes) are parry2d ray
+//! casts (f32), for the beams within the bearing of their bounding circle. A beam that meets
+//! nothing reads the range, as a real lidar's "no return" is reported at its maximum.
+//! parry2d's own ray cast against a polyline, through its BVH, was the first way: it let
+//! beams aimed exactly at a vertex through, and costs several times as much (the baseline of
+//! `cargo bench --bench lidar_scan`).
 //!
 //! Beam `i` of `n` points at `fov · (i / (n − 1) − ½)` from the car's heading, counter-clockwise
 //! positive: beam 0 is the rightmost, the middle one straight ahead. Noise is Gaussian with the
@@ -31,6 +34,7 @@ use serde::{Deserialize, Serialize};
 use std::cmp::Ordering;
 
 use super::collide::Place;
+use crate::model::{fused, has_fma};
 use crate::stats::hash_normal;
 use crate::track::{Obstacle, Track};
 
@@ -118,22 +122,21 @@ impl LidarSpec {
 pub const JOINT_OVERLAP_M: f64 = 1e-6;
 
 /// The track's walls, built once per race: every segment of both closed edges, grouped by the
-/// grid cell of their midpoint so that a scan can pass over the groups it cannot see.
+/// cell of a [`CELL_M`] grid that holds their midpoint, so that a scan can pass over the
+/// groups it cannot see.
 pub struct Walls {
-    /// `[ax, ay, bx, by]`, stretched by [`JOINT_OVERLAP_M`] past both ends; the segments of
-    /// one bucket are contiguous.
+    /// `[ax, ay, bx, by]`, stretched by [`JOINT_OVERLAP_M`] past both ends; bucket by bucket,
+    /// each bucket's in the order of their edge.
     segments: Vec<[f64; 4]>,
     /// The longest segment (m), for the range test on its first end.
     longest: f64,
-    /// The non-empty cells' groups of segments.
     buckets: Vec<Bucket>,
-    grid: Grid,
 }
 
-/// The side of a grid cell (m). Small enough that a far cell is seen by few beams, large
-/// enough that the cells a scan walks over, empty or not, cost little (measured with
-/// `cargo bench --bench lidar_scan`).
-const CELL_M: f64 = 1.0;
+/// The side of a grid cell (m): small enough that a far cell is seen by few beams, large
+/// enough that a scan has few cells to order and test (measured with `cargo bench --bench
+/// lidar_scan`).
+const CELL_M: f64 = 1.5;
 
 /// A scan passes over a bucket only when every beam that could meet it already reads at
 /// least this much (m) less than the bucket's distance: far above the rounding of a
@@ -147,56 +150,6 @@ struct Bucket {
     /// Its segments, `segments[start..end]`.
     start: usize,
     end: usize,
-}
-
-/// A uniform grid of [`CELL_M`] cells over the segments' midpoints.
-struct Grid {
-    /// The corner of cell (0, 0).
-    origin: [f64; 2],
-    nx: usize,
-    ny: usize,
-    /// Per cell, row by row: its bucket, or [`Grid::EMPTY`].
-    cells: Vec<u32>,
-}
-
-impl Grid {
-    const EMPTY: u32 = u32::MAX;
-
-    /// The cell `(x, y)` holding `p`, of a grid with its corner at `origin`, unbounded (the
-    /// cast saturates, and the clamp keeps the rings' arithmetic from overflowing however far
-    /// `p` is).
-    fn cell_of(origin: [f64; 2], p: [f64; 2]) -> (i64, i64) {
-        let c = |v: f64, o: f64| (((v - o) / CELL_M).floor() as i64).clamp(-1 << 40, 1 << 40);
-        (c(p[0], origin[0]), c(p[1], origin[1]))
-    }
-
-    /// Calls `f` with the bucket of every non-empty cell within `reach` (m) of `o`'s cell,
-    /// ring by ring outwards from it, so that near walls are swept before far ones.
-    fn rings(&self, o: [f64; 2], reach: f64, mut f: impl FnMut(usize)) {
-        if self.cells.is_empty() {
-            return;
-        }
-        let (cx, cy) = Self::cell_of(self.origin, o);
-        let (nx, ny) = (self.nx as i64, self.ny as i64);
-        let mut visit = |x: i64, y: i64| {
-            if (0..nx).contains(&x) {
-                let b = self.cells[(y * nx + x) as usize];
-                if b != Self::EMPTY {
-                    f(b as usize);
-                }
-            }
-        };
-        for k in 0..=(reach / CELL_M).ceil() as i64 + 1 {
-            for y in (cy - k).max(0)..=(cy + k).min(ny - 1) {
-                if y == cy - k || y == cy + k {
-                    ((cx - k).max(0)..=(cx + k).min(nx - 1)).for_each(|x| visit(x, y));
-                } else {
-                    visit(cx - k, y);
-                    visit(cx + k, y);
-                }
-            }
-        }
-    }
 }
 
 impl Walls {
@@ -222,40 +175,30 @@ impl Walls {
                 longest = longest.max(length);
             }
         }
+        // Each segment in the cell of its midpoint; sorted by cell (stably), a bucket is a
+        // run of segments.
         let mid = |w: &[f64; 4]| [0.5 * (w[0] + w[2]), 0.5 * (w[1] + w[3])];
-        let (lo, hi) =
-            segments.iter().map(mid).fold(([f64::MAX; 2], [f64::MIN; 2]), |(l, h), m| {
-                ([l[0].min(m[0]), l[1].min(m[1])], [h[0].max(m[0]), h[1].max(m[1])])
-            });
-        let (nx, ny) = if segments.is_empty() {
-            (0, 0)
-        } else {
-            let n = |k: usize| ((hi[k] - lo[k]) / CELL_M).floor() as usize + 1;
-            (n(0), n(1))
-        };
-        // Each segment in the cell of its midpoint (clamped: the top and right rows hold the
-        // midpoints on the far edges); sorted by cell, a bucket is a run of segments.
+        let lo =
+            segments.iter().map(mid).fold([f64::MAX; 2], |l, m| [l[0].min(m[0]), l[1].min(m[1])]);
         let cell = |w: &[f64; 4]| {
-            let (x, y) = Grid::cell_of(lo, mid(w));
-            (y as usize).min(ny - 1) * nx + (x as usize).min(nx - 1)
+            let m = mid(w);
+            [((m[0] - lo[0]) / CELL_M) as u64, ((m[1] - lo[1]) / CELL_M) as u64]
         };
-        segments.sort_by_cached_key(cell);
-        let mut grid = Grid { origin: lo, nx, ny, cells: vec![Grid::EMPTY; nx * ny] };
+        segments.sort_by_key(cell);
         let mut buckets: Vec<Bucket> = Vec::new();
         for (k, w) in segments.iter().enumerate() {
-            let c = cell(w);
             let [x0, y0] = [w[0].min(w[2]), w[1].min(w[3])];
             let [x1, y1] = [w[0].max(w[2]), w[1].max(w[3])];
-            if grid.cells[c] == Grid::EMPTY {
-                grid.cells[c] = buckets.len() as u32;
-                buckets.push(Bucket { bounds: [x0, y0, x1, y1], start: k, end: k });
+            match buckets.last_mut() {
+                Some(b) if cell(&segments[b.start]) == cell(w) => {
+                    let r = &mut b.bounds;
+                    *r = [r[0].min(x0), r[1].min(y0), r[2].max(x1), r[3].max(y1)];
+                    b.end = k + 1;
+                }
+                _ => buckets.push(Bucket { bounds: [x0, y0, x1, y1], start: k, end: k + 1 }),
             }
-            let b = buckets.last_mut().expect("the bucket of this cell");
-            let r = &mut b.bounds;
-            *r = [r[0].min(x0), r[1].min(y0), r[2].max(x1), r[3].max(y1)];
-            b.end = k + 1;
         }
-        Self { segments, longest, buckets, grid }
+        Self { segments, longest, buckets }
     }
 }
 
@@ -284,22 +227,24 @@ pub struct Lidar {
     pub spec: LidarSpec,
     /// `(cos, sin)` of each beam's angle from the heading.
     beams: Vec<(f64, f64)>,
+    /// Whether this CPU has fused multiply-adds, for [`bearing`].
+    fma: bool,
 }
 
 impl Lidar {
     pub fn new(spec: LidarSpec) -> Self {
         let beams =
             (0..spec.beams).map(|i| spec.beam_angle(i)).map(|a| (a.cos(), a.sin())).collect();
-        Self { spec, beams }
+        Self { spec, beams, fma: has_fma() }
     }
 
     /// One scan from the car at `me`: `spec.beams` ranges (m) into `out` (cleared first).
     ///
-    /// The walls by an angular sweep, cell by cell outwards: each segment within range is met
-    /// by the beams between its two ends' bearings, and each of those gets the exact
-    /// ray–segment distance (f64); a cell none of whose segments could shorten a beam is
-    /// passed over (`Bucket::may_shorten`). Obstacles and cars by parry2d ray casts (f32),
-    /// for the beams within the bearing of their bounding circle.
+    /// The walls by an angular sweep, bucket by bucket from the nearest: each segment within
+    /// range is met by the beams between its two ends' bearings, and each of those gets the
+    /// exact ray–segment distance (f64); a bucket none of whose segments could shorten a beam
+    /// is passed over (`Bucket::may_shorten`). Obstacles and cars by parry2d ray casts
+    /// (f32), for the beams within the bearing of their bounding circle.
     pub fn scan(&self, scene: &Scene, me: &Place, key: NoiseKey, out: &mut Vec<f32>) {
         let spec = &self.spec;
         let (s, c) = me.phi.sin_cos();
@@ -309,41 +254,12 @@ impl Lidar {
         // World directions of the beams.
         let dirs: Vec<[f64; 2]> =
             self.beams.iter().map(|&(bc, bs)| [c * bc - s * bs, s * bc + c * bs]).collect();
-        let first = me.phi - 0.5 * spec.fov_rad;
         let step = spec.fov_rad / (spec.beams - 1) as f64;
-        let walls = scene.walls;
-        let reach = range + walls.longest;
-        walls.grid.rings(o, reach, |b| {
-            let bucket = &walls.buckets[b];
-            if !bucket.may_shorten(o, (first, step), range, &best) {
-                return;
-            }
-            for w in &walls.segments[bucket.start..bucket.end] {
-                let (p, q) = ([w[0] - o[0], w[1] - o[1]], [w[2] - o[0], w[3] - o[1]]);
-                if p[0].abs() > reach || p[1].abs() > reach {
-                    continue;
-                }
-                let e = [q[0] - p[0], q[1] - p[1]];
-                let (bp, bq) = (bearing(p[1], p[0]), bearing(q[1], q[0]));
-                let mut span = wrap_pi(bq - bp);
-                let mut from = bp;
-                if span < 0.0 {
-                    (from, span) = (bq, -span);
-                }
-                for_beams(first, step, spec.beams, from, span, |i| {
-                    let d = dirs[i];
-                    let den = d[0] * e[1] - d[1] * e[0];
-                    if den == 0.0 {
-                        return;
-                    }
-                    let t = (p[0] * e[1] - p[1] * e[0]) / den;
-                    let u = (p[0] * d[1] - p[1] * d[0]) / den;
-                    if t >= 0.0 && (0.0..=1.0).contains(&u) && t < best[i] {
-                        best[i] = t;
-                    }
-                });
-            }
-        });
+        let past = (spec.beams - 1) as f64 * step * (1.0 + 1e-9);
+        let fan = Fan { first: me.phi - 0.5 * spec.fov_rad, step, n: spec.beams, past };
+        // With FMA instructions where the CPU has them: `bearing`'s multiply-adds are then
+        // single instructions, and the same numbers as the library's.
+        fused(self.fma, || sweep_walls(scene.walls, o, range, &fan, &dirs, &mut best));
         let mut shapes = |x: f64, y: f64, r: f64, cast: &dyn Fn(&Ray, f32) -> Option<f32>| {
             let (dx, dy) = (x - o[0], y - o[1]);
             let dist = dx.hypot(dy);
@@ -357,12 +273,12 @@ impl Lidar {
                 (dy.atan2(dx) - half, 2.0 * half)
             };
             let origin = Vector::new(o[0] as f32, o[1] as f32);
-            for_beams(first, step, spec.beams, from, span, |i| {
+            for i in fan.runs(from, span).into_iter().flatten() {
                 let ray = Ray::new(origin, Vector::new(dirs[i][0] as f32, dirs[i][1] as f32));
                 if let Some(t) = cast(&ray, best[i] as f32) {
                     best[i] = best[i].min(f64::from(t));
                 }
-            });
+            }
         };
         for b in scene.obstacles {
             let (pose, ball) =
@@ -375,40 +291,102 @@ impl Lidar {
             shapes(p.x, p.y, scene.body_radius, &|ray, max| body.cast_ray(&pose, ray, max, true));
         }
         out.clear();
-        out.extend(best.iter().enumerate().map(|(i, &r)| match spec.sigma_m {
-            0.0 => r as f32,
-            sigma => {
+        match spec.sigma_m {
+            0.0 => out.extend(best.iter().map(|&r| r as f32)),
+            sigma => out.extend(best.iter().enumerate().map(|(i, &r)| {
                 let beam = (key.car as u64) << 32 | i as u64;
                 (r + sigma * hash_normal(key.seed, key.tick, beam)).clamp(0.0, range) as f32
+            })),
+        }
+    }
+}
+
+/// The walls' part of a scan from `o` into `best` (the ranges so far, none above `range`):
+/// the buckets within range, nearest first, each passed over or swept.
+#[inline(always)]
+fn sweep_walls(
+    walls: &Walls,
+    o: [f64; 2],
+    range: f64,
+    fan: &Fan,
+    dirs: &[[f64; 2]],
+    best: &mut [f64],
+) {
+    let reach = range + walls.longest;
+    // Nearest first, so that the near walls have shortened the beams by the time the far
+    // ones are tested; by the distance in f32 and the bucket's index in one key (the order
+    // only decides how many buckets are passed over, not the ranges).
+    let mut order: Vec<u64> = walls
+        .buckets
+        .iter()
+        .enumerate()
+        .filter_map(|(k, b)| {
+            let near = b.distance(o);
+            (near - CULL_MARGIN_M < range)
+                .then(|| u64::from((near as f32).to_bits()) << 32 | k as u64)
+        })
+        .collect();
+    order.sort_unstable();
+    for key in order {
+        let bucket = &walls.buckets[key as u32 as usize];
+        if !bucket.may_shorten(o, fan, best) {
+            continue;
+        }
+        for w in &walls.segments[bucket.start..bucket.end] {
+            let (p, q) = ([w[0] - o[0], w[1] - o[1]], [w[2] - o[0], w[3] - o[1]]);
+            if p[0].abs() > reach || p[1].abs() > reach {
+                continue;
             }
-        }));
+            let e = [q[0] - p[0], q[1] - p[1]];
+            let (bp, bq) = (bearing(p[1], p[0]), bearing(q[1], q[0]));
+            let mut span = wrap_pi(bq - bp);
+            let mut from = bp;
+            if span < 0.0 {
+                (from, span) = (bq, -span);
+            }
+            // p × e, the numerator of every beam's distance.
+            let pe = p[0] * e[1] - p[1] * e[0];
+            for run in fan.runs(from, span) {
+                for (d, best) in dirs[run.clone()].iter().zip(&mut best[run]) {
+                    let den = d[0] * e[1] - d[1] * e[0];
+                    if den == 0.0 {
+                        continue;
+                    }
+                    let t = pe / den;
+                    if t >= 0.0 && t < *best {
+                        let u = (p[0] * d[1] - p[1] * d[0]) / den;
+                        if (0.0..=1.0).contains(&u) {
+                            *best = t;
+                        }
+                    }
+                }
+            }
+        }
     }
 }
 
 /// `atan2(y, x)` within [`BEARING_ERROR`] (a minimax polynomial for the arctangent on an
-/// octant): only which beams to test comes from it, and [`for_beams`] widens by more than
+/// octant): only which beams to test comes from it, and [`Fan::runs`] widens by more than
 /// its error, so the ranges stay exact. Cheaper than `f64::atan2`, of which a scan needs two
-/// per wall segment in range.
+/// per wall segment it sweeps.
+#[inline(always)]
 fn bearing(y: f64, x: f64) -> f64 {
     use std::f64::consts::{FRAC_PI_2, PI};
+    // The octant's reductions as selections rather than branches: the same numbers, and no
+    // branch to mispredict from one segment to the next.
     let (ax, ay) = (x.abs(), y.abs());
-    let (num, den) = if ay > ax { (ax, ay) } else { (ay, ax) };
-    if den == 0.0 {
-        return 0.0;
-    }
+    let steep = ay > ax;
+    let (num, den) = if steep { (ax, ay) } else { (ay, ax) };
     let z = num / den;
     let z2 = z * z;
     let poly = (-0.01172120f64).mul_add(z2, 0.05265332);
     let poly = poly.mul_add(z2, -0.11643287).mul_add(z2, 0.19354346);
-    let mut a = z * poly.mul_add(z2, -0.33262347).mul_add(z2, 0.99997726);
-    if ay > ax {
-        a = FRAC_PI_2 - a;
-    }
-    if x < 0.0 {
-        a = PI - a;
-    }
-    if y < 0.0 {
-        -a
+    let a = z * poly.mul_add(z2, -0.33262347).mul_add(z2, 0.99997726);
+    let a = if steep { FRAC_PI_2 - a } else { a };
+    let a = if x < 0.0 { PI - a } else { a };
+    let a = if y < 0.0 { -a } else { a };
+    if den == 0.0 {
+        0.0
     } else {
         a
     }
@@ -417,56 +395,102 @@ fn bearing(y: f64, x: f64) -> f64 {
 /// The most [`bearing`] is off by (rad), with margin (its tests measure it).
 const BEARING_ERROR: f64 = 2e-5;
 
-/// Wraps an angle into [−π, π).
+/// Wraps an angle into [−π, π): `(a + π).rem_euclid(2π) − π`, to the bit.
+#[inline(always)]
 fn wrap_pi(a: f64) -> f64 {
-    let tau = std::f64::consts::TAU;
-    (a + std::f64::consts::PI).rem_euclid(tau) - std::f64::consts::PI
+    use std::f64::consts::PI;
+    rem_tau(a + PI) - PI
 }
 
-/// The beams (of `n`, the first at bearing `first`, `step` apart) whose bearing is within
-/// `[from, from + span]` (span ≥ 0), widened by more than [`bearing`]'s error so that a beam on
-/// an end is never lost (the exact test decides): up to three runs of beam indices.
-fn beam_runs(
+/// `x.rem_euclid(2π)` to the bit, without the library's remainder (a loop over the bits)
+/// within four turns of 0: there the remainder is `|x| − k·2π` for the `k` whole turns in
+/// `|x|`, found exactly by comparing with `k·2π` (a float for `k` up to 4: 3·2π happens to
+/// be one) and subtracted exactly (the remainder is a float).
+#[inline(always)]
+fn rem_tau(x: f64) -> f64 {
+    use std::f64::consts::TAU;
+    let ax = x.abs();
+    // Four turns or more, or not a number.
+    if ax >= 4.0 * TAU || ax.is_nan() {
+        return x.rem_euclid(TAU);
+    }
+    let turns = if ax < TAU {
+        0.0
+    } else if ax < 2.0 * TAU {
+        TAU
+    } else if ax < 3.0 * TAU {
+        2.0 * TAU
+    } else {
+        3.0 * TAU
+    };
+    // The sign of `x`, as the library's `%`; a negative remainder is taken a turn up.
+    let r = (ax - turns).copysign(x);
+    if r < 0.0 {
+        r + TAU
+    } else {
+        r
+    }
+}
+
+/// The beams of one scan as bearings in the world: beam `i` at `first + i · step`.
+struct Fan {
+    /// Beam 0's bearing: the heading less half the field of view, as it comes (not wrapped).
     first: f64,
     step: f64,
     n: usize,
-    from: f64,
-    span: f64,
-) -> impl Iterator<Item = std::ops::RangeInclusive<usize>> {
-    let tau = std::f64::consts::TAU;
-    let hair = 5.0 * BEARING_ERROR;
-    let lo = (from - first).rem_euclid(tau) - hair;
-    let hi = lo + span + 2.0 * hair;
-    // The interval, and its copies a turn either way: bearings are in [0, fov], fov ≤ 2π.
-    [-tau, 0.0, tau].into_iter().filter_map(move |shift| {
-        let (a, b) = (((lo + shift) / step).ceil(), ((hi + shift) / step).floor());
-        let (a, b) = (a.max(0.0), b.min((n - 1) as f64));
-        (a <= b).then(|| a as usize..=b as usize)
-    })
+    /// Beyond the last beam's bearing from the first, by more than a quotient's rounding.
+    past: f64,
 }
 
-/// Calls `f` with every beam of [`beam_runs`].
-fn for_beams(first: f64, step: f64, n: usize, from: f64, span: f64, mut f: impl FnMut(usize)) {
-    beam_runs(first, step, n, from, span).flatten().for_each(&mut f);
+impl Fan {
+    /// The beams whose bearing is within `[from, from + span]` (span ≥ 0), widened by more
+    /// than [`bearing`]'s error so that a beam on an end is never lost (the exact test
+    /// decides): up to three runs of beam indices, some empty.
+    #[inline(always)]
+    fn runs(&self, from: f64, span: f64) -> [std::ops::Range<usize>; 3] {
+        let tau = std::f64::consts::TAU;
+        let hair = 5.0 * BEARING_ERROR;
+        let lo = rem_tau(from - self.first) - hair;
+        let hi = lo + span + 2.0 * hair;
+        // The interval, and its copies a turn either way: bearings are in [0, fov], fov ≤ 2π.
+        // A copy that ends below 0, or starts past the last beam by more than the rounding of
+        // a quotient, holds no beam: passed over without dividing.
+        let mut runs = [0..0, 0..0, 0..0];
+        for (run, shift) in runs.iter_mut().zip([-tau, 0.0, tau]) {
+            if hi + shift < 0.0 || lo + shift > self.past {
+                continue;
+            }
+            let (a, b) = (((lo + shift) / self.step).ceil(), ((hi + shift) / self.step).floor());
+            let (a, b) = (a.max(0.0), b.min((self.n - 1) as f64));
+            if a <= b {
+                *run = a as i64 as usize..b as i64 as usize + 1;
+            }
+        }
+        runs
+    }
 }
 
 impl Bucket {
-    /// Whether a segment of this bucket could shorten a beam of `best` (the ranges so far, none
-    /// above `range`; the fan's first beam at bearing `first`, the others `step` apart) from
-    /// `o`: not when every beam that can meet the bucket's box already reads less than the
-    /// box's distance, by [`CULL_MARGIN_M`] (every beam, when the box is beyond the range). A bucket passed over holds only segments whose every exact test
-    /// would have failed on `t < best`: the ranges are the sweep over all segments', bit for
-    /// bit.
-    fn may_shorten(
-        &self,
-        o: [f64; 2],
-        (first, step): (f64, f64),
-        range: f64,
-        best: &[f64],
-    ) -> bool {
+    /// The distance from `o` to the bucket's box (0 inside it).
+    #[inline(always)]
+    fn distance(&self, o: [f64; 2]) -> f64 {
+        let gx = (self.bounds[0] - o[0]).max(o[0] - self.bounds[2]).max(0.0);
+        let gy = (self.bounds[1] - o[1]).max(o[1] - self.bounds[3]).max(0.0);
+        (gx * gx + gy * gy).sqrt()
+    }
+
+    /// Whether a segment of this bucket could shorten a beam of `best` (the ranges so far of
+    /// the beams of `fan`) from `o`: not when every beam that could meet the bucket's box
+    /// already reads less than the box's distance, by [`CULL_MARGIN_M`]. The box's bearings
+    /// are widened by twice [`BEARING_ERROR`] more than a segment's, so that its beams
+    /// include those of every segment in it; a bucket passed over holds only segments whose
+    /// every exact test would have failed on `t < best`.
+    #[inline(always)]
+    fn may_shorten(&self, o: [f64; 2], fan: &Fan, best: &[f64]) -> bool {
+        let below = self.distance(o) - CULL_MARGIN_M;
         let [x0, y0] = [self.bounds[0] - o[0], self.bounds[1] - o[1]];
         let [x1, y1] = [self.bounds[2] - o[0], self.bounds[3] - o[1]];
-        // Where the box is from `o`, on each axis: ahead of it (+), behind it (−) or across.
+        // Where the box is from `o`, on each axis: ahead of it, behind it, or across it.
         let side = |lo: f64, hi: f64| {
             if lo > 0.0 {
                 Ordering::Greater
@@ -476,38 +500,28 @@ impl Bucket {
                 Ordering::Equal
             }
         };
-        let (sx, sy) = (side(x0, x1), side(y0, y1));
-        let gap = |s, lo: f64, hi: f64| match s {
-            Ordering::Greater => lo,
-            Ordering::Less => -hi,
-            Ordering::Equal => 0.0,
-        };
-        let near = gap(sx, x0, x1).hypot(gap(sy, y0, y1));
-        let below = near - CULL_MARGIN_M;
-        if below >= range {
-            return false;
-        }
         // The corners that bound the box's bearings from `o`, clockwise-most then
         // counter-clockwise-most (a box around `o` is seen by every beam).
-        use Ordering::{Equal as Across, Greater as Pos, Less as Neg};
-        let (cw, ccw) = match (sx, sy) {
+        use Ordering::{Equal as Across, Greater as Ahead, Less as Behind};
+        let (cw, ccw) = match (side(x0, x1), side(y0, y1)) {
             (Across, Across) => return true,
-            (Pos, Across) => ([x0, y0], [x0, y1]),
-            (Neg, Across) => ([x1, y1], [x1, y0]),
-            (Across, Pos) => ([x1, y0], [x0, y0]),
-            (Across, Neg) => ([x0, y1], [x1, y1]),
-            (Pos, Pos) => ([x1, y0], [x0, y1]),
-            (Neg, Pos) => ([x1, y1], [x0, y0]),
-            (Neg, Neg) => ([x0, y1], [x1, y0]),
-            (Pos, Neg) => ([x0, y0], [x1, y1]),
+            (Ahead, Across) => ([x0, y0], [x0, y1]),
+            (Behind, Across) => ([x1, y1], [x1, y0]),
+            (Across, Ahead) => ([x1, y0], [x0, y0]),
+            (Across, Behind) => ([x0, y1], [x1, y1]),
+            (Ahead, Ahead) => ([x1, y0], [x0, y1]),
+            (Behind, Ahead) => ([x1, y1], [x0, y0]),
+            (Behind, Behind) => ([x0, y1], [x1, y0]),
+            (Ahead, Behind) => ([x0, y0], [x1, y1]),
         };
         let from = bearing(cw[1], cw[0]);
-        // Less than a half turn; across the ±π cut, a turn less; slightly below 0 only by
-        // the bearings' error.
+        // Less than a half turn; across the ±π cut, a turn less; below 0 only by the
+        // bearings' error.
         let span = bearing(ccw[1], ccw[0]) - from;
         let span = if span < -1.0 { span + std::f64::consts::TAU } else { span.max(0.0) };
-        let mut runs = beam_runs(first, step, best.len(), from, span);
-        !runs.all(|run| best[run].iter().all(|&r| r <= below))
+        let wider = 2.0 * BEARING_ERROR;
+        let runs = fan.runs(from - wider, span + 2.0 * wider);
+        runs.into_iter().any(|run| best[run].iter().any(|&r| r > below))
     }
 }
 

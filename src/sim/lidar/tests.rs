@@ -190,6 +190,29 @@ fn bearings_are_within_their_error_all_round() {
 /// The scan as it was first written, kept as the reference the fast path must equal bit for
 /// bit: every wall segment within range swept in turn, with no culling at all.
 fn scan_all_segments(lidar: &Lidar, scene: &Scene, me: &Place, out: &mut Vec<f32>) {
+    fn bearing(y: f64, x: f64) -> f64 {
+        let (ax, ay) = (x.abs(), y.abs());
+        let (num, den) = if ay > ax { (ax, ay) } else { (ay, ax) };
+        if den == 0.0 {
+            return 0.0;
+        }
+        let z = num / den;
+        let z2 = z * z;
+        let poly = (-0.01172120f64).mul_add(z2, 0.05265332);
+        let poly = poly.mul_add(z2, -0.11643287).mul_add(z2, 0.19354346);
+        let mut a = z * poly.mul_add(z2, -0.33262347).mul_add(z2, 0.99997726);
+        if ay > ax {
+            a = FRAC_PI_2 - a;
+        }
+        if x < 0.0 {
+            a = PI - a;
+        }
+        if y < 0.0 {
+            -a
+        } else {
+            a
+        }
+    }
     fn wrap_pi(a: f64) -> f64 {
         (a + PI).rem_euclid(TAU) - PI
     }
@@ -319,7 +342,8 @@ fn a_scan_equals_the_sweep_over_every_segment_on_and_off_the_track() {
         });
         for k in 0..400u64 {
             let key = (t as u64) << 32 | k;
-            let phi = TAU * u(key, 0) - PI + TAU * (u(key, 6) * 4.0).floor();
+            // Headings up to five turns on, as after laps (the remainder's every path).
+            let phi = TAU * u(key, 0) - PI + TAU * (u(key, 6) * 6.0).floor();
             let spec = &specs[k as usize % specs.len()];
             let lidar = Lidar::new(*spec);
             // The lidar's own point, then the car's centre behind it.
@@ -364,4 +388,34 @@ fn a_scan_equals_the_sweep_over_every_segment_on_and_off_the_track() {
         }
     }
     assert_eq!(poses, 2400);
+}
+
+#[test]
+fn the_remainder_of_a_turn_is_the_librarys_to_the_bit() {
+    let same = |x: f64| {
+        let (got, want) = (rem_tau(x), x.rem_euclid(TAU));
+        assert!(got.to_bits() == want.to_bits() || (got.is_nan() && want.is_nan()), "{x}");
+        let (got, want) = (wrap_pi(x), (x + PI).rem_euclid(TAU) - PI);
+        assert!(got.to_bits() == want.to_bits() || (got.is_nan() && want.is_nan()), "{x}");
+    };
+    // What the remainder's exactness rests on: three turns are a float.
+    assert_eq!(3.0 * TAU - 2.0 * TAU, TAU);
+    // Whole turns and their neighbours a few floats either way, where the whole turns and the
+    // remainder's sign decide; then at random, up to six turns either way.
+    for k in -6..=6 {
+        let at = f64::from(k) * TAU;
+        let mut up = at;
+        let mut down = at;
+        for _ in 0..4 {
+            same(up);
+            same(down);
+            (up, down) = (up.next_up(), down.next_down());
+        }
+    }
+    for x in [0.0, -0.0, 3.0 * TAU, -3.0 * TAU, f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 1e300] {
+        same(x);
+    }
+    for k in 0..200_000 {
+        same(12.0 * TAU * (hash_uniform(5, k, 0) - 0.5));
+    }
 }
