@@ -24,7 +24,13 @@ fn a_networked_lidar_race_is_the_in_process_race() {
     ];
     let path = scenario(tmp.path(), "lidar", keys, &cars);
     let out = tmp.path().join("run");
-    let args = strings(&["race", &path.display().to_string(), "--out", &out.display().to_string()]);
+    let args = strings(&[
+        "race",
+        &path.display().to_string(),
+        "--out",
+        &out.display().to_string(),
+        "--no-db",
+    ]);
     let mut race = Proc::spawn("pitwall race (lidar)", &args);
     race.succeeds();
     let log = race.log();

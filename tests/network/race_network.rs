@@ -81,8 +81,13 @@ fn lockstep_races_repeat_to_the_same_digest_which_is_the_in_process_digest() {
     let mut digests = Vec::new();
     for n in 1..=2 {
         let out = tmp.path().join(format!("run{n}"));
-        let args =
-            strings(&["race", &path.display().to_string(), "--out", &out.display().to_string()]);
+        let args = strings(&[
+            "race",
+            &path.display().to_string(),
+            "--out",
+            &out.display().to_string(),
+            "--no-db",
+        ]);
         let mut race = Proc::spawn(&format!("pitwall race #{n}"), &args);
         race.succeeds();
         let stdout = race.stdout();
@@ -123,6 +128,7 @@ fn pitwall_race_with_two_agent_processes_for_three_cars_is_the_in_process_race()
         &out.display().to_string(),
         "--agent-processes",
         "2",
+        "--no-db",
     ]);
     let mut race = Proc::spawn("pitwall race --agent-processes 2", &args);
     race.succeeds();

@@ -58,7 +58,14 @@ impl Drop for Proc {
 }
 
 impl Proc {
+    /// Starts the binary with `args`. A `race` or `sweep` must say where its results go
+    /// (`--db` or `--no-db`): a test never writes to the user's results database.
     pub fn spawn(name: &str, args: &[String]) -> Proc {
+        let records = matches!(args.first().map(String::as_str), Some("race" | "sweep"));
+        assert!(
+            !records || args.iter().any(|a| a == "--db" || a == "--no-db"),
+            "{name}: pass --db or --no-db, so that the test leaves runs/pitwall.sqlite alone"
+        );
         let mut child = Command::new(env!("CARGO_BIN_EXE_pitwall"))
             .args(args)
             .env("NO_COLOR", "1")
