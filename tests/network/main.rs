@@ -23,6 +23,7 @@ mod attacks;
 mod faults;
 mod lidar;
 mod live_view;
+mod physical;
 mod plans;
 mod python_client;
 mod race_network;

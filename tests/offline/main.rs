@@ -16,6 +16,7 @@ mod cli;
 mod config;
 mod config_mutations;
 mod flying_lap;
+mod full_grid;
 mod layers;
 mod nmpc_allocations;
 mod opponents;
