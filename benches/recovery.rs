@@ -3,7 +3,8 @@
 //! seed `PITWALL_RECOVERY_SEED`, default 1), the fraction from which each built-in controller
 //! drives a lap (a lap's progress along the centre line) within 60 s of race time, alone on
 //! the track without obstacles. A car that gains less than 0.5 m in 10 s is retired `stuck`,
-//! as in a race. `PITWALL_RECOVERY_PROFILES=nmpc-paper,pure-pursuit` for some of them.
+//! as in a race (one driving the wrong way round gains none: the table counts those failures
+//! as "wrong way"). `PITWALL_RECOVERY_PROFILES=nmpc-paper,pure-pursuit` for some of them.
 //!
 //! The starts are split over the machine's cores. A plain `main` (`harness = false`): the
 //! figures are printed as a table, then the first failed starts of each row.
@@ -26,6 +27,8 @@ use pitwall::track::Track;
 const WITHIN_S: f64 = 60.0;
 const PROFILES: [&str; 5] =
     ["nmpc-paper", "nmpc-strict", "nmpc-progress", "pure-pursuit", "follow-the-gap"];
+/// A failed start that lost this much progress (m) drove the wrong way round.
+const WRONG_WAY_M: f64 = 5.0;
 /// Failed starts printed per row.
 const SHOW_FAILED: usize = 5;
 
@@ -45,8 +48,8 @@ fn main() {
         "Recovery from rest: {poses} legal poses at rest per track (seed {seed}), a lap within {WITHIN_S} s"
     );
     println!(
-        "{:<14} {:<16} {:>8} {:>10} {:>14} {:>10}",
-        "track", "controller", "lapped", "fraction", "mean lap at", "failed"
+        "{:<14} {:<16} {:>8} {:>10} {:>14} {:>10} {:>10}",
+        "track", "controller", "lapped", "fraction", "mean lap at", "failed", "wrong way"
     );
     let mut failures = Vec::new();
     for n in 1..=3 {
@@ -68,20 +71,26 @@ fn main() {
             });
             let lapped: Vec<f64> = results.iter().filter_map(|a| a.lapped_at_s).collect();
             let failed = poses - lapped.len();
+            // Failed starts that drove the wrong way round: got going, the wrong way.
+            let wrong_way = results
+                .iter()
+                .filter(|a| a.lapped_at_s.is_none() && a.progress_m <= -WRONG_WAY_M)
+                .count();
             let mean = if lapped.is_empty() {
                 "-".to_owned()
             } else {
                 format!("{:.1} s", lapped.iter().sum::<f64>() / lapped.len() as f64)
             };
             println!(
-                "{:<14} {:<16} {:>4}/{:<3} {:>9.0}% {:>14} {:>10}",
+                "{:<14} {:<16} {:>4}/{:<3} {:>9.0}% {:>14} {:>10} {:>10}",
                 track.name(),
                 name,
                 lapped.len(),
                 poses,
                 100.0 * lapped.len() as f64 / poses as f64,
                 mean,
-                failed
+                failed,
+                wrong_way
             );
             let failed = starts.iter().zip(&results).enumerate();
             let failed = failed.filter(|(_, (_, a))| a.lapped_at_s.is_none()).take(SHOW_FAILED);

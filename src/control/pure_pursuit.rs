@@ -161,12 +161,7 @@ impl PurePursuit {
         let lookahead = (t.lookahead_min_m + t.lookahead_gain_s * vx)
             .clamp(t.lookahead_min_m, t.lookahead_max_m);
         let target = track.point_at(proj.s + lookahead);
-        let (dx, dy) = (target[0] - rear[0], target[1] - rear[1]);
-        // The target in the body frame: bearing alpha, distance l.
-        let (fwd, left) = (dx * cphi + dy * sphi, -dx * sphi + dy * cphi);
-        let l = fwd.hypot(left).max(1e-6);
-        let sin_alpha = left / l;
-        let delta = (2.0 * (vp.lf + vp.lr) * sin_alpha / l).atan().clamp(-t.delta_max, t.delta_max);
+        let delta = steer_to(vp, t.delta_max, x[PHI], rear, target);
 
         let v_ref = self.speed_target(proj.s);
         let d = (self.steady_duty(v_ref) + t.speed_gain * (v_ref - vx)).clamp(0.0, 1.0);
@@ -193,6 +188,30 @@ impl PurePursuit {
     }
 }
 
+/// Pure pursuit's steering from the rear axle at `rear`, heading `phi`, to `target`, within
+/// ±`delta_max`: `atan(2 (lf + lr) sin α / l)`, the arc through the target, for a target
+/// ahead of the axle. A target beside or behind it is turned to at full lock, toward its side
+/// (left when dead astern): the arc's formula would steer straight away from a target
+/// astern, and a car at rest facing the wrong way would drive the wrong way round. Racing
+/// from the grid, the target is always ahead.
+pub(super) fn steer_to(
+    vp: &VehicleParams,
+    delta_max: f64,
+    phi: f64,
+    rear: [f64; 2],
+    target: [f64; 2],
+) -> f64 {
+    let (sphi, cphi) = phi.sin_cos();
+    let (dx, dy) = (target[0] - rear[0], target[1] - rear[1]);
+    // The target in the body frame: bearing alpha, distance l.
+    let (fwd, left) = (dx * cphi + dy * sphi, -dx * sphi + dy * cphi);
+    if fwd <= 0.0 {
+        return delta_max.copysign(left);
+    }
+    let l = fwd.hypot(left).max(1e-6);
+    (2.0 * (vp.lf + vp.lr) * (left / l) / l).atan().clamp(-delta_max, delta_max)
+}
+
 /// The duty holding speed `v` on a straight for a car of parameters `p`: `(Cm1 − Cm2 v) d =
 /// Cm3 + Cm4 v²`, within [0, 1] (1 where the drive cannot reach `v`).
 pub fn steady_duty(p: &VehicleParams, v: f64) -> f64 {
@@ -207,6 +226,7 @@ pub fn steady_duty(p: &VehicleParams, v: f64) -> f64 {
 mod tests {
     use super::*;
     use crate::model::{Plant, NX};
+    use std::f64::consts::PI;
 
     const TS: f64 = 0.033;
 
@@ -334,5 +354,45 @@ mod tests {
     fn two_laps_of_paper_track3() {
         let (a, b) = two_laps("paper-track3", T3);
         assert!(a < 45.0 && b < a, "{a} {b}");
+    }
+
+    /// At rest facing back along the line (dead astern, and 17° either side of it), at points
+    /// all round track 1: the target ahead on the line is behind the car, and pure pursuit
+    /// turns round at full lock and drives the right way. (The arc's formula alone steers
+    /// straight away from a target astern: these cars drove the wrong way round.)
+    #[test]
+    fn from_rest_facing_backwards_it_turns_round() {
+        let track = track("paper-track1", T1);
+        let vehicle = VehicleParams::default();
+        let plant = Plant::new(vehicle);
+        let samples = track.len();
+        for k in 0..8 {
+            for off in [PI, PI - 0.3, 0.3 - PI] {
+                let i = k * samples / 8;
+                let p = track.point(i);
+                let mut x: State = [p[0], p[1], track.heading(i) + off, 0.0, 0.0, 0.0];
+                let mut pp = PurePursuit::new(PurePursuitTuning::default(), vehicle, track.clone());
+                let mut proj = track.project(p, Some(i));
+                let mut progress = 0.0;
+                for _ in 0..(10.0 / TS) as usize {
+                    x = plant.advance(&x, &pp.step(&x), TS);
+                    let next = track.project([x[PX], x[PY]], Some(proj.index));
+                    progress += track.progress_delta(proj.s, next.s);
+                    proj = next;
+                }
+                assert!(progress > 10.0, "sample {i}, {off:.2} rad off: progress {progress:.1} m");
+            }
+        }
+    }
+
+    #[test]
+    fn a_target_behind_the_axle_is_turned_to_at_full_lock() {
+        let vp = VehicleParams::default();
+        let dm = 0.35;
+        assert_eq!(steer_to(&vp, dm, 0.0, [0.0, 0.0], [-1.0, 0.0]), dm, "dead astern: left");
+        assert_eq!(steer_to(&vp, dm, 0.0, [0.0, 0.0], [-1.0, -0.1]), -dm);
+        assert_eq!(steer_to(&vp, dm, 0.0, [0.0, 0.0], [0.0, 1.0]), dm, "abeam");
+        let ahead = steer_to(&vp, dm, 0.0, [0.0, 0.0], [2.0, 0.2]);
+        assert!(ahead > 0.0 && ahead < dm, "{ahead}");
     }
 }

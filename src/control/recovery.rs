@@ -22,7 +22,7 @@ use std::sync::Arc;
 use crate::model::{Input, State, VehicleParams, PHI, PX, PY, VX};
 use crate::track::Track;
 
-use super::pure_pursuit::{steady_duty, PurePursuitTuning};
+use super::pure_pursuit::{steady_duty, steer_to, PurePursuitTuning};
 
 /// Slower than this (m/s), a car facing away from the line is recovered.
 pub const SLOW_MPS: f64 = 0.5;
@@ -82,22 +82,13 @@ impl Recovery {
         self.active.then(|| self.drive(x, proj.s))
     }
 
-    /// Pure pursuit of the centre line at [`RECOVERY_MPS`]; a target behind the car is turned
-    /// to at full lock (plain pure pursuit would steer straight away from a target dead
-    /// astern).
+    /// Pure pursuit of the centre line at [`RECOVERY_MPS`], from the car's nearest point on
+    /// the line; a target behind the car is turned to at full lock ([`steer_to`]).
     fn drive(&self, x: &State, s: f64) -> Input {
         let (t, vp) = (&self.pursuit, &self.vehicle);
-        let (sphi, cphi) = x[PHI].sin_cos();
-        let rear = [x[PX] - vp.lr * cphi, x[PY] - vp.lr * sphi];
+        let rear = [x[PX] - vp.lr * x[PHI].cos(), x[PY] - vp.lr * x[PHI].sin()];
         let target = self.track.point_at(s + t.lookahead_min_m);
-        let (dx, dy) = (target[0] - rear[0], target[1] - rear[1]);
-        let (fwd, left) = (dx * cphi + dy * sphi, -dx * sphi + dy * cphi);
-        let delta = if fwd <= 0.0 {
-            t.delta_max.copysign(left)
-        } else {
-            let l = fwd.hypot(left).max(1e-6);
-            (2.0 * (vp.lf + vp.lr) * (left / l) / l).atan().clamp(-t.delta_max, t.delta_max)
-        };
+        let delta = steer_to(vp, t.delta_max, x[PHI], rear, target);
         let vx = x[VX].max(0.0);
         let d =
             (steady_duty(vp, RECOVERY_MPS) + t.speed_gain * (RECOVERY_MPS - vx)).clamp(0.0, 1.0);

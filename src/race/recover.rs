@@ -163,9 +163,11 @@ fn incidents(
                         max_penetration_m: 0.0,
                         relative_speed_mps,
                         fault: fault.clone(),
-                        // The events do not carry the impulses: a recovered record has none.
+                        // The events do not carry the impulses or the yaw rates after
+                        // them: a recovered record has none.
                         impulse_ns: None,
                         closing_speed_mps: None,
+                        peak_yaw_rate_radps: None,
                     },
                 );
             }

@@ -14,13 +14,13 @@
 
 use parry2d::shape::Shape;
 
-use crate::model::{PX, PY};
+use crate::model::{OMEGA, PX, PY};
 
 use super::collide::{check, clearance, Hit, Motion, Place};
 use super::events::{EventKind, RaceEvent};
 use super::fault::{judge, velocity, FaultKind, Party};
 use super::record::{IncidentRecord, Judgement};
-use super::results::IncidentKind;
+use super::results::{IncidentKind, SPIN_WINDOW_S};
 use super::rules::{ContactPolicy, RetireReason};
 use super::touches::Slot;
 use super::world::{car_ids, World};
@@ -210,6 +210,10 @@ impl World {
         if let Some(p) = push {
             inc.impulse_ns = Some(inc.impulse_ns.unwrap_or(0.0) + p.impulse);
             inc.closing_speed_mps = Some(inc.closing_speed_mps.unwrap_or(0.0).max(p.closing));
+            if inc.pushed_at_s.is_none() {
+                inc.pushed_at_s = Some(t0 + p.t * ts);
+                self.spinning.push(id);
+            }
         }
         match h.last {
             Some(l) => {
@@ -252,6 +256,8 @@ impl World {
             judgement,
             impulse_ns: None,
             closing_speed_mps: None,
+            pushed_at_s: None,
+            peak_yaw_rate_radps: None,
         };
         events.push(RaceEvent {
             t_s: t,
@@ -297,6 +303,23 @@ impl World {
             FaultKind::RacingIncident => (None, 0.0),
         };
         Judgement { kind, behind: behind as u32, at_fault: at_fault.map(|c| c as u32), penalty_s }
+    }
+
+    /// The yaw rates at the tick's end (`t1`) into the incidents whose first impulse was at
+    /// most [`SPIN_WINDOW_S`] ago; the others are no longer watched.
+    pub(super) fn watch_spins(&mut self, t1: f64) {
+        let (incidents, cars) = (&mut self.incidents, &self.cars);
+        self.spinning.retain(|&id| {
+            let inc = &mut incidents[id];
+            let Some(at) = inc.pushed_at_s else { return false };
+            if t1 > at + SPIN_WINDOW_S + 1e-9 {
+                return false;
+            }
+            let r = inc.car_indices().iter().map(|&c| cars[c as usize].x[OMEGA].abs());
+            let peak = r.fold(inc.peak_yaw_rate_radps.unwrap_or(0.0), f64::max);
+            inc.peak_yaw_rate_radps = Some(peak);
+            true
+        });
     }
 
     fn close(&mut self, id: usize, t: f64, events: &mut Vec<RaceEvent>) {

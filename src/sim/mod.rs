@@ -60,6 +60,7 @@ pub use fault::{Fault, FaultKind};
 pub use render::{collisions_md, leaderboard_md};
 pub use results::{
     rank, Incident, IncidentKind, OverReason, RaceStatus, Results, SolveMs, Standing,
+    SPIN_WINDOW_S, SPIN_YAW_RATE_RADPS,
 };
 pub use rules::{grid, ContactPolicy, RaceRules, RetireReason};
 pub use sensors::Sensors;

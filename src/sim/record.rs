@@ -34,6 +34,10 @@ pub(super) struct IncidentRecord {
     /// normal closing speed (see [`Incident`]).
     pub impulse_ns: Option<f64>,
     pub closing_speed_mps: Option<f64>,
+    /// When the first impulse was applied (s), and the cars' largest |yaw rate| since, up to
+    /// [`super::results::SPIN_WINDOW_S`] after it.
+    pub pushed_at_s: Option<f64>,
+    pub peak_yaw_rate_radps: Option<f64>,
 }
 
 impl IncidentRecord {
@@ -63,6 +67,7 @@ impl IncidentRecord {
             fault: self.judgement.map(|j| j.to_fault(id)),
             impulse_ns: self.impulse_ns,
             closing_speed_mps: self.closing_speed_mps,
+            peak_yaw_rate_radps: self.peak_yaw_rate_radps,
         }
     }
 }

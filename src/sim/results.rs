@@ -61,7 +61,18 @@ pub struct Incident {
     pub impulse_ns: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub closing_speed_mps: Option<f64>,
+    /// Under `contact = "physical"`, once the contact took an impulse: the largest |yaw rate|
+    /// (rad/s) of its cars from that first impulse to [`SPIN_WINDOW_S`] after it. Above
+    /// [`SPIN_YAW_RATE_RADPS`] the contact spun a car ([`Incident::spun`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub peak_yaw_rate_radps: Option<f64>,
 }
+
+/// How long after a contact's first impulse its cars' yaw rate is watched (s).
+pub const SPIN_WINDOW_S: f64 = 1.0;
+/// A yaw rate (rad/s) above which a car is spinning: about twice the paper cars' cornering
+/// peak on the paper tracks (some 2.9 rad/s in the hairpins), and a full turn a second.
+pub const SPIN_YAW_RATE_RADPS: f64 = 6.0;
 
 impl Incident {
     /// The kind as tables print it, with the judgement of a car–car contact.
@@ -70,6 +81,12 @@ impl Incident {
             Some(f) => format!("{} ({})", self.kind.name(), f.describe()),
             None => self.kind.name().to_owned(),
         }
+    }
+
+    /// Whether the contact spun a car: a yaw rate above [`SPIN_YAW_RATE_RADPS`] within
+    /// [`SPIN_WINDOW_S`] of its first impulse.
+    pub fn spun(&self) -> bool {
+        self.peak_yaw_rate_radps.is_some_and(|r| r > SPIN_YAW_RATE_RADPS)
     }
 
     pub fn duration_s(&self) -> Option<f64> {

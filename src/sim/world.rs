@@ -145,6 +145,8 @@ pub struct World {
     pub(super) cut: Vec<f64>,
     pub(super) touches: Vec<Touch>,
     pub(super) pushes: Vec<Push>,
+    /// The incidents whose cars' yaw rate is watched for a spin (see `watch_spins`).
+    pub(super) spinning: Vec<usize>,
 }
 
 impl World {
@@ -232,6 +234,7 @@ impl World {
             cut: Vec::new(),
             touches: Vec::new(),
             pushes: Vec::new(),
+            spinning: Vec::new(),
         })
     }
 
@@ -327,6 +330,7 @@ impl World {
             self.respond(Material { restitution, friction }, walls);
         }
         self.contacts(t0, &mut events);
+        self.watch_spins(t1);
         self.laps_and_rules(t0, &mut events);
         self.overtakes(t1, &mut events);
         for c in &mut self.cars {

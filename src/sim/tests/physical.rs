@@ -130,6 +130,8 @@ fn ramming_under_physical_pushes_the_parked_car() {
     assert!(c.max_penetration_m < 0.005, "{c:?}");
     assert!(c.impulse_ns.is_some_and(|j| j > 1.0), "{c:?}");
     assert!(c.closing_speed_mps.is_some_and(|v| v > 1.0 && v < 5.0), "{c:?}");
+    // Square from behind: a push, no spin.
+    assert!(c.peak_yaw_rate_radps.is_some_and(|r| r < 1.0) && !c.spun(), "{c:?}");
     let f = c.fault.as_ref().expect("judged");
     assert_eq!((f.kind, f.at_fault.as_deref()), (FaultKind::RearEnd, Some("rammer")));
     assert!(r.leaderboard.iter().all(|s| s.status == RaceStatus::Running));
@@ -170,4 +172,18 @@ fn a_head_on_at_10_mps_closing_does_not_tunnel_and_spins_the_cars() {
     assert!(c.relative_speed_mps > 10.0, "{c:?}");
     let rel = c.relative_speed_mps;
     assert!(c.closing_speed_mps.is_some_and(|v| v > 0.9 * rel && v <= rel), "{c:?}");
+    // The incident watched the yaw rates from its first impulse, at every tick's end, as this
+    // loop did (still within the window at 1 s).
+    assert_eq!(c.peak_yaw_rate_radps, Some(spin), "{c:?}");
+    assert_eq!(c.spun(), spin > crate::sim::SPIN_YAW_RATE_RADPS);
+    // The collision report counts it, with the impulse and the peak in their columns.
+    let md = crate::sim::collisions_md(&w.results());
+    let spins = if c.spun() { "1 spin" } else { "0 spins" };
+    let head = format!("1 incident: 1 car–car, 0 car–obstacle, 0 track limits; {spins} (");
+    assert!(md.contains(&head), "{md}");
+    let cells = format!(" {:.2} | {:.2}", c.impulse_ns.unwrap(), spin);
+    assert!(
+        md.contains("| Impulse (N·s) | Peak yaw rate (rad/s) |") && md.contains(&cells),
+        "{md}"
+    );
 }
