@@ -212,8 +212,9 @@ fn insert(
     for (k, inc) in res.incidents.iter().enumerate() {
         tx.execute(
             "INSERT INTO incidents (race, idx, kind, obstacle, t_start_s, t_end_s, x, y, s_m,
-                 max_penetration_m, relative_speed_mps)
-             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11)",
+                 max_penetration_m, relative_speed_mps, impulse_ns, closing_speed_mps,
+                 peak_yaw_rate_radps)
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14)",
             params![
                 id,
                 k as i64,
@@ -225,7 +226,10 @@ fn insert(
                 inc.y,
                 inc.s_m,
                 inc.max_penetration_m,
-                inc.relative_speed_mps
+                inc.relative_speed_mps,
+                inc.impulse_ns,
+                inc.closing_speed_mps,
+                inc.peak_yaw_rate_radps
             ],
         )?;
         for car in &inc.cars {

@@ -14,8 +14,18 @@
 //!   steps over Ts.
 //!
 //! Child rows go with their race (`ON DELETE CASCADE`, with `foreign_keys` on).
+//!
+//! Version 2: `incidents` gains what a physical contact records (`contact = "physical"`):
+//! `impulse_ns`, `closing_speed_mps` and `peak_yaw_rate_radps`, NULL for other contacts and
+//! for the races recorded before.
 
-pub(super) const MIGRATIONS: &[&str] = &[V1];
+pub(super) const MIGRATIONS: &[&str] = &[V1, V2];
+
+const V2: &str = "
+ALTER TABLE incidents ADD COLUMN impulse_ns REAL;
+ALTER TABLE incidents ADD COLUMN closing_speed_mps REAL;
+ALTER TABLE incidents ADD COLUMN peak_yaw_rate_radps REAL;
+";
 
 const V1: &str = "
 CREATE TABLE races (

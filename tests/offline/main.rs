@@ -15,6 +15,7 @@
 mod cli;
 mod config;
 mod config_mutations;
+mod db_physical;
 mod flying_lap;
 mod full_grid;
 mod layers;
