@@ -4,7 +4,7 @@
 use pitwall::race::run_in_process;
 use pitwall::scenario::load_scenario;
 
-use crate::support::procs::{json, scenario, standing, strings, Proc};
+use crate::support::procs::{json, race_args, scenario, standing, Proc};
 use crate::support::shared;
 
 /// Two follow-the-gap cars and pure pursuit on track 1 with an obstacle, every car with a
@@ -24,13 +24,7 @@ fn a_networked_lidar_race_is_the_in_process_race() {
     ];
     let path = scenario(tmp.path(), "lidar", keys, &cars);
     let out = tmp.path().join("run");
-    let args = strings(&[
-        "race",
-        &path.display().to_string(),
-        "--out",
-        &out.display().to_string(),
-        "--no-db",
-    ]);
+    let args = race_args(&path, &out, &[]);
     let mut race = Proc::spawn("pitwall race (lidar)", &args);
     race.succeeds();
     let log = race.log();

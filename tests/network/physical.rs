@@ -4,7 +4,7 @@
 use pitwall::race::run_in_process;
 use pitwall::scenario::load_scenario;
 
-use crate::support::procs::{json, scenario, standing, strings, Proc};
+use crate::support::procs::{json, race_args, scenario, standing, Proc};
 use crate::support::shared;
 
 /// Two pure-pursuit cars and an `nmpc-paper` car blind to each other from the grid of track
@@ -21,13 +21,7 @@ fn a_networked_physical_race_is_the_in_process_race() {
         [("pp-a", "pure-pursuit.toml"), ("pp-b", "pure-pursuit.toml"), ("nmpc", "nmpc-paper.toml")];
     let path = scenario(tmp.path(), "physical", keys, &cars);
     let out = tmp.path().join("run");
-    let args = strings(&[
-        "race",
-        &path.display().to_string(),
-        "--out",
-        &out.display().to_string(),
-        "--no-db",
-    ]);
+    let args = race_args(&path, &out, &[]);
     Proc::spawn("pitwall race (physical)", &args).succeeds();
     let results = json(&out.join("results.json"));
     for (car, _) in cars {

@@ -14,7 +14,7 @@ use pitwall::scenario::load_scenario;
 use serde_json::Value;
 
 use crate::support::procs::{
-    agent, json, repo, scenario, server, server_on, standing as car, strings, Proc, LIMIT,
+    agent, json, race_args, repo, scenario, server, server_on, standing as car, Proc, LIMIT,
 };
 use crate::support::shared;
 
@@ -81,13 +81,7 @@ fn lockstep_races_repeat_to_the_same_digest_which_is_the_in_process_digest() {
     let mut digests = Vec::new();
     for n in 1..=2 {
         let out = tmp.path().join(format!("run{n}"));
-        let args = strings(&[
-            "race",
-            &path.display().to_string(),
-            "--out",
-            &out.display().to_string(),
-            "--no-db",
-        ]);
+        let args = race_args(&path, &out, &[]);
         let mut race = Proc::spawn(&format!("pitwall race #{n}"), &args);
         race.succeeds();
         let stdout = race.stdout();
@@ -121,15 +115,7 @@ fn pitwall_race_with_two_agent_processes_for_three_cars_is_the_in_process_race()
     }
     std::fs::write(&path, text).unwrap();
     let out = tmp.path().join("run");
-    let args = strings(&[
-        "race",
-        &path.display().to_string(),
-        "--out",
-        &out.display().to_string(),
-        "--agent-processes",
-        "2",
-        "--no-db",
-    ]);
+    let args = race_args(&path, &out, &["--agent-processes", "2"]);
     let mut race = Proc::spawn("pitwall race --agent-processes 2", &args);
     race.succeeds();
     let log = race.log();

@@ -21,6 +21,15 @@ pub fn strings(args: &[&str]) -> Vec<String> {
     args.iter().map(|s| s.to_string()).collect()
 }
 
+/// `pitwall race SCENARIO --out OUT --no-db` and `extra`: a race over loopback (an agent
+/// process per car unless `extra` says otherwise) that leaves the results database alone.
+pub fn race_args(scenario: &Path, out: &Path, extra: &[&str]) -> Vec<String> {
+    let (scenario, out) = (scenario.display().to_string(), out.display().to_string());
+    let mut args = strings(&["race", &scenario, "--out", &out, "--no-db"]);
+    args.extend(strings(extra));
+    args
+}
+
 /// A scenario on the paper's track 1 written into `dir`, with absolute paths to the repo's
 /// track and profiles; `cars` are `(id, profile file under agents/)`.
 pub fn scenario(dir: &Path, name: &str, keys: &str, cars: &[(&str, &str)]) -> PathBuf {
