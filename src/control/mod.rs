@@ -221,17 +221,21 @@ impl NmpcController {
 
 impl NmpcController {
     /// A step that [`Recovery`] drives: its command, no solve. The warm start is dropped for
-    /// the command held, so that the first solve after recovery starts from it, and the plan
-    /// to publish is that command held over the horizon.
+    /// the command held (within the NMPC's input box), so that the first solve after recovery
+    /// starts from it, and the plan to publish is that command held over the horizon. The
+    /// command itself may back up: a negative duty, the plant's reverse gear, outside the
+    /// box of problem (7), which only races forward.
     fn recovering(&mut self, obs: &Observation, u: Input, start: Instant) -> Answer {
         let t = self.nmpc.tuning();
-        let u = [u[0].clamp(t.u_min[0], t.u_max[0]), u[1].clamp(t.u_min[1], t.u_max[1])];
-        self.nmpc.reset(u);
+        let delta = u[1].clamp(t.u_min[1], t.u_max[1]);
+        let held = [u[0].clamp(t.u_min[0], t.u_max[0]), delta];
+        self.nmpc.reset(held);
         self.nmpc.warm_positions(&obs.state);
         self.chosen.clear();
         if let Some(d) = self.dead_time.as_mut() {
-            d.sent(u);
+            d.sent(held);
         }
+        let u = if u[0] < 0.0 { [u[0].max(-1.0), delta] } else { held };
         Answer { u, compute_s: start.elapsed().as_secs_f64(), solve: None }
     }
 }

@@ -37,6 +37,16 @@ pub const EXIT_MPS: f64 = 1.0;
 pub const EXIT_OFF_RAD: f64 = 0.35;
 /// The speed recovery drives at (m/s).
 pub const RECOVERY_MPS: f64 = 1.5;
+/// How long (s) recovery backs up when the car it drives forward has stood still for
+/// [`STALL_S`] (its nose against a wall, an obstacle or a car), and the speed it backs at
+/// (m/s, within the plant's reverse gear).
+pub const BACK_S: f64 = 1.5;
+pub const BACK_MPS: f64 = 0.7;
+/// A car that stays within this distance (m) of where it was for [`STALL_S`] is blocked,
+/// whatever its speed reads: one pushing against a wall jitters at a few centimetres a second
+/// as the contacts push it back. Blocked, it is recovered; blocked while recovery drives it
+/// forward, it backs up.
+pub const BLOCKED_M: f64 = 0.05;
 
 /// Whether a car needs recovering, and the driving while it does.
 pub struct Recovery {
@@ -48,13 +58,32 @@ pub struct Recovery {
     /// How long the car has stood still (s).
     still_s: f64,
     active: bool,
+    /// Time left backing up (s); 0 while recovery drives forward.
+    backing_s: f64,
+    /// While recovery drives forward: where the car was when it last moved [`BLOCKED_M`],
+    /// and how long ago (s).
+    anchor: Option<[f64; 2]>,
+    blocked_s: f64,
     hint: Option<usize>,
 }
 
 impl Recovery {
     pub fn new(vehicle: VehicleParams, track: Arc<Track>, ts: f64, delta_max: f64) -> Self {
         let pursuit = PurePursuitTuning { delta_max, ..PurePursuitTuning::default() };
-        Self { vehicle, track, pursuit, ts, still_s: 0.0, active: false, hint: None }
+        let (still_s, backing_s, anchor, blocked_s) = (0.0, 0.0, None, 0.0);
+        let active = false;
+        Self {
+            vehicle,
+            track,
+            pursuit,
+            ts,
+            still_s,
+            active,
+            backing_s,
+            anchor,
+            blocked_s,
+            hint: None,
+        }
     }
 
     /// Whether recovery drives the car now.
@@ -74,12 +103,46 @@ impl Recovery {
         let off = e.sin().atan2(e.cos()).abs();
         let vx = x[VX];
         self.still_s = if vx.abs() < STILL_MPS { self.still_s + self.ts } else { 0.0 };
+        let here = [x[PX], x[PY]];
+        let anchor = *self.anchor.get_or_insert(here);
+        if (here[0] - anchor[0]).hypot(here[1] - anchor[1]) > BLOCKED_M {
+            (self.anchor, self.blocked_s) = (Some(here), 0.0);
+        } else {
+            self.blocked_s += self.ts;
+        }
+        let stalled = self.still_s >= STALL_S - 1e-9 || self.blocked_s >= STALL_S - 1e-9;
         if self.active {
             self.active = !(vx > EXIT_MPS && off < EXIT_OFF_RAD);
-        } else {
-            self.active = (vx < SLOW_MPS && off > ENTER_OFF_RAD) || self.still_s >= STALL_S - 1e-9;
+            if self.backing_s > 0.0 {
+                self.backing_s -= self.ts;
+                if self.backing_s <= 1e-9 {
+                    (self.anchor, self.blocked_s) = (Some(here), 0.0);
+                }
+            } else if self.blocked_s >= STALL_S - 1e-9 {
+                // Driven forward and not getting anywhere: something is in the way. Back
+                // up, turning the nose toward the line, then try forward again.
+                self.backing_s = BACK_S;
+            }
+        } else if (vx < SLOW_MPS && off > ENTER_OFF_RAD) || stalled {
+            (self.active, self.backing_s) = (true, 0.0);
+            (self.anchor, self.blocked_s) = (Some(here), 0.0);
         }
-        self.active.then(|| self.drive(x, proj.s))
+        if !self.active {
+            self.backing_s = 0.0;
+            return None;
+        }
+        let [d, delta] = self.drive(x, proj.s);
+        Some(if self.backing_s > 0.0 { self.back(x, delta) } else { [d, delta] })
+    }
+
+    /// Backing up at [`BACK_MPS`] with the steering opposite to `forward`'s, so that the nose
+    /// swings the way driving forward would have turned it. The duty is negative: the plant's
+    /// reverse gear ([`crate::model::Plant::REVERSE_MPS`]).
+    fn back(&self, x: &State, forward: f64) -> Input {
+        let (t, vp) = (&self.pursuit, &self.vehicle);
+        let backwards = (-x[VX]).max(0.0);
+        let d = (steady_duty(vp, BACK_MPS) + t.speed_gain * (BACK_MPS - backwards)).clamp(0.0, 1.0);
+        [-d, -forward]
     }
 
     /// Pure pursuit of the centre line at [`RECOVERY_MPS`], from the car's nearest point on
@@ -149,11 +212,47 @@ mod tests {
         }
         let u = r.step(&at(&track, 200, 0.0, 0.01)).expect("stalled a second");
         assert!(u[0] > 0.0, "{u:?}");
-        // Moving resets the stall clock.
+        // Moving resets the stall clock: a step at speed that also moves the car on by three
+        // samples (over BLOCKED_M) of the line.
         let (mut r, _) = recovery();
+        let mut i = 200;
         for k in 0..3 * steps {
-            let vx = if k % steps == steps - 2 { 0.2 } else { 0.0 };
-            assert_eq!(r.step(&at(&track, 200, 0.0, vx)), None, "step {k}");
+            let moving = k % steps == steps - 2;
+            i += if moving { 3 } else { 0 };
+            let vx = if moving { 0.2 } else { 0.0 };
+            assert_eq!(r.step(&at(&track, i, 0.0, vx)), None, "step {k}");
         }
+    }
+
+    /// A car whose speed jitters (a car pushing against a wall, pushed back by the contacts)
+    /// but that stays where it is is recovered after the stall time; driven forward and still
+    /// not moving, it backs up with the steering reversed for BACK_S, then drives forward again.
+    #[test]
+    fn a_blocked_car_is_recovered_and_backs_up_when_driving_forward_gets_nowhere() {
+        let (mut r, track) = recovery();
+        let steps = (STALL_S / TS).ceil() as usize;
+        let jitter = |k: usize| if k % 2 == 0 { 0.06 } else { -0.06 };
+        let mut k = 0;
+        while r.step(&at(&track, 300, 0.5, jitter(k))).is_none() {
+            k += 1;
+            assert!(k <= steps, "not recovered in the stall time");
+        }
+        let forward = r.step(&at(&track, 300, 0.5, jitter(k))).expect("recovering");
+        assert!(forward[0] > 0.0, "{forward:?}");
+        let mut backing = None;
+        for _ in 0..steps + 1 {
+            let u = r.step(&at(&track, 300, 0.5, jitter(k))).expect("recovering");
+            if u[0] < 0.0 {
+                backing = Some(u);
+                break;
+            }
+        }
+        let back = backing.expect("backs up once driving forward got nowhere for the stall time");
+        assert!(back[0] >= -1.0 && back[1] == -forward[1], "{back:?} after {forward:?}");
+        let backs = (0..steps * 2)
+            .map(|_| r.step(&at(&track, 300, 0.5, -0.3)).expect("recovering"))
+            .take_while(|u| u[0] < 0.0)
+            .count();
+        assert_eq!(backs + 1, (BACK_S / TS).ceil() as usize, "backs for BACK_S");
     }
 }

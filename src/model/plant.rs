@@ -13,7 +13,13 @@ use super::*;
 ///   to `omega = vx tan(delta)/(lf+lr)`, `vy = lr omega`, and the tyre forces fade out.
 /// - The rolling resistance `Cm3` ramps in linearly over `[0, v_rolling]`, so it never pushes
 ///   a stopped car.
-/// - `vx >= 0` after every substep: the drivetrain of eq. (3) has no reverse (`d >= 0`).
+/// - `vx >= 0` after every substep while the duty is `d >= 0`, the range of eq. (3).
+/// - A reverse gear beyond the paper's model, for getting a car out of a wall (see
+///   [`Plant::REVERSE_MPS`]): a substep whose duty is negative is the kinematic bicycle below
+///   `v_kinematic` (forward or backward), with the drive `(Cm1 − Cm2 |vx|) d`, rolling
+///   resistance and drag opposing the motion either way, and `vx >= −REVERSE_MPS`. The
+///   paper's controllers never command it; every substep with `d >= 0` is as before, bit for
+///   bit.
 /// - Static friction: below [`Plant::V_REST`], a car whose drive `(Cm1 − Cm2 vx) d` does not
 ///   exceed `Cm3` comes to rest exactly (`vx = vy = omega = 0`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -49,6 +55,8 @@ pub struct Plant {
 impl Plant {
     /// Below this speed (m/s) a car whose drive force does not exceed `Cm3` is at rest.
     pub const V_REST: f64 = 1e-3;
+    /// The reverse gear's top speed (m/s): a walking pace, enough to back out of a wall.
+    pub const REVERSE_MPS: f64 = 1.0;
 
     pub fn new(params: VehicleParams) -> Self {
         Self {
@@ -90,7 +98,7 @@ impl Plant {
     /// Advances the state by `dt` seconds holding `u`, in RK4 substeps no longer than
     /// `self.substep`. Inputs are clamped to their physical range first.
     pub fn advance(&self, x: &State, u: &Input, dt: f64) -> State {
-        let u = [u[0].clamp(0.0, 1.0), u[1]];
+        let u = [u[0].clamp(-1.0, 1.0), u[1]];
         let (n, h) = self.substeps(dt);
         let mut x = *x;
         for _ in 0..n {
@@ -115,7 +123,7 @@ impl Plant {
     /// their dead time and lags decide the input of every RK4 stage. `dt` is a whole number
     /// of the actuators' substeps (the `dt` they were made for, or one substep).
     pub fn advance_lagged(&self, x: &State, u: &Input, dt: f64, act: &mut Actuators) -> State {
-        let u = [u[0].clamp(0.0, 1.0), u[1]];
+        let u = [u[0].clamp(-1.0, 1.0), u[1]];
         let n = (dt / act.substep_s()).round().max(1.0) as usize;
         let h = dt / n as f64;
         let mut x = *x;
@@ -129,6 +137,9 @@ impl Plant {
     /// plant's floor on `vx` and its static friction (judged at the end's input).
     #[inline]
     fn substep_with(&self, x: &State, us: &[Input; 3], h: f64) -> State {
+        if us.iter().any(|u| u[0] < 0.0) {
+            return self.reverse_substep(x, us, h);
+        }
         let [u0, um, u1] = us;
         let k1 = self.derivative(x, u0);
         let k2 = self.derivative(&axpy(x, 0.5 * h, &k1), um);
@@ -148,6 +159,55 @@ impl Plant {
             x[OMEGA] = 0.0;
         }
         x
+    }
+}
+
+impl Plant {
+    /// [`Plant::substep_with`] for a substep with a negative duty in it: RK4 on
+    /// [`Plant::reverse_derivative`], `vx >= −REVERSE_MPS`, and static friction either way.
+    fn reverse_substep(&self, x: &State, us: &[Input; 3], h: f64) -> State {
+        let [u0, um, u1] = us;
+        let k1 = self.reverse_derivative(x, u0);
+        let k2 = self.reverse_derivative(&axpy(x, 0.5 * h, &k1), um);
+        let k3 = self.reverse_derivative(&axpy(x, 0.5 * h, &k2), um);
+        let k4 = self.reverse_derivative(&axpy(x, h, &k3), u1);
+        let mut x = *x;
+        for i in 0..NX {
+            x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        }
+        x[VX] = x[VX].max(-Self::REVERSE_MPS);
+        let p = &self.params;
+        let drive = ((p.cm1 - p.cm2 * x[VX].abs()) * u1[0]).abs();
+        if x[VX].abs() < Self::V_REST && drive <= p.cm3 {
+            x[VX] = 0.0;
+            x[VY] = 0.0;
+            x[OMEGA] = 0.0;
+        }
+        x
+    }
+
+    /// The derivative of a reverse substep: [`Plant::derivative`] above `v_kinematic`
+    /// (braking from speed: eq. (3) with `d < 0`), the kinematic bicycle below it, its drive,
+    /// rolling resistance (ramped in over `v_rolling`) and drag opposing the motion.
+    fn reverse_derivative(&self, x: &State, u: &Input) -> State {
+        let (p, ls) = (&self.params, &self.low_speed);
+        let vx = x[VX];
+        if vx > ls.v_kinematic {
+            return self.derivative(x, u);
+        }
+        let rolling = p.cm3 * (vx.abs() / ls.v_rolling).min(1.0) * vx.signum();
+        let fx = (p.cm1 - p.cm2 * vx.abs()) * u[0] - rolling - p.cm4 * vx * vx.abs();
+        let (sphi, cphi) = x[PHI].sin_cos();
+        let (_, cd) = small_sin_cos(u[1]);
+        let omega_kin = vx * u[1].tan() / (p.lf + p.lr);
+        [
+            vx * cphi - x[VY] * sphi,
+            vx * sphi + x[VY] * cphi,
+            x[OMEGA],
+            (fx * (1.0 + cd)) / p.m,
+            (p.lr * omega_kin - x[VY]) / ls.tau,
+            (omega_kin - x[OMEGA]) / ls.tau,
+        ]
     }
 }
 

@@ -175,6 +175,53 @@ fn low_throttle_from_standstill_never_reverses_or_nans() {
     }
 }
 
+/// The reverse gear: from rest, full reverse with the wheels turned backs the car along an
+/// arc at no more than `REVERSE_MPS`, turning it the other way from forward; let off, it stops
+/// and stays stopped; and any duty >= 0 gives the bits the plant gave before reverse existed
+/// (the same substep, since no stage's duty is negative).
+#[test]
+fn reverse_backs_the_car_at_walking_pace_and_stops_when_let_off() {
+    let plant = Plant::new(VehicleParams::default());
+    let back = |x: &mut State, delta: f64, s: f64| {
+        for _ in 0..(s / 0.033) as usize {
+            *x = plant.advance(x, &[-1.0, delta], 0.033);
+            assert!(x.iter().all(|v| v.is_finite()), "{x:?}");
+            assert!(x[VX] >= -Plant::REVERSE_MPS && x[VX] <= 0.0, "{x:?}");
+        }
+    };
+    let mut x = [0.0; NX];
+    back(&mut x, 0.0, 3.0);
+    assert!(x[PX] < -2.0 && x[PY].abs() < 1e-9 && x[PHI].abs() < 1e-9, "straight back: {x:?}");
+    assert!(x[VX] < -0.9 * Plant::REVERSE_MPS, "at the reverse gear's speed: {x:?}");
+    // Backing with the wheels turned left turns the nose right (clockwise).
+    back(&mut x, 0.3, 0.5);
+    assert!(x[PHI] < -0.1, "{x:?}");
+    for _ in 0..(3.0 / 0.033) as usize {
+        x = plant.advance(&x, &[0.0, 0.0], 0.033);
+        assert!(x[VX] <= 0.0, "rolled forward: {x:?}");
+    }
+    assert_eq!(x[VX], 0.0, "stopped");
+    let parked = x;
+    for _ in 0..100 {
+        x = plant.advance(&x, &[0.0, 0.3], 0.033);
+    }
+    assert_eq!(x, parked, "parked, it stays");
+}
+
+#[test]
+fn reverse_from_speed_brakes_before_it_backs() {
+    let plant = Plant::new(VehicleParams::default());
+    let mut x = [0.0, 0.0, 0.0, 3.0, 0.0, 0.0];
+    let mut speeds = Vec::new();
+    for _ in 0..(4.0 / 0.033) as usize {
+        x = plant.advance(&x, &[-1.0, 0.0], 0.033);
+        assert!(x.iter().all(|v| v.is_finite()), "{x:?}");
+        speeds.push(x[VX]);
+    }
+    assert!(speeds.windows(2).all(|w| w[1] <= w[0] + 1e-12), "slows monotonically");
+    assert!(x[VX] < 0.0 && x[VX] >= -Plant::REVERSE_MPS, "{x:?}");
+}
+
 #[test]
 fn prediction_is_finite_at_standstill() {
     let pred = Prediction::new(VehicleParams::default(), 0.033);

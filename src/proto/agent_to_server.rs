@@ -104,7 +104,8 @@ pub struct Command {
     pub car: CarId,
     /// The tick this command answers: the `tick` of the Tick it was computed from.
     pub tick: u64,
-    /// `[d, delta]`: duty in [0, 1], steering angle in [-π/2, π/2] rad. Outside these ranges
+    /// `[d, delta]`: duty in [-1, 1] (negative: reverse), steering angle in [-π/2, π/2] rad.
+    /// Outside these ranges
     /// the command still decodes, but the server refuses it as `out_of_range`.
     #[schemars(schema_with = "input_schema")]
     pub input: Input,
@@ -157,8 +158,9 @@ pub enum InvalidCommand {
 }
 
 impl Command {
-    /// Duty cycle range: eq. (3) has no reverse.
-    pub const D_RANGE: (f64, f64) = (0.0, 1.0);
+    /// Duty cycle range: [0, 1] is eq. (3)'s; a negative duty is the plant's reverse gear
+    /// (walking pace, for getting out of a wall: [`crate::model::Plant::REVERSE_MPS`]).
+    pub const D_RANGE: (f64, f64) = (-1.0, 1.0);
     /// Steering range the protocol admits (rad). A car's own steering limit is tighter and is
     /// the plant's business.
     pub const DELTA_RANGE: (f64, f64) = (-FRAC_PI_2, FRAC_PI_2);

@@ -325,7 +325,7 @@ fn commands_inside_the_box_are_valid_including_its_edges() {
 fn out_of_range_or_non_finite_commands_are_rejected_not_clamped() {
     let cases = [
         ([1.0 + 1e-12, 0.0], "d = "),
-        ([-0.1, 0.0], "d = "),
+        ([-1.0 - 1e-12, 0.0], "d = "),
         ([0.5, 1.6], "delta = "),
         ([0.5, -1.6], "delta = "),
         ([f64::NAN, 0.0], "d is not finite"),

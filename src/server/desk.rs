@@ -376,7 +376,7 @@ mod tests {
             proptest::prop_assert_eq!(c.accepted + c.rejected(), msgs.len() as u64);
             if let Some(p) = &desk.slots[0].pending {
                 proptest::prop_assert_eq!(p.tick, 2);
-                proptest::prop_assert!((0.0..=1.0).contains(&p.input[0]));
+                proptest::prop_assert!((-1.0..=1.0).contains(&p.input[0]));
                 proptest::prop_assert!(p.input[1].abs() <= std::f64::consts::FRAC_PI_2);
             }
             proptest::prop_assert_eq!(desk.counts(1), WireCounts { accepted: 1, ..WireCounts::default() });

@@ -173,7 +173,7 @@ class Car:
              status: str = "converged", inner_iterations: int = 0, outer_iterations: int = 0) -> bytes:
         """Sends the command for ``tick`` (protocol.md §4.2, §7.5), with ``solve_ms`` the wall
         time of the control step. Raises :class:`~pitwall_client.CommandError` naming the field
-        and the value if one is outside what the server accepts (d in [0, 1], delta in
+        and the value if one is outside what the server accepts (d in [-1, 1], delta in
         [-pi/2, pi/2], finite numbers, §4.2/§8.2): nothing is sent then. The command is kept and
         re-sent unchanged if the same tick comes again (§4.7). Returns the bytes sent."""
         k = tick.tick if isinstance(tick, Tick) else tick

@@ -651,8 +651,8 @@ def check_command(
     the field and the value. Returns the values as plain Python numbers."""
     tick = _count("tick", tick)
     d = _finite("d", d)
-    if not 0.0 <= d <= 1.0:
-        raise CommandError("d", d, "is outside [0, 1]: the duty must be in [0, 1] (protocol.md §4.2); clamp it in your controller")
+    if not -1.0 <= d <= 1.0:
+        raise CommandError("d", d, "is outside [-1, 1]: the duty must be in [-1, 1], negative for reverse (protocol.md §4.2); clamp it in your controller")
     delta = _finite("delta", delta)
     if not -HALF_PI <= delta <= HALF_PI:
         raise CommandError(

@@ -170,8 +170,8 @@ class FakePublisher:
 @pytest.mark.parametrize("kwargs, field, text", [
     ({"d": math.nan}, "d", "d = nan is not finite"),
     ({"d": math.inf}, "d", "d = inf is not finite"),
-    ({"d": 1.0000001}, "d", "d = 1.0000001 is outside [0, 1]"),
-    ({"d": -0.1}, "d", "d = -0.1 is outside [0, 1]"),
+    ({"d": 1.0000001}, "d", "d = 1.0000001 is outside [-1, 1]"),
+    ({"d": -1.1}, "d", "d = -1.1 is outside [-1, 1]"),
     ({"delta": 1.6}, "delta", "delta = 1.6 is outside [-1.5707963267948966, 1.5707963267948966]"),
     ({"delta": -math.inf}, "delta", "delta = -inf is not finite"),
     ({"delta": "left"}, "delta", "delta = 'left' is not a number"),

@@ -139,7 +139,7 @@ def test_a_misbehaving_agent_is_counted_and_changes_nothing(tmp_path, agents, pi
     # (protocol.md §4.3, §8.2). At most one a second per car, naming the first drop since the
     # last; the race's very first drop is the out-of-range duty of tick 0.
     warnings = [line for line in log.splitlines() if "car py: dropping commands" in line]
-    assert warnings and "(out_of_range: command of car py for tick 0: d = 1.5 is outside [0, 1])" \
+    assert warnings and "(out_of_range: command of car py for tick 0: d = 1.5 is outside [-1, 1])" \
         in warnings[0], warnings[:3]
     assert wire["malformed"] == 0, wire
     assert bad["leaderboard"][0]["status"] == "finished"
