@@ -82,16 +82,8 @@ impl Plant {
         if w >= 1.0 {
             return dynamic;
         }
-        let (sphi, cphi, cd) = (f.sphi, f.cphi, f.cd);
         let omega_kin = vx * u[1].tan() / (p.lf + p.lr);
-        let kinematic = [
-            x[VX] * cphi - x[VY] * sphi,
-            x[VX] * sphi + x[VY] * cphi,
-            x[OMEGA],
-            (f.fx * (1.0 + cd)) / p.m,
-            (p.lr * omega_kin - x[VY]) / ls.tau,
-            (omega_kin - x[OMEGA]) / ls.tau,
-        ];
+        let kinematic = self.kinematic(x, omega_kin, f.fx, (f.sphi, f.cphi, f.cd));
         std::array::from_fn(|i| w * dynamic[i] + (1.0 - w) * kinematic[i])
     }
 
@@ -140,25 +132,45 @@ impl Plant {
         if us.iter().any(|u| u[0] < 0.0) {
             return self.reverse_substep(x, us, h);
         }
-        let [u0, um, u1] = us;
-        let k1 = self.derivative(x, u0);
-        let k2 = self.derivative(&axpy(x, 0.5 * h, &k1), um);
-        let k3 = self.derivative(&axpy(x, 0.5 * h, &k2), um);
-        let k4 = self.derivative(&axpy(x, h, &k3), u1);
-        let mut x = *x;
-        for i in 0..NX {
-            x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
-        }
+        let mut x = rk4(x, us, h, |x, u| self.derivative(x, u));
         x[VX] = x[VX].max(0.0);
-        // Static friction: a car at (near) rest whose drive cannot beat rolling
-        // resistance stays at rest, exactly.
-        let drive = (self.params.cm1 - self.params.cm2 * x[VX]) * u1[0];
-        if x[VX] < Self::V_REST && drive <= self.params.cm3 {
+        self.settle(&mut x, us[2][0]);
+        x
+    }
+
+    /// Static friction: a car at (near) rest, either way, whose drive `(Cm1 − Cm2 |vx|) d`
+    /// cannot beat rolling resistance stays at rest, exactly.
+    #[inline]
+    fn settle(&self, x: &mut State, d: f64) {
+        let p = &self.params;
+        let drive = ((p.cm1 - p.cm2 * x[VX].abs()) * d).abs();
+        if x[VX].abs() < Self::V_REST && drive <= p.cm3 {
             x[VX] = 0.0;
             x[VY] = 0.0;
             x[OMEGA] = 0.0;
         }
-        x
+    }
+
+    /// The kinematic bicycle's derivative at `x`, yaw rate `omega_kin` (`vx tan δ / (lf +
+    /// lr)`), drive `fx` and `(sin φ, cos φ, cos δ)`: `vy` and `ω` relax in `tau` to their
+    /// kinematic values, the drive acts at both axles.
+    #[inline]
+    fn kinematic(
+        &self,
+        x: &State,
+        omega_kin: f64,
+        fx: f64,
+        (sphi, cphi, cd): (f64, f64, f64),
+    ) -> State {
+        let (p, ls) = (&self.params, &self.low_speed);
+        [
+            x[VX] * cphi - x[VY] * sphi,
+            x[VX] * sphi + x[VY] * cphi,
+            x[OMEGA],
+            (fx * (1.0 + cd)) / p.m,
+            (p.lr * omega_kin - x[VY]) / ls.tau,
+            (omega_kin - x[OMEGA]) / ls.tau,
+        ]
     }
 }
 
@@ -166,23 +178,9 @@ impl Plant {
     /// [`Plant::substep_with`] for a substep with a negative duty in it: RK4 on
     /// [`Plant::reverse_derivative`], `vx >= −REVERSE_MPS`, and static friction either way.
     fn reverse_substep(&self, x: &State, us: &[Input; 3], h: f64) -> State {
-        let [u0, um, u1] = us;
-        let k1 = self.reverse_derivative(x, u0);
-        let k2 = self.reverse_derivative(&axpy(x, 0.5 * h, &k1), um);
-        let k3 = self.reverse_derivative(&axpy(x, 0.5 * h, &k2), um);
-        let k4 = self.reverse_derivative(&axpy(x, h, &k3), u1);
-        let mut x = *x;
-        for i in 0..NX {
-            x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
-        }
+        let mut x = rk4(x, us, h, |x, u| self.reverse_derivative(x, u));
         x[VX] = x[VX].max(-Self::REVERSE_MPS);
-        let p = &self.params;
-        let drive = ((p.cm1 - p.cm2 * x[VX].abs()) * u1[0]).abs();
-        if x[VX].abs() < Self::V_REST && drive <= p.cm3 {
-            x[VX] = 0.0;
-            x[VY] = 0.0;
-            x[OMEGA] = 0.0;
-        }
+        self.settle(&mut x, us[2][0]);
         x
     }
 
@@ -200,15 +198,24 @@ impl Plant {
         let (sphi, cphi) = x[PHI].sin_cos();
         let (_, cd) = small_sin_cos(u[1]);
         let omega_kin = vx * u[1].tan() / (p.lf + p.lr);
-        [
-            vx * cphi - x[VY] * sphi,
-            vx * sphi + x[VY] * cphi,
-            x[OMEGA],
-            (fx * (1.0 + cd)) / p.m,
-            (p.lr * omega_kin - x[VY]) / ls.tau,
-            (omega_kin - x[OMEGA]) / ls.tau,
-        ]
+        self.kinematic(x, omega_kin, fx, (sphi, cphi, cd))
     }
+}
+
+/// One classical RK4 step of `h` for the derivative `f`, with the inputs at the step's start,
+/// middle and end (`us`).
+#[inline(always)]
+fn rk4(x: &State, us: &[Input; 3], h: f64, f: impl Fn(&State, &Input) -> State) -> State {
+    let [u0, um, u1] = us;
+    let k1 = f(x, u0);
+    let k2 = f(&axpy(x, 0.5 * h, &k1), um);
+    let k3 = f(&axpy(x, 0.5 * h, &k2), um);
+    let k4 = f(&axpy(x, h, &k3), u1);
+    let mut x = *x;
+    for i in 0..NX {
+        x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+    }
+    x
 }
 
 #[inline]
