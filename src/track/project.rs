@@ -65,7 +65,9 @@ impl Track {
             loop {
                 let i = (best + dir) % k;
                 let d2 = dist2(self.points[i], p);
-                if d2 >= best_d2 {
+                // A NaN point compares false with everything: it must end the walk rather
+                // than make it go round for ever.
+                if d2.is_nan() || d2 >= best_d2 {
                     break;
                 }
                 (best, best_d2) = (i, d2);

@@ -277,6 +277,13 @@ fn windowed_search_agrees_with_global_search() {
 }
 
 #[test]
+fn a_nan_point_ends_the_downhill_search() {
+    let t = load(PAPER[0].1);
+    assert_eq!(t.nearest_index_near([f64::NAN, 0.0], 7), 7);
+    assert_eq!(t.nearest_index_near([f64::NAN; 2], t.len() + 3), 3);
+}
+
+#[test]
 fn downhill_search_from_a_near_hint_agrees_with_global_search() {
     for (name, text, ..) in PAPER {
         let t = load(text);

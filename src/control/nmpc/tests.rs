@@ -304,10 +304,15 @@ fn the_controller_reports_a_failed_solve_and_commands_the_shifted_plan() {
     }
     let plan = ctrl.nmpc.inputs().to_vec();
     assert!(plan[2..4] != plan[0..2] && plan[2..4] != [0.0, 0.0], "{plan:?}");
-    // A non-finite previous input makes the cost non-finite. (A non-finite state does not
-    // reach the solve: the reference generator's search along the centre line never ends on
-    // the NaN positions it rolls out.)
+    // A non-finite previous input makes the cost non-finite.
     let a = ctrl.step(&observe(30, x, [f64::NAN, u_prev[1]], &parked));
+    assert_eq!(a.status(), SolveStatus::Failed, "{a:?}");
+    assert_eq!(a.u, [plan[2], plan[3]], "the command is not the shifted plan's first input");
+    assert_eq!(ctrl.nmpc.inputs(), &shifted(&plan, NU)[..]);
+    // So does a non-finite measured state (the reference generator's walk along the centre
+    // line must end on a NaN position, not go round for ever): the plan shifts once more.
+    let plan = ctrl.nmpc.inputs().to_vec();
+    let a = ctrl.step(&observe(31, [f64::NAN; 6], u_prev, &parked));
     assert_eq!(a.status(), SolveStatus::Failed, "{a:?}");
     assert_eq!(a.u, [plan[2], plan[3]], "the command is not the shifted plan's first input");
     assert_eq!(ctrl.nmpc.inputs(), &shifted(&plan, NU)[..]);
