@@ -332,11 +332,19 @@ fn paper_rate_limits_enter_each_solve_and_are_reported_as_they_are() {
     // |Δδ| <= 0.025, by up to 0.149 (|Δd| by up to 0.099). What must hold: the worst rate
     // violation a report gives is the one of its plan, the first input counted against the
     // input applied before.
+    let (mut broken, mut worst_excess) = (0, [0.0_f64; 2]);
     drive_track2(tuning, 700, |k, r, plan, u_prev| {
         let ex = rate_excess(plan, u_prev, du);
         let worst = ex[0].max(ex[1]).max(0.0);
         assert!((r.violations.rate - worst).abs() <= 1e-12, "step {k}: {r:?}, plan's {ex:?}");
+        broken += usize::from(ex[1] > 0.0);
+        worst_excess = [worst_excess[0].max(ex[0]), worst_excess[1].max(ex[1])];
     });
+    // The figures the README quotes (`--nocapture`).
+    eprintln!(
+        "paper: {broken} of 700 plans break |Δδ| <= 0.025; worst excess |Δd| {:.3}, |Δδ| {:.3}",
+        worst_excess[0], worst_excess[1]
+    );
 }
 
 #[test]
