@@ -31,6 +31,10 @@ pub struct RaceArgs {
     /// number of cores races fastest.
     #[arg(long, value_name = "K")]
     agent_processes: Option<NonZeroUsize>,
+    /// With --in-process: step the cars' controllers on N threads (default: one per core).
+    /// The results are the same for any N.
+    #[arg(long, value_name = "N")]
+    threads: Option<NonZeroUsize>,
     /// The race id, `[A-Za-z0-9_-]+` (default: <scenario name>-<seed>).
     #[arg(long)]
     race_id: Option<String>,
@@ -43,21 +47,31 @@ pub struct RaceArgs {
 /// Where a race's controllers run.
 #[derive(Debug, Clone, Copy)]
 pub enum Layout {
-    /// In this process, lockstep, without a network (`--in-process`).
-    InProcess,
+    /// In this process, lockstep, without a network (`--in-process`), the controllers
+    /// stepped on this many threads (`--threads`).
+    InProcess(usize),
     /// In agent processes over Zenoh: one per car, or the cars split over K
     /// (`--agent-processes K`).
     Networked(Option<NonZeroUsize>),
 }
 
 impl Layout {
-    /// From `--in-process` and `--agent-processes`, which exclude each other.
-    fn of(in_process: bool, agent_processes: Option<NonZeroUsize>) -> Result<Layout> {
+    /// From `--in-process`, `--threads` and `--agent-processes`: the first two go together,
+    /// the last excludes them.
+    fn of(
+        in_process: bool,
+        threads: Option<NonZeroUsize>,
+        agent_processes: Option<NonZeroUsize>,
+    ) -> Result<Layout> {
         match (in_process, agent_processes) {
             (true, Some(_)) => {
                 bail!("--agent-processes splits the networked race's cars: leave out --in-process")
             }
-            (true, None) => Ok(Layout::InProcess),
+            (true, None) => Ok(Layout::InProcess(threads.map_or_else(cores, NonZeroUsize::get))),
+            (false, _) if threads.is_some() => bail!(
+                "--threads steps an in-process race's cars: add --in-process (a networked \
+                 race's agents step their cars on one thread per core already)"
+            ),
             (false, k) => Ok(Layout::Networked(k)),
         }
     }
@@ -82,7 +96,7 @@ impl TryFrom<RaceArgs> for Race {
     fn try_from(args: RaceArgs) -> Result<Race> {
         args.watch.check(args.in_process)?;
         Ok(Race {
-            layout: Layout::of(args.in_process, args.agent_processes)?,
+            layout: Layout::of(args.in_process, args.threads, args.agent_processes)?,
             path: args.scenario,
             out: args.out,
             race_id: args.race_id,
@@ -109,7 +123,7 @@ impl Race {
             race::run_folder(scenario, self.race_id.as_deref(), self.out.as_deref())?;
         let taken = dir.join("race.json").exists();
         let outcome = match self.layout {
-            Layout::InProcess => in_process(scenario, &race_id, &dir),
+            Layout::InProcess(threads) => in_process(scenario, &race_id, &dir, threads),
             Layout::Networked(k) => self.networked(scenario, &race_id, &dir, k),
         };
         if !taken && dir.join("race.json").exists() {
@@ -177,16 +191,22 @@ impl Race {
     }
 }
 
-/// `--in-process`: every controller in this process.
-fn in_process(scenario: &Scenario, race_id: &str, dir: &Path) -> Result<()> {
+/// The machine's cores (1 if it cannot tell).
+pub fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, NonZeroUsize::get)
+}
+
+/// `--in-process`: every controller in this process, stepped on `threads` threads.
+fn in_process(scenario: &Scenario, race_id: &str, dir: &Path, threads: usize) -> Result<()> {
     eprintln!(
-        "race {race_id}: {} on {}, {} laps, {} cars, lockstep, in process",
+        "race {race_id}: {} on {}, {} laps, {} cars, lockstep, in process, {threads} thread{}",
         scenario.name,
         scenario.track.name(),
         scenario.laps,
-        scenario.cars.len()
+        scenario.cars.len(),
+        if threads == 1 { "" } else { "s" }
     );
-    let results = race::run_in_process(scenario, race_id, dir, |p| {
+    let results = race::run_in_process_on(scenario, race_id, dir, threads, |p| {
         eprintln!("{}", super::progress_line(p));
     })?;
     say!("{}", race::results::leaderboard_page(&results));

@@ -104,7 +104,7 @@ impl From<&RecordArgs> for Race {
         Race {
             path: args.scenario.clone(),
             out: args.run_dir.clone(),
-            layout: if args.in_process { Layout::InProcess } else { Layout::Networked(None) },
+            layout: if args.in_process { Layout::InProcess(1) } else { Layout::Networked(None) },
             race_id: args.race_id.clone(),
             db: DbArgs::default(),
             watch: RaceViewArgs::default(),

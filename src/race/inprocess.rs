@@ -1,5 +1,8 @@
-//! The race with every agent a plain controller in this process: no network, no threads, the
+//! The race with every agent a plain controller in this process: no network, the
 //! same [`Session`] (one world, one set of rules) as the networked server drives.
+//!
+//! The controllers' steps of a tick may run on several threads ([`run_in_process_on`]); the
+//! world's step is one, in one order, on the calling thread.
 //!
 //! Lockstep by construction: each tick every running car's controller is called in turn on
 //! the snapshot, and the world steps once all have answered. A slow solve stalls the race
@@ -9,6 +12,7 @@
 
 use std::path::Path;
 
+use rayon::prelude::*;
 use serde::Serialize;
 
 use super::drive::controller_for;
@@ -42,18 +46,47 @@ pub struct Progress {
     pub over: bool,
 }
 
-/// Runs `scenario` to its end with every car's controller in process, lockstep, writing the
-/// run folder `out_dir` (see [`Session::new`]). `progress` is called every
-/// [`PROGRESS_EVERY_S`] of simulated time and once at the end.
+/// Runs `scenario` to its end with every car's controller in process, lockstep, on this
+/// thread: [`run_in_process_on`] with one thread.
 pub fn run_in_process(
     scenario: &Scenario,
     race_id: &str,
     out_dir: &Path,
+    progress: impl FnMut(&Progress),
+) -> Result<RaceResults, RaceError> {
+    run_in_process_on(scenario, race_id, out_dir, 1, progress)
+}
+
+/// Runs `scenario` to its end with every car's controller in process, lockstep, writing the
+/// run folder `out_dir` (see [`Session::new`]). `progress` is called every
+/// [`PROGRESS_EVERY_S`] of simulated time and once at the end.
+///
+/// `threads` > 1: the controllers' steps of a tick run on a pool of that many threads, one
+/// car a job so that an idle thread steals the next car (solve times differ by 50× between
+/// cars). Every step reads only the tick's snapshot, the plans of the tick before and its
+/// own controller, and writes only its own command, so the order the steps run in cannot
+/// change an answer; the world then steps once, on this thread, as in the serial race. The
+/// results and the digest are the same for any `threads` (tested).
+pub fn run_in_process_on(
+    scenario: &Scenario,
+    race_id: &str,
+    out_dir: &Path,
+    threads: usize,
     mut progress: impl FnMut(&Progress),
 ) -> Result<RaceResults, RaceError> {
     if scenario.clock == Clock::Realtime {
         return Err(RaceError::RealtimeInProcess);
     }
+    let pool = match threads {
+        0 | 1 => None,
+        n => Some(
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .thread_name(|i| format!("car-step-{i}"))
+                .build()
+                .map_err(|e| RaceError::Threads(e.to_string()))?,
+        ),
+    };
     let mut session = Session::new(scenario, race_id, out_dir)?;
     let mut controllers: Vec<Controller> =
         scenario.cars.iter().map(|car| controller_for(car, scenario)).collect();
@@ -80,20 +113,37 @@ pub fn run_in_process(
                 plan: plan.as_ref().map(|(k, p)| (*k, p.as_slice())),
             })
             .collect();
-        for (i, ((car, controller), command)) in
-            snapshot.cars.iter().zip(&mut controllers).zip(&mut commands).enumerate()
-        {
+        let at = (tick, snapshot.t_s);
+        // Car i's step: a pure function of the tick's snapshot, the field and its controller.
+        let step = |i: usize, controller: &mut Controller, command: &mut CarCommand| {
             *command = CarCommand::default();
+            let car = &snapshot.cars[i];
             if car.status != RaceStatus::Running {
-                continue;
+                return;
             }
             let me = (car.id.as_str(), car.measured, car.input);
             let scan = session.scan_view(i);
-            let at = (tick, snapshot.t_s);
             let c = step_car(controller, me, at, &scenario.obstacles, &field, scan);
             command.input = Some(c.u);
             command.solve_ms = Some(c.compute_s * 1e3);
             command.status = Some(c.status().name().to_owned());
+        };
+        match &pool {
+            None => {
+                for (i, (controller, command)) in
+                    controllers.iter_mut().zip(&mut commands).enumerate()
+                {
+                    step(i, controller, command);
+                }
+            }
+            Some(pool) => pool.install(|| {
+                controllers
+                    .par_iter_mut()
+                    .zip(&mut commands)
+                    .enumerate()
+                    .with_max_len(1)
+                    .for_each(|(i, (controller, command))| step(i, controller, command));
+            }),
         }
         // Published after every car's step: none of this tick's plans is seen at this tick.
         for (((car, controller), plan), command) in

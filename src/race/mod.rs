@@ -60,7 +60,7 @@ mod trace;
 
 use std::path::PathBuf;
 
-pub use inprocess::{run_in_process, Progress};
+pub use inprocess::{run_in_process, run_in_process_on, Progress};
 pub use log::TELEMETRY_HEADER;
 pub use read::{read_run, Dropped, ReadError, RunRecord};
 pub use results::{CarInfo, RaceResults};
@@ -95,6 +95,8 @@ pub enum RaceError {
          set clock = \"lockstep\" or run the race networked"
     )]
     RealtimeInProcess,
+    #[error("could not start the threads that step the cars: {0}")]
+    Threads(String),
 }
 
 impl RaceError {
