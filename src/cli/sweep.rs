@@ -1,5 +1,5 @@
 //! `pitwall sweep SWEEP.toml`: every variant raced (in process, lockstep, in parallel up to
-//! the number of cores), reported and recorded in the results database under the sweep's
+//! the number of cores; see [`threads_per_race`]), reported and recorded in the results database under the sweep's
 //! name, then the ranked table — the same query as `pitwall leaderboard --sweep NAME`.
 //!
 //! Run folders: `runs/sweeps/<sweep>-<n>/<variant>/` (`--out DIR` for another root), the
@@ -13,7 +13,7 @@ use std::sync::mpsc;
 use anyhow::{bail, Context, Result};
 
 use pitwall::db::{Db, Filter, RankBy};
-use pitwall::race::run_in_process;
+use pitwall::race::run_in_process_on;
 use pitwall::scenario::sweep::{load_sweep, scenario_of};
 
 use super::common::{print_leaderboard, write_report, DbArgs};
@@ -36,6 +36,20 @@ pub struct SweepArgs {
     db: DbArgs,
 }
 
+/// The threads each of `jobs` races at a time steps its `cars` on, with `cores` cores.
+///
+/// Variants in parallel first, cars in parallel with what is left: a race's cars share a
+/// tick (each tick waits for its slowest solve, then for the world's serial step), variants
+/// share nothing. A sweep races each variant alone, one car, which has nothing to split: its
+/// races get one thread, and the cores go to variants (the measurement: docs/scale.md).
+pub fn threads_per_race(cores: usize, jobs: usize, cars: usize) -> usize {
+    if cars <= 1 {
+        1
+    } else {
+        (cores / jobs.max(1)).clamp(1, cars)
+    }
+}
+
 /// `pitwall sweep`.
 pub fn run(args: SweepArgs) -> Result<()> {
     let SweepArgs { sweep: path, out, jobs, by, db } = args;
@@ -48,14 +62,17 @@ pub fn run(args: SweepArgs) -> Result<()> {
         })
         .find(|(_, d)| !d.exists())
         .context("no free sweep folder")?;
-    let jobs =
-        jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
+    let cores = super::race::cores();
+    let cars_per_race = sweep.variants.first().map_or(1, |v| scenario_of(&sweep, v).cars.len());
     let total = sweep.variants.len();
+    let jobs = jobs.unwrap_or(cores).clamp(1, total.max(1));
+    let threads = threads_per_race(cores, jobs, cars_per_race);
     eprintln!(
-        "sweep {label}: {total} variants of car {} on {} ({}), {jobs} at a time, into {}",
+        "sweep {label}: {total} variants of car {} on {} ({}), {jobs} at a time on {threads} thread{} each, into {}",
         sweep.variants[0].car.profile_path.display(),
         sweep.base.name,
         sweep.base.track.name(),
+        if threads == 1 { "" } else { "s" },
         dir.display()
     );
     for v in &sweep.variants {
@@ -73,7 +90,8 @@ pub fn run(args: SweepArgs) -> Result<()> {
                 let Some(v) = sweep.variants.get(i) else { break };
                 let run = dir.join(&v.label);
                 let race_id = format!("{label}-{}", v.label);
-                let result = run_in_process(&scenario_of(sweep, v), &race_id, &run, |_| {})
+                let scenario = scenario_of(sweep, v);
+                let result = run_in_process_on(&scenario, &race_id, &run, threads, |_| {})
                     .map(|_| run)
                     .with_context(|| format!("variant {}", v.label));
                 if tx.send((i, result)).is_err() {
