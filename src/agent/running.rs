@@ -2,10 +2,10 @@
 //! its cars are out, the server is gone or it is asked to stop.
 
 use std::future::Future;
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::Duration;
 
+use rayon::prelude::*;
 use zenoh::handlers::{FifoChannelHandler, RingChannelHandler};
 use zenoh::pubsub::Publisher;
 use zenoh::sample::Sample;
@@ -273,69 +273,40 @@ impl Running {
 
 /// Runs the controller steps of one tick and hands the joined cars back with the commands.
 ///
-/// One car (the usual agent): its step runs right here, on the agent's own task (blocking
-/// its thread for one step). The agent has nothing else to do until the command is out, and
-/// in a lockstep race of many agent processes on few cores the two thread hand-overs of the
-/// blocking pool per tick cost more than keeping the solve off this thread saves.
-/// Several cars: on the blocking pool, as many threads as the machine has cores (at most one
-/// per car), each taking the next car not yet stepped, so that the solves run in parallel and
-/// the async runtime is not stalled for their sum. A thread per car spawned every tick is
-/// slower on a field bigger than the machine's cores (the README's "Throughput" has the
-/// figures, from `cargo bench --bench race_throughput`).
+/// On the agent's own task (blocking its thread for the tick's steps): the agent has nothing
+/// else to do until the commands are out, and in a lockstep race on few cores every thread
+/// hand-over per tick costs more than keeping the solves off this thread saves. One car (the
+/// usual agent): its step runs right here. Several cars: on rayon's pool (one thread per
+/// core, started once), one car a job, so that a thread done with a fast solve steals the
+/// next car. Before, every tick handed the cars to tokio's blocking pool, which
+/// spawned the other threads anew: three thread hand-overs and a thread start a tick.
 async fn step_all(
     mut joined: Vec<JoinedCar>,
     (work, field): (Vec<Work>, Field),
     at: (u64, f64),
     obstacles: Arc<[Obstacle]>,
 ) -> Result<(Vec<JoinedCar>, Vec<(usize, Command)>), AgentError> {
-    if let [(i, x, scan)] = work.as_slice() {
-        let step = std::panic::AssertUnwindSafe(|| {
-            joined[*i].step(at, (*x, scan.as_deref()), &obstacles, &field.view())
-        });
-        let command =
-            std::panic::catch_unwind(step).map_err(|p| AgentError::Panicked(panic_text(&*p)))?;
-        return Ok((joined, vec![(*i, command)]));
-    }
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(work.len());
-    let joined = tokio::task::spawn_blocking(move || {
-        let field = field.view();
-        let out = {
-            // Per car stepped this tick: its index, car, work and, once stepped, its command.
-            type Job<'a> = (usize, &'a mut JoinedCar, &'a Work, Option<Command>);
-            let jobs: Vec<Mutex<Job>> = joined
-                .iter_mut()
-                .enumerate()
-                .filter_map(|(i, d)| {
-                    work.iter().find(|w| w.0 == i).map(|w| Mutex::new((i, d, w, None)))
-                })
-                .collect();
-            let next = AtomicUsize::new(0);
-            let worker = || {
-                while let Some(job) = jobs.get(next.fetch_add(1, Ordering::Relaxed)) {
-                    let mut job = job.lock().unwrap_or_else(|p| p.into_inner());
-                    let (_, d, (_, x, scan), command) = &mut *job;
-                    *command = Some(d.step(at, (*x, scan.as_deref()), &obstacles, &field));
-                }
-            };
-            // A panicking controller is a bug: the scope resumes the panic rather than hide it.
-            std::thread::scope(|s| {
-                for _ in 1..threads {
-                    s.spawn(worker);
-                }
-                worker();
-            });
-            // Every job was taken and stepped before the scope ended, in the joined' order.
-            jobs.into_iter()
-                .filter_map(|j| {
-                    let (i, _, _, command) = j.into_inner().unwrap_or_else(|p| p.into_inner());
-                    command.map(|c| (i, c))
-                })
-                .collect::<Vec<_>>()
-        };
-        (joined, out)
-    })
-    .await;
-    joined.map_err(|e| AgentError::Panicked(e.to_string()))
+    let field = field.view();
+    let step = std::panic::AssertUnwindSafe(|| {
+        if let [(i, x, scan)] = work.as_slice() {
+            return vec![(*i, joined[*i].step(at, (*x, scan.as_deref()), &obstacles, &field))];
+        }
+        // Our cars stepped this tick with their work, in the joined cars' order.
+        let mut jobs: Vec<(usize, &mut JoinedCar, &Work)> = joined
+            .iter_mut()
+            .enumerate()
+            .filter_map(|(i, d)| work.iter().find(|w| w.0 == i).map(|w| (i, d, w)))
+            .collect();
+        jobs.par_iter_mut()
+            .with_max_len(1)
+            .map(|(i, d, (_, x, scan))| (*i, d.step(at, (*x, scan.as_deref()), &obstacles, &field)))
+            .collect()
+    });
+    // A panicking controller is a bug: the agent stops with its message rather than hide it.
+    let commands =
+        std::panic::catch_unwind(step).map_err(|p| AgentError::Panicked(panic_text(&*p)))?;
+    drop(field);
+    Ok((joined, commands))
 }
 
 /// The message of a caught panic.
