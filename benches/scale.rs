@@ -263,6 +263,9 @@ fn field(n: usize, dir: &Path, cores: usize) -> Row {
     }
 }
 
+/// One layout's wall time of a field.
+type WallOf = Box<dyn Fn(&Row) -> f64>;
+
 fn plot(rows: &[Row], cores: usize, path: &Path) {
     if let Some(dir) = path.parent() {
         let _ = std::fs::create_dir_all(dir);
@@ -289,7 +292,7 @@ fn plot(rows: &[Row], cores: usize, path: &Path) {
         .y_label_formatter(&|y| format!("{y:.1}"))
         .draw()
         .unwrap();
-    let series: [(&str, RGBColor, Box<dyn Fn(&Row) -> f64>); 3] = [
+    let series: [(&str, RGBColor, WallOf); 3] = [
         ("in process, 1 thread", RGBColor(120, 120, 120), Box::new(|r| r.serial_wall)),
         ("in process, a thread per core", RGBColor(31, 119, 180), Box::new(|r| r.parallel_wall)),
         ("networked, best layout", RGBColor(214, 39, 40), Box::new(|r| r.net_wall)),
