@@ -1,8 +1,10 @@
-//! The report of `scenarios/paper-track1-obstacles.toml` (a full two-lap race, in process)
-//! opened in headless Chromium by `tests/browser/report.mjs` (playwright-core driving Debian's
-//! /usr/bin/chromium): no console error, every figure rendered with a size, a screenshot of each
-//! figure type into `target/report-screenshots/` (beside the report itself), and the replay's
-//! Play button moves a car. And the replay of a race with lidar draws a car's scan when asked
+//! The report of a race with penalties (`scenarios/four-cars.toml` over two laps with time
+//! penalties, [`crate::report::penalty_race`], in process) opened in headless Chromium by
+//! `tests/browser/report.mjs` (playwright-core driving Debian's /usr/bin/chromium): no console
+//! error, every figure rendered with a size, a screenshot of each figure type into
+//! `target/report-screenshots/` (beside the report itself), the replay's Play button moves a
+//! car, and every number of the leaderboard, the lap table, the incidents and Table III is
+//! the one in the run's `results.json`. And the replay of a race with lidar draws a car's scan when asked
 //! (`tests/browser/report_scan.mjs`).
 //!
 //! What it needs, and when it may skip: `support/browser.rs`.
@@ -12,7 +14,6 @@ use std::process::Command;
 use std::time::Duration;
 
 use pitwall::race::{read_run, run_in_process};
-use pitwall::scenario::load_scenario;
 
 use crate::support::{browser, shared};
 
@@ -22,7 +23,6 @@ const LIMIT: Duration = Duration::from_secs(180);
 #[test]
 fn the_report_renders_in_chromium_and_its_replay_plays() {
     let _turn = shared();
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let Some(browser_dir) = browser::browser_dir() else { return };
 
     // Into target/report-screenshots/: the test suite's output, kept after the run.
@@ -37,8 +37,7 @@ fn the_report_renders_in_chromium_and_its_replay_plays() {
         }
     }
     std::fs::create_dir_all(&out).unwrap();
-    let scenario = load_scenario(&root.join("scenarios/paper-track1-obstacles.toml")).unwrap();
-    run_in_process(&scenario, "paper-track1-obstacles-browser", &run, |_| {}).unwrap();
+    run_in_process(&crate::report::penalty_race(), "penalties-browser", &run, |_| {}).unwrap();
     let report = run.join("report.html");
     std::fs::write(&report, pitwall::report::html(&read_run(&run).unwrap())).unwrap();
 
@@ -54,6 +53,8 @@ fn the_report_renders_in_chromium_and_its_replay_plays() {
     }
     assert_eq!(summary["errors"].as_array().map(Vec::len), Some(0), "{summary}");
     assert_ne!(summary["replay"]["before"], summary["replay"]["moved"], "Play moves the car");
+    // Four cars, two laps, a dozen incidents: some hundreds of cells compared.
+    assert!(summary["compared"].as_u64().unwrap_or(0) > 100, "{summary}");
     eprintln!("screenshots in {}", out.display());
 }
 
