@@ -13,6 +13,8 @@
 //! - [`control`]: what drives a car: the controller interface, the reference generator of
 //!   eq. (6), the NMPC of problem (7), pure pursuit, the opponents' predictions, the
 //!   identification's excitation programme, and the profile values that configure them.
+//! - [`limit`]: the limit lap: the quasi-steady-state speed profile of a car on a track's
+//!   minimum-curvature line, under its grip, steering lock and drivetrain.
 //! - [`sim`]: the race world: car bodies, plants, parry2d collisions, incidents, laps, rules,
 //!   results.
 //!
@@ -47,6 +49,7 @@ pub mod model;
 pub mod track;
 
 pub mod control;
+pub mod limit;
 pub mod sim;
 
 pub mod scenario;
