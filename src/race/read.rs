@@ -20,7 +20,7 @@ use super::results::RaceResults;
 use super::setup::RaceSetup;
 use super::trace::CarTrace;
 use super::TELEMETRY_HEADER;
-use crate::model::{Input, State, PX, PY};
+use crate::model::{Input, State, VehicleParams, PX, PY};
 use crate::sim::lidar::LidarSpec;
 use crate::sim::{RaceEvent, RaceStatus};
 use crate::track::Track;
@@ -43,6 +43,9 @@ pub struct RunRecord {
     /// Each car's lidar, in starting order, from `scenario.toml` (all none in a race without
     /// `[sensors.lidar]`): what [`super::scans`] recomputes the scans with.
     pub lidars: Vec<Option<LidarSpec>>,
+    /// The true car, `[plant.vehicle]` of `scenario.toml` (the paper's parameters when it
+    /// names none or cannot be read): what the report's limit lap is of.
+    pub plant: VehicleParams,
     /// Lines and files left out, and why.
     pub dropped: Vec<Dropped>,
 }
@@ -103,6 +106,7 @@ pub fn read_run(dir: &Path) -> Result<RunRecord, ReadError> {
     let (path, text) = required(dir, "telemetry.csv", "the race's per-tick telemetry")?;
     let cars = telemetry(&path, &text, &setup, &track, &mut dropped)?;
     let lidars = lidars(dir, &setup, &mut dropped);
+    let plant = plant_vehicle(dir);
 
     let path = dir.join("results.json");
     let written = match std::fs::read_to_string(&path) {
@@ -129,8 +133,26 @@ pub fn read_run(dir: &Path) -> Result<RunRecord, ReadError> {
         events,
         cars,
         lidars,
+        plant,
         dropped,
     })
+}
+
+/// `[plant.vehicle]` of `scenario.toml`, alone (as [`lidars`] reads its tables); the paper's
+/// parameters without it. An unreadable file is already among the dropped ones.
+fn plant_vehicle(dir: &Path) -> VehicleParams {
+    #[derive(serde::Deserialize, Default)]
+    struct Doc {
+        #[serde(default)]
+        plant: Plant,
+    }
+    #[derive(serde::Deserialize, Default)]
+    struct Plant {
+        #[serde(default)]
+        vehicle: VehicleParams,
+    }
+    let text = std::fs::read_to_string(dir.join("scenario.toml")).unwrap_or_default();
+    toml::from_str::<Doc>(&text).map(|d| d.plant.vehicle).unwrap_or_default()
 }
 
 /// The cars' lidars, from `scenario.toml` (the scenario as run): only `[sensors.lidar]` and

@@ -7,7 +7,8 @@
 //! car, the trajectory on the track coloured by speed with the obstacles (Fig. 4 of the
 //! paper), the inputs `d` and `δ` over time against their bounds (Fig. 5), the histogram of
 //! solve time per step with `Ts` marked (Fig. 6); the table of
-//! average solve times (Table III); lap times (chart and table); the gaps between the cars over
+//! average solve times (Table III); lap times (chart and table) and each best lap against the
+//! limit lap ([`crate::limit`]); the gaps between the cars over
 //! the race; the incidents, each with a small map of where it happened; the entries with their
 //! tunings; notes on what was left out.
 //!

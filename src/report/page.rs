@@ -140,6 +140,8 @@ pub fn html(run: &RunRecord) -> String {
         laps_svg(run)
     );
     out.push_str(&tables::laps_table(run));
+    out.push_str("<h3>Against the limit lap</h3>\n");
+    out.push_str(&tables::limit_table(run));
     out.push_str("</section>\n");
 
     section(&mut out, "gaps", "Gaps over the race", "");

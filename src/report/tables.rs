@@ -1,11 +1,13 @@
 //! The report's HTML tables: the leaderboard, Table III (solve times), the laps, the
-//! incidents (each with its small map), and the entries with their tunings.
+//! gap of each car's best lap to the limit lap, the incidents (each with its small map), and
+//! the entries with their tunings.
 
 use std::fmt::Write as _;
 
 use super::fig_solve::solve_row;
 use super::fig_track::incident_svg;
 use super::plot::{car_colour, escape, hex};
+use crate::limit::{LimitCar, LimitLap};
 use crate::race::RunRecord;
 use crate::sim::RaceStatus;
 
@@ -151,6 +153,47 @@ pub(super) fn laps_table(run: &RunRecord) -> String {
             }
         }
         out.push_str("</tr>\n");
+    }
+    out.push_str("</tbody></table>\n");
+    out
+}
+
+/// Each car's best lap against the limit lap of the race's car (its plant) on the track.
+pub(super) fn limit_table(run: &RunRecord) -> String {
+    let car = LimitCar::new(run.plant, run.setup.max_steer_rad);
+    let lap = match LimitLap::of_track(&run.track, &car) {
+        Ok(lap) => lap,
+        Err(e) => {
+            return format!("<p id=\"limit-lap\">No limit lap: {}.</p>\n", escape(&e.to_string()))
+        }
+    };
+    let limit = lap.time_s;
+    let mut out = format!(
+        "<p id=\"limit-lap\">The limit lap of this car on this track: <b>{limit:.3} s</b> \
+         (quasi-steady-state speed profile on the minimum-curvature line, {:.1} m, within the \
+         tyres' grip, the steering lock of {:.3} rad and the drivetrain; <code>pitwall validate</code> \
+         prints it).</p>\n<table class=\"data\" id=\"limit-table\"><thead><tr><th>Car</th>\
+         <th>Best lap (s)</th><th>Limit lap (s)</th><th>Gap (s)</th><th>Gap (%)</th></tr>\
+         </thead><tbody>\n",
+        lap.length_m, car.max_steer_rad
+    );
+    for e in &run.setup.cars {
+        let board = &run.results.results.leaderboard;
+        let Some(s) = board.iter().find(|s| s.car == e.info.car) else { continue };
+        let _ = write!(out, "<tr><td>{}{}</td>", swatch(car_index(run, &s.car)), escape(&s.car));
+        match s.best_lap_s {
+            Some(best) => {
+                let _ = writeln!(
+                    out,
+                    "<td>{best:.3}</td><td>{limit:.3}</td><td>{:+.3}</td><td>{:+.1}</td></tr>",
+                    best - limit,
+                    100.0 * (best / limit - 1.0)
+                );
+            }
+            None => {
+                let _ = writeln!(out, "<td>—</td><td>{limit:.3}</td><td>—</td><td>—</td></tr>");
+            }
+        }
     }
     out.push_str("</tbody></table>\n");
     out

@@ -1,39 +1,47 @@
 //! The progress-maximising NMPC against the physical limit (release mode: it drives the NMPC).
 //!
-//! The minimum flying-lap times of this vehicle model on the paper's tracks are about 20.0,
-//! 19.2 and 18.0 s (README, "Against the limit"). `nmpc-progress` must do lap 2 (a flying lap)
-//! of `scenarios/flying-lap-track{1,2,3}.toml` within 3 % of them with no body corner ever
-//! outside the track, and drive the paper's obstacle scenarios with no contact either.
+//! The limit lap of the scenario's car on its track (`pitwall::limit`, README "Racing against
+//! the limit") is what `nmpc-progress` is measured against: lap 2 (a flying lap) and lap 3 of
+//! `scenarios/flying-lap-track{1,2,3}.toml` in a band around it (see [`BAND`]) with no body
+//! corner ever outside the track; and the paper's obstacle scenarios with no contact either.
 
 use std::path::Path;
 
+use pitwall::limit::{LimitCar, LimitLap};
 use pitwall::race::drive::run_scenario;
 use pitwall::scenario::{load_scenario, parse_scenario, Scenario};
 
-/// Minimum flying-lap time of the paper's tracks 1, 2, 3 (s).
-const LIMIT_S: [f64; 3] = [20.0, 19.2, 18.0];
+/// A flying lap's time over the limit lap's. The limit lap is on the minimum-curvature line
+/// (100.4 / 99.2 / 94.3 m), and `nmpc-progress` cuts inside it (93.4 m on track 1) at the same
+/// mean speed: measured 0.932 / 0.901 / 0.878 on tracks 1 / 2 / 3, deterministic. The band
+/// keeps about 3 % on either side of those: a slower car, or a limit lap that moved, fails.
+const BAND: (f64, f64) = (0.85, 0.96);
 
 fn path(rel: &str) -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
 }
 
 #[test]
-fn progress_nmpc_flying_laps_are_within_three_percent_of_the_limit() {
-    for (t, limit) in (1..=3).zip(LIMIT_S) {
+fn progress_nmpc_flying_laps_are_close_to_the_limit_lap() {
+    for t in 1..=3 {
         let s = load_scenario(&path(&format!("scenarios/flying-lap-track{t}.toml")))
             .expect("scenario loads");
+        let car = LimitCar::new(s.plant.vehicle, s.race_rules().max_steer_rad);
+        let limit = LimitLap::of_track(&s.track, &car).expect("a limit lap").time_s;
         let report = run_scenario(&s, &["progress".to_owned()], None);
         let r = &report.cars[0].run;
         assert_eq!(r.laps_completed, 3, "track {t}: {r:?}");
         assert_eq!(r.track_limit_violations, 0, "track {t}: max excess {} m", r.max_track_excess_m);
-        let lap2 = r.lap_times_s[1];
-        assert!(
-            lap2 <= 1.03 * limit,
-            "track {t}: lap 2 {lap2:.2} s, limit {limit} s (+{:.1} %)",
-            100.0 * (lap2 / limit - 1.0)
-        );
-        // The third lap is as fast: the second is no fluke.
-        assert!(r.lap_times_s[2] <= 1.03 * limit, "track {t}: lap 3 {:.2} s", r.lap_times_s[2]);
+        // Lap 2, and lap 3 as fast: the second is no fluke.
+        for k in [1, 2] {
+            let ratio = r.lap_times_s[k] / limit;
+            assert!(
+                (BAND.0..=BAND.1).contains(&ratio),
+                "track {t}: lap {} {:.2} s, limit lap {limit:.2} s: {ratio:.3} of it",
+                k + 1,
+                r.lap_times_s[k]
+            );
+        }
         assert_eq!(r.solver_status.get("failed"), None, "track {t}");
     }
 }
