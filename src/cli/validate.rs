@@ -43,16 +43,23 @@ pub fn limit_line(s: &Scenario) -> String {
         Ok(lap) => format!("{:.2} s", lap.time_s),
         Err(_) => "none".into(),
     };
+    let min_curv = match LimitLap::of_min_curvature_line(&s.track, &car) {
+        Ok(lap) => format!("{:.2} s ({:.1} m)", lap.time_s, lap.length_m),
+        Err(_) => "none".into(),
+    };
     match LimitLap::of_track(&s.track, &car) {
         Ok(lap) => {
             let (lo, hi) = lap.speed_range();
             let [grip, lock, drive] = lap.at_limit_share().map(|x| 100.0 * x);
             format!(
-                "limit lap: {:.2} s on the minimum-curvature line ({:.1} m, centre {:.2} m \
+                "limit lap: {:.2} s on the line of lambda {} 1/m^2 ({:.1} m, centre {:.2} m \
                  inside the edges), {lo:.2}-{hi:.2} m/s, at the limit of the lock on {lock:.0} %, \
                  of the drivetrain on {drive:.0} %, of the grip on {grip:.0} % of it; on the \
-                 centre line {centre}",
-                lap.time_s, lap.length_m, car.margin_m
+                 minimum-curvature line {min_curv}; on the centre line {centre}",
+                lap.time_s,
+                lap.line_lambda.unwrap_or(0.0),
+                lap.length_m,
+                car.margin_m
             )
         }
         Err(e) => format!("limit lap: none ({e})"),

@@ -1,10 +1,12 @@
 //! The limit lap: a quasi-steady-state (QSS) lap-time simulation of this car on a track, as
 //! racing engineers use it to know what a lap could be.
 //!
-//! - The line: the minimum-curvature line through the track
-//!   ([`RacingLine::min_curvature`], the progress NMPC's line), the car's centre kept
+//! - The line: the fastest of the lines between the minimum-curvature line (the progress
+//!   NMPC's) and the shortest path ([`RacingLine::compromise`], Heilmeier et al. 2019), over
+//!   the grid [`LINE_LAMBDAS`] of the length term's weight, the car's centre kept
 //!   [`LimitCar::margin_m`] inside the edges; its curvature at each sample from the circle
-//!   through that sample and its two neighbours.
+//!   through that sample and its two neighbours. This car is limited by its drivetrain more
+//!   than by its grip, so a shorter path can pay more than a larger radius.
 //! - The speed limit at each sample: the fastest steady state of eq. (4) on a circle of that
 //!   curvature within the tyres' grip, the steering lock and the drivetrain ([`Envelope`]).
 //! - Forward pass at full duty, backward pass coasting (the paper's duty is in [0, 1]; the
@@ -54,6 +56,11 @@ impl LimitCar {
 /// Centre-line samples per sample of the minimum-curvature line (the progress NMPC's).
 pub const LINE_EVERY: usize = 5;
 
+/// The length term's weights tried for the limit lap's line, as λ (1/m²) in w = λ·ds²: a metre
+/// of line weighs as much as a metre bent at κ = √λ. 0 is the minimum-curvature line; at 100
+/// (a 0.1 m radius) the line is the shortest path within the bounds, to a few centimetres a lap.
+pub const LINE_LAMBDAS: [f64; 10] = [0.0, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0];
+
 /// Why there is no limit lap.
 #[derive(Debug, Clone, PartialEq)]
 pub enum LimitError {
@@ -93,16 +100,46 @@ pub struct LimitLap {
     pub v: Vec<f64>,
     /// Length of the line (m): closed, back to sample 0; open, to the last sample.
     pub length_m: f64,
+    /// The length term's λ (1/m², [`LINE_LAMBDAS`]) of the track's line this lap is on; none
+    /// for a line given as points.
+    pub line_lambda: Option<f64>,
     /// Time along the line (s).
     pub time_s: f64,
 }
 
 impl LimitLap {
-    /// The limit lap of `car` on `track`'s minimum-curvature line.
+    /// The limit lap of `car` on `track`: the fastest lap over the lines of [`LINE_LAMBDAS`]
+    /// (the first of equal ones). An error only if no line has a lap (the first line's error).
     pub fn of_track(track: &Track, car: &LimitCar) -> Result<LimitLap, LimitError> {
-        let line = RacingLine::min_curvature(track, car.margin_m, LINE_EVERY);
+        let mut best: Option<LimitLap> = None;
+        let mut first_err = None;
+        for lambda in LINE_LAMBDAS {
+            match Self::of_line(track, car, lambda) {
+                Ok(lap) if best.as_ref().is_none_or(|b| lap.time_s < b.time_s) => best = Some(lap),
+                Ok(_) => {}
+                Err(e) => {
+                    first_err.get_or_insert(e);
+                }
+            }
+        }
+        best.ok_or_else(|| first_err.unwrap_or(LimitError::TooShort(0)))
+    }
+
+    /// The limit lap of `car` on `track`'s minimum-curvature line (λ = 0, the progress
+    /// NMPC's line).
+    pub fn of_min_curvature_line(track: &Track, car: &LimitCar) -> Result<LimitLap, LimitError> {
+        Self::of_line(track, car, 0.0)
+    }
+
+    /// The limit lap of `car` on `track`'s line with the length term's weight λ (1/m²).
+    pub fn of_line(track: &Track, car: &LimitCar, lambda: f64) -> Result<LimitLap, LimitError> {
+        let m = (track.len() / LINE_EVERY).max(3);
+        let ds = track.length() / m as f64;
+        let line = RacingLine::compromise(track, car.margin_m, LINE_EVERY, lambda * ds * ds);
         let points: Vec<[f64; 2]> = (0..line.len()).map(|j| line.sample(j).0).collect();
-        Self::closed(&points, car)
+        let mut lap = Self::closed(&points, car)?;
+        lap.line_lambda = Some(lambda);
+        Ok(lap)
     }
 
     /// The limit lap of `car` on the track's centre line (for comparison: no line chosen).
@@ -197,6 +234,7 @@ impl LimitLap {
             binding,
             v: Vec::new(),
             length_m,
+            line_lambda: None,
             time_s: 0.0,
         })
     }

@@ -152,3 +152,24 @@ fn the_limit_lap_is_periodic_and_within_the_limits() {
     let again = LimitLap::closed(&turned, &car).unwrap();
     assert!((again.time_s / lap.time_s - 1.0).abs() < 1e-9, "{} vs {}", again.time_s, lap.time_s);
 }
+
+#[test]
+fn the_limit_lap_is_the_fastest_line_of_the_grid_and_beats_minimum_curvature() {
+    let car = paper_car();
+    for n in 1..=3 {
+        let t = paper_track(n);
+        let lap = LimitLap::of_track(&t, &car).expect("a limit lap");
+        let lambda = lap.line_lambda.expect("a track's line");
+        let laps: Vec<(f64, f64)> = LINE_LAMBDAS
+            .iter()
+            .filter_map(|&l| LimitLap::of_line(&t, &car, l).ok().map(|x| (l, x.time_s)))
+            .collect();
+        assert!(laps.iter().all(|&(_, x)| lap.time_s <= x), "track {n}: {laps:?}");
+        assert!(laps.contains(&(lambda, lap.time_s)), "track {n}: {lambda} {laps:?}");
+        // This car is drivetrain-limited: a shorter line than minimum curvature wins (measured
+        // 1-2 s a lap on the paper's tracks).
+        let mc = LimitLap::of_min_curvature_line(&t, &car).expect("a lap").time_s;
+        assert!(lambda > 0.0 && lap.time_s < mc - 0.5, "track {n}: {} vs {mc}", lap.time_s);
+        assert!(lap.length_m < LimitLap::of_min_curvature_line(&t, &car).unwrap().length_m);
+    }
+}

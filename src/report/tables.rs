@@ -168,14 +168,24 @@ pub(super) fn limit_table(run: &RunRecord) -> String {
         }
     };
     let limit = lap.time_s;
+    let min_curv = match LimitLap::of_min_curvature_line(&run.track, &car) {
+        Ok(mc) => {
+            format!("{:.3} s on the minimum-curvature line ({:.1} m)", mc.time_s, mc.length_m)
+        }
+        Err(e) => format!("none on the minimum-curvature line ({})", escape(&e.to_string())),
+    };
     let mut out = format!(
         "<p id=\"limit-lap\">The limit lap of this car on this track: <b>{limit:.3} s</b> \
-         (quasi-steady-state speed profile on the minimum-curvature line, {:.1} m, within the \
-         tyres' grip, the steering lock of {:.3} rad and the drivetrain; <code>pitwall validate</code> \
-         prints it).</p>\n<table class=\"data\" id=\"limit-table\"><thead><tr><th>Car</th>\
+         (quasi-steady-state speed profile within the tyres' grip, the steering lock of {:.3} \
+         rad and the drivetrain, on the fastest line between minimum curvature and the shortest \
+         path: λ = {} 1/m², {:.1} m; {min_curv}; <code>pitwall validate</code> prints it). \
+         Not a bound: the transients it leaves out can beat it.</p>\n\
+         <table class=\"data\" id=\"limit-table\"><thead><tr><th>Car</th>\
          <th>Best lap (s)</th><th>Limit lap (s)</th><th>Gap (s)</th><th>Gap (%)</th></tr>\
          </thead><tbody>\n",
-        lap.length_m, car.max_steer_rad
+        car.max_steer_rad,
+        lap.line_lambda.unwrap_or(0.0),
+        lap.length_m
     );
     for e in &run.setup.cars {
         let board = &run.results.results.leaderboard;

@@ -23,6 +23,7 @@ mod nmpc_allocations;
 mod opponents;
 mod paper_scenarios;
 mod race_inprocess;
+mod report_limit;
 mod scan_replay;
 mod schema;
 mod schema_agreement;

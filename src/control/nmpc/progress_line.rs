@@ -13,6 +13,10 @@
 //! `every` centre-line samples apart, `p_i = c_i + n_i·ν_i` with ν_i the left normal and the
 //! offset n_i boxed by the track's widths less `margin`, minimising `Σ ‖p_{i−1} − 2p_i + p_{i+1}‖²`
 //! by accelerated projected gradient (FISTA) from the centre line. Deterministic, a few ms.
+//!
+//! [`RacingLine::compromise`] adds Heilmeier et al.'s length term, `w·Σ ‖p_{i+1} − p_i‖²`: from
+//! the minimum-curvature line at w = 0 towards the shortest path as w grows (what a car
+//! limited by its drivetrain rather than its grip wants; see `crate::limit`).
 
 use crate::track::Track;
 
@@ -42,6 +46,15 @@ impl RacingLine {
     /// The minimum-curvature line with the car's centre at least `margin` (m) inside the
     /// track's edges, on about every `every`-th centre-line sample.
     pub fn min_curvature(track: &Track, margin: f64, every: usize) -> Self {
+        Self::compromise(track, margin, every, 0.0)
+    }
+
+    /// The line minimising `Σ ‖p_{i−1} − 2p_i + p_{i+1}‖² + w·Σ ‖p_{i+1} − p_i‖²` (w ≥ 0) under
+    /// the same bounds as [`Self::min_curvature`], which is w = 0 bit for bit. The curvature
+    /// term is about ds⁴κ² a sample and the length term ds², so w = λ·ds² weighs a metre of
+    /// line like a metre bent at κ = √λ.
+    pub fn compromise(track: &Track, margin: f64, every: usize, w: f64) -> Self {
+        let w = w.max(0.0);
         let k_len = track.len();
         let m = (k_len / every.max(1)).max(3);
         let idx = |i: usize| i * k_len / m;
@@ -72,9 +85,10 @@ impl RacingLine {
             let i = i % m;
             [c[i][0] + n[i] * nu[i][0], c[i][1] + n[i] * nu[i][1]]
         };
-        // FISTA on f(n) = Σ ‖p_{i−1} − 2p_i + p_{i+1}‖²; its Lipschitz constant is at most
-        // 2·16 (the second difference has norm ≤ 4, ν has norm 1).
-        let step = 1.0 / 32.0;
+        // FISTA on f(n) = Σ ‖p_{i−1} − 2p_i + p_{i+1}‖² + w·Σ ‖p_{i+1} − p_i‖²; its Lipschitz
+        // constant is at most 2·16 + w·2·4 (the second difference has norm ≤ 4, the first ≤ 2,
+        // ν has norm 1).
+        let step = 1.0 / (32.0 + 8.0 * w);
         let (mut n, mut y, mut prev) = (vec![0.0; m], vec![0.0; m], vec![0.0; m]);
         let mut grad = vec![0.0; m];
         let mut t = 1.0_f64;
@@ -87,7 +101,14 @@ impl RacingLine {
             for i in 0..m {
                 // p_i enters the residuals i − 1 (weight 1), i (−2) and i + 1 (1).
                 let (ra, rb, rd) = (r[(i + m - 1) % m], r[i], r[(i + 1) % m]);
-                let gp = [2.0 * (ra[0] - 2.0 * rb[0] + rd[0]), 2.0 * (ra[1] - 2.0 * rb[1] + rd[1])];
+                let mut gp =
+                    [2.0 * (ra[0] - 2.0 * rb[0] + rd[0]), 2.0 * (ra[1] - 2.0 * rb[1] + rd[1])];
+                if w > 0.0 {
+                    // p_i enters the segments i − 1 (as its end) and i (as its start):
+                    // ∂/∂p_i = 2w (2p_i − p_{i−1} − p_{i+1}) = −2w times the residual r_i.
+                    gp[0] -= 2.0 * w * rb[0];
+                    gp[1] -= 2.0 * w * rb[1];
+                }
                 grad[i] = gp[0] * nu[i][0] + gp[1] * nu[i][1];
             }
             prev.copy_from_slice(&n);
@@ -180,5 +201,50 @@ mod tests {
             // Measured: 0.83, 0.69 and 0.63 of the centre line's.
             assert!(bl < 0.9 * bc, "track {n}: {bl} vs centre {bc}");
         }
+    }
+
+    /// The objective of [`RacingLine::compromise`] at a closed polyline, and its length.
+    fn objective(points: &[[f64; 2]], w: f64) -> (f64, f64) {
+        let m = points.len();
+        let (mut bend, mut len2, mut len) = (0.0, 0.0, 0.0);
+        for i in 0..m {
+            let (a, b, c) = (points[(i + m - 1) % m], points[i], points[(i + 1) % m]);
+            bend += (a[0] - 2.0 * b[0] + c[0]).powi(2) + (a[1] - 2.0 * b[1] + c[1]).powi(2);
+            len2 += (c[0] - b[0]).powi(2) + (c[1] - b[1]).powi(2);
+            len += (c[0] - b[0]).hypot(c[1] - b[1]);
+        }
+        (bend + w * len2, len)
+    }
+
+    #[test]
+    fn each_compromise_line_is_the_best_of_them_for_its_weight_and_shorter_as_it_grows() {
+        let t = track(3);
+        let ws = [0.0, 0.003, 0.03, 0.3, 3.0, 30.0];
+        let lines: Vec<Vec<[f64; 2]>> = ws
+            .iter()
+            .map(|&w| {
+                let l = RacingLine::compromise(&t, 0.24, 5, w);
+                (0..l.len()).map(|j| l.sample(j).0).collect()
+            })
+            .collect();
+        let base = RacingLine::min_curvature(&t, 0.24, 5);
+        assert_eq!(lines[0], base.points, "w = 0 is the minimum-curvature line");
+        for (a, &w) in ws.iter().enumerate() {
+            // Every other line is feasible (the same bounds): none does better on this w's
+            // objective (to the iterations' tolerance).
+            let own = objective(&lines[a], w).0;
+            for (b, other) in lines.iter().enumerate() {
+                let theirs = objective(other, w).0;
+                assert!(own <= theirs * (1.0 + 1e-6) + 1e-9, "w {w}: {own} vs line {b}'s {theirs}");
+            }
+            if a > 0 {
+                let (shorter, longer) =
+                    (objective(&lines[a], 0.0).1, objective(&lines[a - 1], 0.0).1);
+                assert!(shorter < longer, "w {w}: {shorter} m vs {longer} m");
+            }
+        }
+        // The heaviest weight is several metres shorter than minimum curvature (measured).
+        let (l0, l5) = (objective(&lines[0], 0.0).1, objective(&lines[5], 0.0).1);
+        assert!(l5 < l0 - 3.0, "{l5} m vs {l0} m");
     }
 }
