@@ -11,11 +11,14 @@ use pitwall::limit::{LimitCar, LimitLap};
 use pitwall::race::drive::run_scenario;
 use pitwall::scenario::{load_scenario, parse_scenario, Scenario};
 
-/// A flying lap's time over the limit lap's. The limit lap is on the minimum-curvature line
-/// (100.4 / 99.2 / 94.3 m), and `nmpc-progress` cuts inside it (93.4 m on track 1) at the same
-/// mean speed: measured 0.932 / 0.901 / 0.878 on tracks 1 / 2 / 3, deterministic. The band
-/// keeps about 3 % on either side of those: a slower car, or a limit lap that moved, fails.
-const BAND: (f64, f64) = (0.85, 0.96);
+/// A flying lap's time over the limit lap's. The limit lap is quasi-steady-state on the fastest
+/// line between minimum curvature and the shortest path (92.4 / 93.0 / 86.3 m, 20.81 / 21.04 /
+/// 19.75 s), and `nmpc-progress` still beats it: measured 0.969 / 0.932 / 0.926 on tracks
+/// 1 / 2 / 3, deterministic, because its transients (yaw and sideslip between bends, up to
+/// 7.4 m/s² lateral against about 6 in the steady state) are not in QSS. The band keeps about
+/// 3 % below those and stops at 1: a car slower than the limit lap, or a limit lap that moved
+/// by more than that, fails.
+const BAND: (f64, f64) = (0.90, 1.00);
 
 fn path(rel: &str) -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)

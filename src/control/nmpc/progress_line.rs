@@ -243,7 +243,8 @@ mod tests {
                 assert!(shorter < longer, "w {w}: {shorter} m vs {longer} m");
             }
         }
-        // The heaviest weight is several metres shorter than minimum curvature (measured).
+        // The heaviest weight is several metres shorter than minimum curvature (the limit lap's
+        // line at λ = 0.3 1/m², w ≈ 0.075, is already 8 m shorter on this track: README).
         let (l0, l5) = (objective(&lines[0], 0.0).1, objective(&lines[5], 0.0).1);
         assert!(l5 < l0 - 3.0, "{l5} m vs {l0} m");
     }
