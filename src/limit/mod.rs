@@ -58,7 +58,8 @@ pub const LINE_EVERY: usize = 5;
 
 /// The length term's weights tried for the limit lap's line, as λ (1/m²) in w = λ·ds²: a metre
 /// of line weighs as much as a metre bent at κ = √λ. 0 is the minimum-curvature line; at 100
-/// (a 0.1 m radius) the line is the shortest path within the bounds, to a few centimetres a lap.
+/// a bend of 0.1 m radius costs no more than its length, so the line is all but the shortest
+/// path within the bounds. On the paper's tracks λ = 0.3 wins (README).
 pub const LINE_LAMBDAS: [f64; 10] = [0.0, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0];
 
 /// Why there is no limit lap.
