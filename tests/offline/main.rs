@@ -24,6 +24,7 @@ mod opponents;
 mod paper_scenarios;
 mod race_inprocess;
 mod race_threads;
+mod report_limit;
 mod scan_replay;
 mod schema;
 mod schema_agreement;
