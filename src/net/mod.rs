@@ -333,18 +333,34 @@ pub async fn open_with_retry_observed(
     }
 }
 
-/// A free TCP port on 127.0.0.1: bind port 0, read what the kernel chose, release it. Another
-/// process could take it before it is used again; on a test machine that is rare enough, and
-/// it keeps every test off the fixed port 7447.
+/// Where [`free_loopback_port`] looks: below Linux's ephemeral ports (32768–60999 by default,
+/// `/proc/sys/net/ipv4/ip_local_port_range`), which the kernel hands out for every `bind` to
+/// port 0 and every outgoing connection. A port found there could be taken by any such socket
+/// between the check and the child's own `bind`; here only an explicit `bind` takes it.
+pub const FREE_PORTS: std::ops::Range<u16> = 20000..32000;
+
+/// A free TCP port on 127.0.0.1 for a server this process is about to start (a child
+/// `pitwall server`, a test's router): the next port of [`FREE_PORTS`] that binds, released at
+/// once. Never the same port twice in one process, so that tests running in parallel, which
+/// each pick a port and then start a child that binds it, cannot be handed the same one; each
+/// process starts at its own place in the range (from its pid), so that two processes rarely
+/// walk the same ports, and a port another process holds does not bind and is skipped.
 pub fn free_loopback_port() -> Result<u16, NetError> {
-    let io = |what: &str| {
-        let what = what.to_string();
-        move |source| NetError::Io { what, source }
-    };
-    let listener = std::net::TcpListener::bind(("127.0.0.1", 0))
-        .map_err(io("binding 127.0.0.1:0 to find a free port"))?;
-    let port = listener.local_addr().map_err(io("reading the port bound on 127.0.0.1:0"))?.port();
-    Ok(port)
+    use std::sync::atomic::{AtomicU32, Ordering};
+    use std::sync::OnceLock;
+    static NEXT: OnceLock<AtomicU32> = OnceLock::new();
+    let span = u32::from(FREE_PORTS.end - FREE_PORTS.start);
+    let next = NEXT.get_or_init(|| AtomicU32::new(std::process::id().wrapping_mul(2_654_435_761)));
+    for _ in 0..span {
+        let port = FREE_PORTS.start + (next.fetch_add(1, Ordering::Relaxed) % span) as u16;
+        if std::net::TcpListener::bind(("127.0.0.1", port)).is_ok() {
+            return Ok(port);
+        }
+    }
+    Err(NetError::Io {
+        what: format!("finding a free port on 127.0.0.1 in {FREE_PORTS:?}"),
+        source: std::io::Error::new(std::io::ErrorKind::AddrInUse, "every port is in use"),
+    })
 }
 
 /// Runs `fut` with a time limit; the error says what was being waited for. Takes anything
@@ -693,8 +709,30 @@ mod tests {
         assert!(Cli::try_parse_from(["x", "--lease-ms", "0"]).is_err());
     }
 
+    /// Ports handed out one after another (as parallel tests ask for them) are all different,
+    /// free (each binds, while the ones before it are still held), and outside this machine's
+    /// ephemeral range.
     #[test]
-    fn free_ports_are_nonzero() {
-        assert_ne!(free_loopback_port().unwrap(), 0);
+    fn free_ports_are_distinct_free_and_outside_the_ephemeral_range() {
+        let ports: Vec<u16> = (0..200).map(|_| free_loopback_port().unwrap()).collect();
+        let distinct: std::collections::BTreeSet<u16> = ports.iter().copied().collect();
+        assert_eq!(distinct.len(), ports.len(), "a port was handed out twice: {ports:?}");
+        let held: Vec<std::net::TcpListener> = ports
+            .iter()
+            .map(|&p| std::net::TcpListener::bind(("127.0.0.1", p)).expect("a free port binds"))
+            .collect();
+        assert_eq!(held.len(), 200);
+        // Linux's default when /proc does not say.
+        let (lo, hi) = std::fs::read_to_string("/proc/sys/net/ipv4/ip_local_port_range")
+            .ok()
+            .and_then(|t| {
+                let mut f = t.split_whitespace().map(|x| x.parse::<u16>().ok());
+                Some((f.next()??, f.next()??))
+            })
+            .unwrap_or((32768, 60999));
+        for p in ports {
+            assert!(FREE_PORTS.contains(&p), "{p} is not in {FREE_PORTS:?}");
+            assert!(!(lo..=hi).contains(&p), "{p} is an ephemeral port ({lo}-{hi})");
+        }
     }
 }

@@ -117,6 +117,17 @@ impl Referee<'_> {
             if p.alive && self.phase == Phase::Racing {
                 self.republish = true;
             }
+            // One line when a racing car's agent goes: operators (and the fault tests) see
+            // the hold start, as they see the retirement that may follow it.
+            let running = self.session.observations().cars[i].status == RaceStatus::Running;
+            if !p.alive && self.phase == Phase::Racing && running && self.roster.is_taken(i) {
+                let grace = self.opts.lost_grace.as_secs_f64();
+                tracing::warn!(
+                    "car {}: its agent's token is gone: held, and retired {grace} s after its \
+                     last sign of life unless an agent comes back",
+                    p.car
+                );
+            }
         }
     }
 }

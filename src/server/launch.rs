@@ -6,7 +6,9 @@
 //! race several machines would run: the same wire, the same clock, the same failure modes.
 //! Children are killed if the launcher fails or is dropped (`kill_on_drop`); on ctrl-c the
 //! terminal signals the whole process group, so the server aborts the race and writes its run
-//! folder, and the launcher only cleans up what is left.
+//! folder, and the launcher only cleans up what is left. On Linux a launcher that dies
+//! without cleaning up (SIGKILL) takes them with it: each child gets SIGTERM when it does
+//! (see [`dies_with_launcher`]), and the server aborts the race as on ctrl-c.
 
 use std::ffi::OsString;
 use std::future::Future;
@@ -136,6 +138,33 @@ impl Children {
     }
 }
 
+/// Asks Linux to send the child SIGTERM when the thread that started it ends: the launcher's
+/// main thread, which runs [`launch`] to its end, so when the launcher dies. Without it a
+/// launcher that is SIGKILLed (a test's cleanup, the OOM killer) would leave its server and
+/// agents racing on, orphans. A launcher already gone by the time the child runs (the child
+/// then has another parent) makes the child exit at once.
+fn dies_with_launcher(command: &mut Command) {
+    #[cfg(target_os = "linux")]
+    {
+        let launcher = std::process::id();
+        // SAFETY: between fork and exec the closure only makes two system calls and
+        // `_exit`, all async-signal-safe; it allocates nothing and touches no lock.
+        unsafe {
+            command.pre_exec(move || {
+                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                if libc::getppid() as u32 != launcher {
+                    libc::_exit(1);
+                }
+                Ok(())
+            });
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = command;
+}
+
 /// Runs the race: starts the server and one agent per car, forwards the agents' messages to
 /// stderr prefixed with their car, waits for the server to finish. `shutdown` (ctrl-c) stops
 /// the server if it is still running a few seconds later.
@@ -162,6 +191,7 @@ pub async fn launch(
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .kill_on_drop(true);
+    dies_with_launcher(&mut server);
     let mut server = server
         .spawn()
         .map_err(|error| LaunchError::Spawn { what: "the race server".into(), error })?;
@@ -210,6 +240,7 @@ pub async fn launch(
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
             .kill_on_drop(true);
+        dies_with_launcher(&mut agent);
         let credentials: Vec<String> = cars
             .iter()
             .filter_map(|car| Some(format!("{}={}", car.id, car.credential.as_ref()?.as_str())))

@@ -31,13 +31,15 @@
 //! refused (`join_refused`, and `join_rate_limited` past the budget), and the queries dropped
 //! (`overflow`) and samples for no car of the race (`unknown_car`).
 //!
-//! - `referee`: the loop and the two clocks. `inputs`: what it does with each input.
+//! - `referee`: the loop and the two clocks; `clock`: the realtime period, pure. `inputs`: what
+//!   it does with each input.
 //! - `roster`: joins, session keys, presence and holds; `join_limit`: each car's budget of
 //!   wrong credentials. `desk`: command checks.
 //! - `wire`: the Zenoh declarations and callbacks, per-car admission. [`publish`]: sim → wire
 //!   messages. `limiter`: one warning per car per second.
 //! - [`launch`]: `pitwall race`'s server and agents as child processes.
 
+mod clock;
 mod desk;
 mod inputs;
 mod join_limit;

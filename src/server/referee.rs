@@ -9,6 +9,7 @@ use std::time::{Duration, Instant};
 
 use tokio::sync::mpsc;
 
+use super::clock;
 use super::desk::Desk;
 use super::limiter::{Limiter, WARN_EVERY};
 use super::publish;
@@ -221,10 +222,7 @@ impl<'a> Referee<'a> {
                 }
                 let until = (0..self.ids.len())
                     .filter(|&i| self.running(i) && !self.desk.has(i, k))
-                    .map(|i| {
-                        let lost = self.roster.lost_after(i, allowance).unwrap_or(tick_deadline);
-                        self.roster.hold_ends(i, grace).unwrap_or(tick_deadline.min(lost))
-                    })
+                    .map(|i| self.roster.wait_until(i, grace, allowance, tick_deadline))
                     .filter(|&d| d > now)
                     .min();
                 let Some(until) = until else { break };
@@ -296,11 +294,7 @@ impl<'a> Referee<'a> {
                 break;
             }
             self.publish_tick().await;
-            let now = Instant::now();
-            deadline += ts;
-            if deadline <= now {
-                deadline = now + ts;
-            }
+            deadline = clock::next_deadline(deadline, Instant::now(), ts);
         }
         Ok(Flow::Over)
     }
@@ -314,12 +308,11 @@ impl<'a> Referee<'a> {
         waiting: impl Fn(&Desk, usize) -> bool,
     ) -> Result<(), ServerError> {
         let now = Instant::now();
+        let grace = self.opts.lost_grace;
         for i in 0..self.ids.len() {
-            let grace = self.opts.lost_grace;
-            let silent = if self.roster.hold_ends(i, grace).is_some() { grace } else { allowance };
-            let lost = self.roster.lost_after(i, silent).is_some_and(|t| t <= now);
+            let lost = self.roster.retire_at(i, grace, allowance).is_some_and(|t| t <= now);
             if lost && waiting(&self.desk, i) && self.running(i) {
-                let silent = silent.as_secs_f64();
+                let silent = self.roster.allowed_silence(i, grace, allowance).as_secs_f64();
                 tracing::warn!(car = %self.ids[i], "agent lost: no signed command for {silent} s");
                 let events = self.session.retire(self.ids[i].as_str(), RetireReason::AgentLost)?;
                 self.publish_events(&events).await;

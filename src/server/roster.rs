@@ -156,6 +156,42 @@ impl Roster {
         self.lost_after(i, grace)
     }
 
+    /// How long car `i`'s agent may stay silent before its car is retired `agent_lost`: the
+    /// grace while the car is held (its token seen to go), else `allowance` (lockstep: the
+    /// grace or the tick timeout, whichever is longer; realtime: the grace).
+    pub fn allowed_silence(&self, i: usize, grace: Duration, allowance: Duration) -> Duration {
+        if self.hold_ends(i, grace).is_some() {
+            grace
+        } else {
+            allowance
+        }
+    }
+
+    /// When car `i` is retired `agent_lost` if its agent stays silent: the allowed silence
+    /// after the last sign of life, never after the token's end (which for a hung agent is
+    /// the lease later). None for a car without a claim or before the race starts.
+    pub fn retire_at(&self, i: usize, grace: Duration, allowance: Duration) -> Option<Instant> {
+        self.lost_after(i, self.allowed_silence(i, grace, allowance))
+    }
+
+    /// Until when lockstep waits for car `i`'s command of a tick whose own wait ends at
+    /// `tick_deadline` (the tick timeout): a held car until its hold ends (no misses meanwhile),
+    /// a present one until the tick deadline or its retirement, whichever is first.
+    pub fn wait_until(
+        &self,
+        i: usize,
+        grace: Duration,
+        allowance: Duration,
+        tick_deadline: Instant,
+    ) -> Instant {
+        match self.hold_ends(i, grace) {
+            Some(end) => end,
+            None => {
+                self.retire_at(i, grace, allowance).map_or(tick_deadline, |t| t.min(tick_deadline))
+            }
+        }
+    }
+
     /// Whether `cmd`'s proof is its MAC under the session key of the car's current claim, in
     /// this race (compared in constant time: see [`proof::verifies`]). A verified command for
     /// a tick newer than any before it is the agent's sign of life at `now`, accepted or not:
@@ -431,6 +467,48 @@ mod tests {
         r.presence(0, false, t0 + s(11));
         assert_eq!(r.hold_ends(0, grace), Some(t0 + s(12)));
         assert_eq!(r.lost_after(1, grace), None, "car b has no claim");
+    }
+
+    /// The lost-agent rule as the race loop applies it (`retire_at`, `wait_until`): last sign
+    /// of life at t0, lease L, grace G. A hung agent's token goes only at t0 + L; its car is
+    /// retired at t0 + G all the same, not at t0 + L + G, and lockstep waits for it no longer.
+    #[test]
+    fn a_hung_agent_is_retired_the_grace_after_its_last_command_not_after_its_lease() {
+        let (mut r, t0) = (roster(), Instant::now());
+        let (ms, eps) = (Duration::from_millis, Duration::from_millis(1));
+        let (lease, grace) = (ms(1000), ms(1500));
+        // A lockstep tick timeout shorter than the grace, and one longer.
+        let (short, long) = (ms(500), ms(2500));
+        let key = r.join(&car("a"), &ask("a", ""), Phase::Gathering, true, t0).unwrap();
+        r.presence(0, true, t0);
+        r.start(t0);
+        // The last sign of life: a signed command for tick 7, 300 ms into the race.
+        let last = t0 + ms(300);
+        assert!(r.check_proof(0, &signed_for("a", 7, &key), last));
+        let lost = |r: &Roster, allowance, now| r.retire_at(0, grace, allowance).unwrap() <= now;
+        // The token stands (the lease has not expired): the allowance counts, from `last`.
+        assert!(!lost(&r, grace, last + grace - eps) && lost(&r, grace, last + grace + eps));
+        assert!(!lost(&r, long, last + long - eps) && lost(&r, long, last + long + eps));
+        // Lockstep waits for the tick's own deadline, or the retirement if that comes first.
+        let tick_deadline = last + short;
+        assert_eq!(r.wait_until(0, grace, grace, tick_deadline), tick_deadline);
+        let late_tick = last + grace + ms(200);
+        assert_eq!(r.wait_until(0, grace, grace, late_tick), last + grace);
+        // The lease expires: the token goes at last + L and the car is held, until last + G.
+        r.presence(0, false, last + lease);
+        for allowance in [grace, long] {
+            assert_eq!(r.retire_at(0, grace, allowance), Some(last + grace), "{allowance:?}");
+            assert!(!lost(&r, allowance, last + grace - eps));
+            assert!(lost(&r, allowance, last + grace + eps));
+            // Held: lockstep waits past the tick timeout, to the hold's end and no longer.
+            let w = r.wait_until(0, grace, allowance, last + lease + short);
+            assert_eq!(w, last + grace, "{allowance:?}");
+            assert!(w < last + lease + grace);
+        }
+        assert_eq!(r.allowed_silence(0, grace, long), grace);
+        // A replayed command is no sign of life: the deadline stays.
+        assert!(r.check_proof(0, &signed_for("a", 7, &key), last + ms(1400)));
+        assert_eq!(r.retire_at(0, grace, grace), Some(last + grace));
     }
 
     #[test]

@@ -2,15 +2,28 @@
 //! server` and three `pitwall agent` processes race one lap of the paper's track 1 in
 //! lockstep, and mid-race one agent, chosen with a seeded generator, is SIGKILLed (its Zenoh
 //! session vanishes at once) or SIGSTOPped (frozen: its session goes silent until the lease
-//! expires). Every race must finish with its results, the faulty car retired within the
-//! grace — in wall time and in race time — and the other cars finished.
+//! expires). Every race must finish with its results, the other cars finished, and the faulty
+//! car retired by the rule of protocol.md §3.6: the grace after its agent's last sign of life.
 //!
 //! The kill comes after the server's first progress line (5 s of race time) plus a seeded
 //! delay of up to 50 ms of wall time, which spreads it over many ticks: mid-race, whatever the
 //! machine's speed (the 20 s of race left take 0.25 s or more at the speed of this project's
-//! 2-core machine, where a delay of up to 300 ms once landed after the finish). The retirement
-//! is timed by the server's `car X retired (reason)` line. The grace is 1 s and the lease
-//! 500 ms here, so that 20 races take about a minute; the restart test uses the defaults.
+//! 2-core machine, where a delay of up to 300 ms once landed after the finish).
+//!
+//! How the rule is checked, without a threshold a loaded machine could miss. Times are the
+//! server's own, from the stamps of its `car X retired (reason)` and `its agent's token is
+//! gone` lines, against the instant of the signal:
+//! - not before the grace: a loaded machine only delays a retirement, and the victim's last
+//!   sign of life precedes the signal by at most a step of its own ([`EARLY_S`]);
+//! - counted from the last sign of life, not from the token's end: a frozen agent's token goes
+//!   about a lease after the signal, measured in the same race; the retirement must come
+//!   before the token's end plus the grace by at least half that measured lease (a grace
+//!   counted from the token's end would miss it by as much the other way);
+//! - a loose upper bound ([`WALL_MARGIN_S`]) for a retirement that waits for something else.
+//! Race time says nothing here: lockstep waits for a held car, so race time stands still
+//! between the victim's last command and its retirement, whatever the rule. (In realtime it
+//! does not, and the realtime test bounds it.) The grace is 1.5 s and the lease 1 s, so that
+//! 20 races take about a minute and a half; the restart test uses the defaults.
 
 mod server_gone;
 
@@ -25,13 +38,16 @@ use crate::support::{alone, shared};
 
 const CARS: [(&str, &str); 3] =
     [("a", "nmpc-paper.toml"), ("b", "nmpc-paper.toml"), ("c", "pure-pursuit.toml")];
-const GRACE_S: f64 = 1.0;
-const LEASE_MS: &str = "500";
-/// What the wall-clock measurement may add to the grace: the server loop's wake-up, the
-/// line's trip through a pipe, a loaded 2-core machine (a fresh-clone CI run saw 1.505 s
-/// once). The exact check is the race-time one; this bound only catches a retirement that
-/// waits for something else, such as a whole lease more or the default grace.
+const GRACE_S: f64 = 1.5;
+const LEASE_MS: &str = "1000";
+/// What the wall-clock measurement may add to the grace: the server loop's wake-up on a loaded
+/// 2-core machine (a fresh-clone CI run saw 0.5 s once). Only a loose bound, for a retirement
+/// that waits for something else, such as the default grace; the rule's own checks are the
+/// lower bound and the comparison with the lease.
 const WALL_MARGIN_S: f64 = 0.9;
+/// How long before the signal the victim's last sign of life may be: one step of its own (a
+/// few ms for the paper's NMPC), which a loaded machine may stretch.
+const EARLY_S: f64 = 0.25;
 const SEED: u64 = 0x7a17;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -46,16 +62,16 @@ enum Fault {
 struct Measured {
     victim: &'static str,
     reason: String,
-    /// Wall time from the signal to the server's retirement line (s).
+    /// From the signal to the server's retirement line, by the line's stamp (s).
     wall_s: f64,
-    /// Race time from the victim's last command to its retirement (s).
-    race_s: f64,
+    /// From the signal to the server's line that the victim's token is gone (s).
+    gone_s: f64,
     /// Wall time of the whole race, server start to exit (s).
     total_s: f64,
 }
 
-/// The telemetry's race time of the victim's last command: its last row with a solve time
-/// while running.
+/// The telemetry's race time of `car`'s last command: its last row with a solve time while
+/// running (a held car's rows have none).
 fn last_command_t(run: &Path, car: &str) -> f64 {
     let text = std::fs::read_to_string(run.join("telemetry.csv")).expect("telemetry.csv");
     let mut last = None;
@@ -66,6 +82,37 @@ fn last_command_t(run: &Path, car: &str) -> f64 {
         }
     }
     last.unwrap_or_else(|| panic!("{car} sent no command"))
+}
+
+/// The wall-clock time of day (s since midnight, UTC) of a log line's stamp, as the server's
+/// log writes it (`2025-01-01T12:34:56.789012Z  WARN ...`); `None` for a line without one.
+pub fn stamp(line: &str) -> Option<f64> {
+    let t = line.split_whitespace().next()?.split_once('T')?.1.strip_suffix('Z')?;
+    let mut f = t.split(':').map(|x| x.parse::<f64>().ok());
+    Some(f.next()?? * 3600.0 + f.next()?? * 60.0 + f.next()??)
+}
+
+/// The time of day (s since midnight, UTC) now, on the clock the server's stamps use.
+pub fn time_of_day() -> f64 {
+    let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap();
+    now.as_secs_f64() % 86_400.0
+}
+
+/// Seconds from `from` to `to`, both times of day, across a midnight if need be.
+pub fn since(from: f64, to: f64) -> f64 {
+    let d = to - from;
+    if d < -43_200.0 {
+        d + 86_400.0
+    } else {
+        d
+    }
+}
+
+/// The server's stamp of its line that satisfies `pred`, at most `limit` after now.
+pub fn stamped(p: &Proc, what: &str, pred: impl Fn(&str) -> bool) -> (f64, String) {
+    let (_, line) = p.wait_line(what, pred);
+    let t = stamp(&line).unwrap_or_else(|| panic!("{what}: no time stamp in {line:?}"));
+    (t, line)
 }
 
 fn faulty_race(dir: &Path, path: &Path, n: u64, fault: Fault) -> Measured {
@@ -85,12 +132,17 @@ fn faulty_race(dir: &Path, path: &Path, n: u64, fault: Fault) -> Measured {
     let k = (hash_uniform(SEED, n, 0) * CARS.len() as f64) as usize;
     let victim = CARS[k].0;
     std::thread::sleep(Duration::from_secs_f64(0.05 * hash_uniform(SEED, n, 1)));
-    let kill_at = Instant::now();
+    let kill_at = time_of_day();
     agents[k].signal(match fault {
         Fault::Kill => "KILL",
         Fault::Stop => "STOP",
     });
-    let (retired_at, line) = srv.wait_line(&format!("{victim}'s retirement"), |l| {
+    // The token goes before the retirement (at once for a killed agent, a lease later for a
+    // frozen one, which is still before the grace): the lines come in that order.
+    let (gone_at, _) = stamped(&srv, &format!("the end of {victim}'s token"), |l| {
+        l.contains(&format!("car {victim}: its agent's token is gone"))
+    });
+    let (retired_at, line) = stamped(&srv, &format!("{victim}'s retirement"), |l| {
         l.contains(&format!("car {victim} retired"))
     });
     srv.succeeds();
@@ -127,27 +179,55 @@ fn faulty_race(dir: &Path, path: &Path, n: u64, fault: Fault) -> Measured {
         .find(|e| e["event"] == "retired" && e["car"] == victim)
         .unwrap_or_else(|| panic!("race {n}: no retirement of {victim} in events.jsonl"));
     assert_eq!(retired["reason"], reason.as_str());
-    let race_s = retired["t_s"].as_f64().unwrap() - last_command_t(&out, victim);
-    let wall_s = retired_at.duration_since(kill_at).as_secs_f64();
-    Measured { victim, reason, wall_s, race_s, total_s }
+    let (wall_s, gone_s) = (since(kill_at, retired_at), since(kill_at, gone_at));
+    Measured { victim, reason, wall_s, gone_s, total_s }
+}
+
+/// How many races [`races`] runs: `PITWALL_FAULT_RACES`, 10 by default. Zero, or anything but
+/// a number, is refused: it would turn the fault tests into ones that check nothing.
+fn race_count(var: Option<&str>) -> u64 {
+    match var {
+        None => 10,
+        Some(s) => match s.trim().parse::<u64>() {
+            Ok(n) if n > 0 => n,
+            _ => panic!("PITWALL_FAULT_RACES={s:?}: give a number of races of at least 1"),
+        },
+    }
+}
+
+#[test]
+fn the_number_of_fault_races_is_at_least_one() {
+    let _turn = shared();
+    assert_eq!((race_count(None), race_count(Some("3"))), (10, 3));
+    for bad in ["0", "", "ten", "-1"] {
+        let refused = std::panic::catch_unwind(|| race_count(Some(bad)));
+        assert!(refused.is_err(), "PITWALL_FAULT_RACES={bad:?} was taken");
+    }
 }
 
 fn races(fault: Fault, first: u64) {
-    let count: u64 =
-        std::env::var("PITWALL_FAULT_RACES").ok().and_then(|s| s.parse().ok()).unwrap_or(10);
+    let count = race_count(std::env::var("PITWALL_FAULT_RACES").ok().as_deref());
     let tmp = tempfile::tempdir().unwrap();
     let path = scenario(tmp.path(), "faults", "laps = 1\ntime_limit_s = 90", &CARS);
-    let mut worst = (0.0f64, 0.0f64);
+    let (mut first_s, mut last_s) = (f64::INFINITY, 0.0f64);
     for n in first..first + count {
         let m = faulty_race(tmp.path(), &path, n, fault);
         eprintln!("{fault:?} race {n}: {m:?}");
+        assert!(m.wall_s >= GRACE_S - EARLY_S, "retired before the grace: race {n}: {m:?}");
         assert!(m.wall_s <= GRACE_S + WALL_MARGIN_S, "race {n}: {m:?}");
-        assert!(m.race_s <= GRACE_S + 1e-6, "race {n}: {m:?}");
-        worst = (worst.0.max(m.wall_s), worst.1.max(m.race_s));
+        if fault == Fault::Stop {
+            // The frozen agent's token outlived it by about a lease (at least half of one).
+            let lease_s = LEASE_MS.parse::<f64>().unwrap() / 1000.0;
+            assert!(m.gone_s >= lease_s / 2.0, "the token went before the lease: {m:?}");
+            assert!(
+                m.wall_s <= m.gone_s + GRACE_S - m.gone_s / 2.0,
+                "retired as if the grace counted from the token's end: race {n}: {m:?}"
+            );
+        }
+        (first_s, last_s) = (first_s.min(m.wall_s), last_s.max(m.wall_s));
     }
     eprintln!(
-        "{fault:?}: {count} races; worst signal→retirement {:.3} s wall, {:.3} s race time",
-        worst.0, worst.1
+        "{fault:?}: {count} races; signal→retirement {first_s:.3}–{last_s:.3} s (grace {GRACE_S} s)"
     );
 }
 
@@ -277,15 +357,30 @@ async fn a_reclaimed_car_gets_a_new_session_key_and_the_old_one_stops_working() 
     );
 }
 
-/// Realtime: the clock never waits, so the other car drives on at once; the killed car is
-/// held (no missed ticks counted) and retired within the grace.
+/// Realtime, with one agent SIGKILLed and another SIGSTOPped at once: the clock never waits, so
+/// the third car drives on; each victim is retired `agent_lost` by the rule, and a held car
+/// counts no misses. Race time runs here, and it bounds the rule whatever the machine's load:
+/// ticks come at most one every Ts (a server that falls behind starts the period from now),
+/// so between the victim's last command, applied at tick c, and the tick before its
+/// retirement less than the grace and one Ts of race time can pass; its retirement, at the
+/// next tick, is less than the grace and 2 Ts after its last command. A grace counted from the
+/// frozen agent's token end, a lease later, would put it a lease beyond (unless the machine
+/// were so loaded that race time ran at a third of wall time).
 #[test]
-fn in_a_realtime_race_a_sigkilled_agent_s_car_is_retired_within_the_grace() {
+fn in_a_realtime_race_killed_and_frozen_agents_cars_are_retired_by_the_grace_and_held() {
     let _alone = alone();
     let tmp = tempfile::tempdir().unwrap();
-    let cars = [("quick", "pure-pursuit.toml"), ("doomed", "pure-pursuit.toml")];
-    let path =
-        scenario(tmp.path(), "realtime-fault", "clock = \"realtime\"\ntime_limit_s = 4", &cars);
+    let cars = [
+        ("quick", "pure-pursuit.toml"),
+        ("killed", "pure-pursuit.toml"),
+        ("frozen", "pure-pursuit.toml"),
+    ];
+    let ts = 0.033;
+    // No retirement for misses: the frozen car's are counted until its token goes.
+    let keys = format!(
+        "clock = \"realtime\"\nts = {ts}\ntime_limit_s = 5\n[rules]\nmax_missed_ticks = 1000"
+    );
+    let path = scenario(tmp.path(), "realtime-fault", &keys, &cars);
     let (race, out) = ("realtime-fault", tmp.path().join("run"));
     let endpoint = loopback_endpoint(free_loopback_port().unwrap());
     let grace = GRACE_S.to_string();
@@ -295,30 +390,112 @@ fn in_a_realtime_race_a_sigkilled_agent_s_car_is_retired_within_the_grace() {
         .iter()
         .map(|(car, profile)| agent(race, car, profile, &endpoint, &["--lease-ms", LEASE_MS]))
         .collect();
-    srv.wait_line("the start", |l| l.contains("started with 2 of 2 cars"));
+    srv.wait_line("the start", |l| l.contains("started with 3 of 3 cars"));
     std::thread::sleep(Duration::from_millis(500));
-    let kill_at = Instant::now();
+    let kill_at = time_of_day();
     agents[1].signal("KILL");
-    let (retired_at, _) =
-        srv.wait_line("the retirement", |l| l.contains("car doomed retired (agent_lost)"));
+    agents[2].signal("STOP");
+    let mut wall = Vec::new();
+    for car in ["killed", "frozen"] {
+        let (t, _) = stamped(&srv, &format!("{car}'s retirement"), |l| {
+            l.contains(&format!("car {car} retired (agent_lost)"))
+        });
+        wall.push(since(kill_at, t));
+    }
     srv.succeeds();
     agents[1].reap();
+    agents[2].signal("CONT");
+    let status = agents[2].exit_within(Duration::from_secs(20));
+    assert!(status.code().is_some(), "the frozen agent died of a signal: {status}");
     agents[0].succeeds();
-    let wall_s = retired_at.duration_since(kill_at).as_secs_f64();
-    eprintln!("realtime: retired {wall_s:.3} s after the kill");
-    assert!(wall_s <= GRACE_S + WALL_MARGIN_S, "{wall_s}");
     let results = json(&out.join("results.json"));
     assert_eq!(
         (results["aborted"].as_bool(), results["over"].as_str()),
         (Some(false), Some("time_limit"))
     );
-    let s = standing(&results, "doomed");
-    assert_eq!(
-        (s["status"].as_str(), s["reason"].as_str()),
-        (Some("retired"), Some("agent_lost")),
-        "{s}"
-    );
-    // Held, not missing: at most the ticks between its last command and the token's end.
-    assert!(s["missed_ticks"].as_u64().unwrap() <= 3, "{s}");
     assert_eq!(standing(&results, "quick")["status"], "running");
+    let events = events(&out);
+    for (car, wall_s) in ["killed", "frozen"].into_iter().zip(wall) {
+        let s = standing(&results, car);
+        assert_eq!(
+            (s["status"].as_str(), s["reason"].as_str()),
+            (Some("retired"), Some("agent_lost")),
+            "{s}"
+        );
+        let retired = events
+            .iter()
+            .find(|e| e["event"] == "retired" && e["car"] == car)
+            .unwrap_or_else(|| panic!("no retirement of {car} in events.jsonl"));
+        let race_s = retired["t_s"].as_f64().unwrap() - last_command_t(&out, car);
+        let silent = (race_s / ts).round() as u64;
+        let missed = s["missed_ticks"].as_u64().unwrap();
+        eprintln!(
+            "realtime: {car} retired {wall_s:.3} s after the signal, {race_s:.3} s of race time \
+             ({silent} ticks, {missed} missed) after its last command"
+        );
+        assert!(wall_s >= GRACE_S - EARLY_S, "{car}: retired before the grace: {wall_s}");
+        assert!(race_s < GRACE_S + 2.0 * ts + 1e-6, "{car}: {race_s} s of race time");
+        // Held, not missing: the killed agent's token went at once, so at most a few of its
+        // silent ticks count; the frozen one's stood about a lease, and its ticks after that
+        // count none.
+        if car == "killed" {
+            assert!(missed * 4 <= silent, "{car}: {missed} of {silent} silent ticks missed");
+        } else {
+            assert!(missed < silent, "{car}: {missed} of {silent} silent ticks missed");
+        }
+    }
+}
+
+/// The children of `pid` (from `/proc/*/stat`).
+fn children_of(pid: u32) -> Vec<u32> {
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Some(p) = entry.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else {
+            continue;
+        };
+        let stat = std::fs::read_to_string(entry.path().join("stat")).unwrap_or_default();
+        // pid (comm) state ppid ...: the comm may hold spaces, the rest does not.
+        let ppid =
+            stat.rsplit_once(')').and_then(|(_, r)| r.split_whitespace().nth(1)?.parse().ok());
+        if ppid == Some(pid) {
+            out.push(p);
+        }
+    }
+    out
+}
+
+/// Whether process `pid` still runs (a zombie does not).
+fn runs(pid: u32) -> bool {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    stat.rsplit_once(')').is_some_and(|(_, r)| !r.trim_start().starts_with('Z'))
+}
+
+/// `pitwall race` SIGKILLed mid-race (as a failing test's cleanup kills it, or the OOM killer)
+/// leaves no process behind: its server and agents get SIGTERM when it dies. The race is
+/// paced at real time so that, left alone, they would race on for most of a minute.
+#[test]
+fn a_sigkilled_pitwall_race_takes_its_server_and_agents_with_it() {
+    let _turn = shared();
+    let tmp = tempfile::tempdir().unwrap();
+    let path = scenario(tmp.path(), "orphans-race", "laps = 3\ntime_limit_s = 120", &CARS);
+    let args = procs::race_args(&path, &tmp.path().join("run"), &["--pace", "1"]);
+    let mut race = Proc::spawn("pitwall race", &args);
+    race.wait_line("the start", |l| l.contains("started with 3 of 3 cars"));
+    let children = children_of(race.pid());
+    assert_eq!(children.len(), 1 + CARS.len(), "a server and an agent a car: {children:?}");
+    race.signal("KILL");
+    race.reap();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let mut left = children.clone();
+    while !left.is_empty() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(50));
+        left.retain(|&p| runs(p));
+    }
+    for p in &left {
+        let _ = std::process::Command::new("kill").args(["-KILL", &p.to_string()]).status();
+    }
+    assert!(
+        left.is_empty(),
+        "still running 20 s after pitwall race died: {left:?} of {children:?}"
+    );
 }

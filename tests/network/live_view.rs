@@ -9,7 +9,6 @@
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::TcpStream;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::sync::mpsc::{self, Receiver};
 use std::time::{Duration, Instant};
 
@@ -278,29 +277,11 @@ fn the_live_page_draws_a_paced_race_in_chromium() {
     // Into target/report-screenshots/, beside the report's.
     let shots = Path::new(env!("CARGO_TARGET_TMPDIR")).parent().unwrap().join("report-screenshots");
     std::fs::create_dir_all(&shots).unwrap();
-    let child = Command::new("node")
-        .arg(browser_dir.join("live.mjs"))
-        .arg(format!("http://127.0.0.1:{port}/"))
-        .arg(&shots)
-        // pp laps slower than paper and so scans to the race's end: the page, up a few
-        // seconds into the race, still gets its scans.
-        .arg("pp")
-        .current_dir(&browser_dir)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .expect("node starts");
-    // Bounded: the script times out its own waits; this catches a hung browser.
-    let pid = child.id();
-    let (tx, rx) = mpsc::channel();
-    std::thread::spawn(move || {
-        let _ = tx.send(child.wait_with_output());
-    });
-    let Ok(output) = rx.recv_timeout(LIMIT + LIMIT / 2) else {
-        let _ = Command::new("kill").args(["-KILL", &pid.to_string()]).status();
-        panic!("the browser test did not finish in time");
-    };
-    let output = output.unwrap();
+    let url = format!("http://127.0.0.1:{port}/");
+    // pp laps slower than paper and so scans to the race's end: the page, up a few seconds
+    // into the race, still gets its scans.
+    let args = [url.as_ref(), shots.as_os_str(), "pp".as_ref()];
+    let output = browser::node(&browser_dir, "live.mjs", &args, LIMIT + LIMIT / 2);
     let (stdout, stderr) =
         (String::from_utf8_lossy(&output.stdout), String::from_utf8_lossy(&output.stderr));
     assert!(output.status.success(), "live.mjs failed:\n{stdout}\n{stderr}\nrace:\n{}", race.log());

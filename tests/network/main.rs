@@ -27,6 +27,7 @@ mod physical;
 mod plans;
 mod python_client;
 mod race_network;
+mod realtime_clock;
 mod report;
 mod report_browser;
 mod secure;

@@ -8,7 +8,6 @@
 //! What it needs, and when it may skip: `support/browser.rs`.
 
 use std::path::Path;
-use std::process::Command;
 use std::time::Duration;
 
 use pitwall::race::{read_run, run_in_process};
@@ -60,26 +59,7 @@ fn the_report_renders_in_chromium_and_its_replay_plays() {
 /// Runs `tests/browser/<script> REPORT OUTDIR` and returns the JSON summary it prints last;
 /// fails on its failure.
 fn node(browser_dir: &Path, script: &str, report: &Path, out: &Path) -> serde_json::Value {
-    let child = Command::new("node")
-        .arg(browser_dir.join(script))
-        .arg(report)
-        .arg(out)
-        .current_dir(browser_dir)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .expect("node starts");
-    // Bounded: the script times out its own waits; this catches a hung browser.
-    let pid = child.id();
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        let _ = tx.send(child.wait_with_output());
-    });
-    let Ok(output) = rx.recv_timeout(LIMIT) else {
-        let _ = Command::new("kill").args(["-KILL", &pid.to_string()]).status();
-        panic!("the browser test did not finish within {LIMIT:?}");
-    };
-    let output = output.unwrap();
+    let output = browser::node(browser_dir, script, &[report.as_os_str(), out.as_os_str()], LIMIT);
     let (stdout, stderr) =
         (String::from_utf8_lossy(&output.stdout), String::from_utf8_lossy(&output.stderr));
     assert!(output.status.success(), "{script} failed:\n{stdout}\n{stderr}");

@@ -70,12 +70,25 @@ fn the_networked_experiment_records_what_the_in_process_one_does() {
     let (a, b) = (std::fs::read_to_string(local).unwrap(), std::fs::read_to_string(&net).unwrap());
     assert!(a.lines().count() > 2400);
     assert_eq!(a, b, "the built-in experiment over Zenoh and the in-process one differ");
-    // The agent saw noisy states: the logged measurement is not the plant's telemetry.
+    // The agent saw noisy states: at each sample, the logged vx is the plant's (telemetry.csv,
+    // matched by time) plus noise of the scenario's σ = 0.01 m/s, no bias; not the same
+    // number written another way, nor another sample's.
     let telemetry = std::fs::read_to_string(run.join("telemetry.csv")).unwrap();
-    let true_vx: Vec<&str> =
-        telemetry.lines().skip(1).map(|l| l.split(',').nth(6).unwrap()).collect();
-    let measured_vx: Vec<&str> = a.lines().skip(3).map(|l| l.split(',').nth(6).unwrap()).collect();
-    assert_ne!(true_vx[100..110], measured_vx[100..110]);
+    let field = |l: &str, i: usize| l.split(',').nth(i).unwrap().parse::<f64>().unwrap();
+    let ms = |t: f64| (t * 1e3).round() as i64;
+    let true_vx: std::collections::HashMap<i64, f64> =
+        telemetry.lines().skip(1).map(|l| (ms(field(l, 1)), field(l, 6))).collect();
+    let noise: Vec<f64> = a
+        .lines()
+        .skip(3)
+        .filter_map(|l| Some(field(l, 6) - true_vx.get(&ms(field(l, 0)))?))
+        .collect();
+    assert!(noise.len() > 2400, "{} samples matched the telemetry", noise.len());
+    let n = noise.len() as f64;
+    let mean = noise.iter().sum::<f64>() / n;
+    let sd = (noise.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+    eprintln!("measured vx - true vx over {n} samples: mean {mean:.5}, sd {sd:.5} m/s");
+    assert!(mean.abs() < 0.001 && (0.009..0.011).contains(&sd), "mean {mean}, sd {sd}");
 }
 
 #[test]

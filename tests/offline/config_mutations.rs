@@ -203,10 +203,15 @@ proptest! {
             };
             let text = if target == 0 { &mutated } else { &b.text };
             // Errors are the expected outcome; the property is that there is one, not a panic.
-            // Every error names its file.
+            // Every error names the file that was mutated, and where in it: `FILE:LINE`.
             if let Err(e) = parse_scenario(&b.path, text, read) {
                 let msg = e.to_string();
-                prop_assert!(msg.contains(".toml"), "{msg}");
+                let mutated = if target == 0 { &b.path } else { &b.files[target - 1].0 };
+                let at = format!("{}:", mutated.display());
+                let located = msg.match_indices(&at).any(|(i, _)| {
+                    msg[i + at.len()..].starts_with(|c: char| c.is_ascii_digit())
+                });
+                prop_assert!(located, "the error does not locate {at}LINE: {msg}");
             }
             Ok(())
         })?;

@@ -66,6 +66,14 @@ impl Drop for Proc {
     }
 }
 
+/// SIGKILLs every process of the process group `pgid` (with `kill(1)`: no libc needed).
+pub fn kill_group(pgid: u32) {
+    let _ = Command::new("kill")
+        .args(["-KILL", "--", &format!("-{pgid}")])
+        .stderr(Stdio::null())
+        .status();
+}
+
 impl Proc {
     /// Starts the binary with `args`. A `race` or `sweep` must say where its results go
     /// (`--db` or `--no-db`): a test never writes to the user's results database.
