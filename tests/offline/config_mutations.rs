@@ -203,13 +203,17 @@ proptest! {
             };
             let text = if target == 0 { &mutated } else { &b.text };
             // Errors are the expected outcome; the property is that there is one, not a panic.
-            // Every error names the file that was mutated, and where in it: `FILE:LINE`.
+            // Every error names the file that was mutated, and for a TOML file where in it:
+            // `FILE:LINE` (a track can be wrong as a whole: too few points, a loop that does not
+            // close, so a track's error names the file, and its lines when it has some).
             if let Err(e) = parse_scenario(&b.path, text, read) {
                 let msg = e.to_string();
                 let mutated = if target == 0 { &b.path } else { &b.files[target - 1].0 };
                 let at = format!("{}:", mutated.display());
+                let csv = mutated.extension().is_some_and(|x| x == "csv");
                 let located = msg.match_indices(&at).any(|(i, _)| {
-                    msg[i + at.len()..].starts_with(|c: char| c.is_ascii_digit())
+                    let rest = &msg[i + at.len()..];
+                    csv || rest.starts_with(|c: char| c.is_ascii_digit())
                 });
                 prop_assert!(located, "the error does not locate {at}LINE: {msg}");
             }
