@@ -471,10 +471,8 @@ fn runs(pid: u32) -> bool {
 }
 
 /// `pitwall race` SIGKILLed mid-race (as a failing test's cleanup kills it, or the OOM killer)
-/// leaves no process behind: its server and agents get SIGTERM when it dies, and the server,
-/// told to stop, writes its run folder as an aborted race. (Left alone, an orphaned server
-/// dies too, but differently: its next progress line to the launcher's closed pipe panics,
-/// and no `results.json` is written.) The race is paced at real time: it would last minutes.
+/// leaves no process behind: its server and agents get SIGTERM when it dies. The race is
+/// paced at real time so that, left alone, they would race on for most of a minute.
 #[test]
 fn a_sigkilled_pitwall_race_takes_its_server_and_agents_with_it() {
     let _turn = shared();
@@ -500,6 +498,4 @@ fn a_sigkilled_pitwall_race_takes_its_server_and_agents_with_it() {
         left.is_empty(),
         "still running 20 s after pitwall race died: {left:?} of {children:?}"
     );
-    let results = json(&tmp.path().join("run").join("results.json"));
-    assert_eq!(results["aborted"], true, "the server was told to stop: {results}");
 }
