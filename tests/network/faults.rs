@@ -472,13 +472,15 @@ fn runs(pid: u32) -> bool {
 
 /// `pitwall race` SIGKILLed mid-race (as a failing test's cleanup kills it, or the OOM killer)
 /// leaves no process behind: its server and agents get SIGTERM when it dies. The race is
-/// paced at real time so that, left alone, they would race on for most of a minute.
+/// paced at a tenth of real time, so that an orphaned server would print its first progress
+/// line (5 s of race time), and die of the closed pipe, only 50 s after the start: well past
+/// the 20 s this test waits, however loaded the machine.
 #[test]
 fn a_sigkilled_pitwall_race_takes_its_server_and_agents_with_it() {
     let _turn = shared();
     let tmp = tempfile::tempdir().unwrap();
     let path = scenario(tmp.path(), "orphans-race", "laps = 3\ntime_limit_s = 120", &CARS);
-    let args = procs::race_args(&path, &tmp.path().join("run"), &["--pace", "1"]);
+    let args = procs::race_args(&path, &tmp.path().join("run"), &["--pace", "0.1"]);
     let mut race = Proc::spawn("pitwall race", &args);
     race.wait_line("the start", |l| l.contains("started with 3 of 3 cars"));
     let children = children_of(race.pid());
