@@ -36,6 +36,12 @@ pub struct JoinedCar {
     pub steps: u64,
     /// The tick of the last step.
     last_tick: u64,
+    /// Realtime with `compensate_link_delay`: the prediction over the link's delay.
+    pub predictor: Option<super::latency::Predictor>,
+    /// The ticks the next command will lag (set before each step; see `latency`).
+    pub lag: usize,
+    /// The last step's solve (s).
+    pub last_solve_s: f64,
 }
 
 impl JoinedCar {
@@ -46,7 +52,19 @@ impl JoinedCar {
         extra_compute: Duration,
     ) -> Self {
         let u_prev = [0.0, 0.0];
-        Self { car, race, controller, u_prev, key, extra_compute, steps: 0, last_tick: 0 }
+        Self {
+            car,
+            race,
+            controller,
+            u_prev,
+            key,
+            extra_compute,
+            steps: 0,
+            last_tick: 0,
+            predictor: None,
+            lag: 0,
+            last_solve_s: 0.0,
+        }
     }
 
     /// Opponent predictions so far: (from their plans, by CTRV); zeros without an NMPC.
@@ -74,6 +92,11 @@ impl JoinedCar {
         field: &[FieldCar],
     ) -> Command {
         let start = Instant::now();
+        // Where the car will be when this command applies, rather than where it was.
+        let state = match (&self.predictor, self.lag) {
+            (Some(p), lag) if lag > 0 => p.predict(&state, lag, &self.u_prev),
+            _ => state,
+        };
         let me = (self.car.as_str(), state, self.u_prev);
         let scan = scan.map(super::scans::view);
         let c = step_car(&mut self.controller, me, (tick, t), obstacles, field, scan);
@@ -84,6 +107,10 @@ impl JoinedCar {
         }
         let mut stats = SolveStats::from_control(&c);
         stats.solve_ms = start.elapsed().as_secs_f64() * 1e3;
+        self.last_solve_s = start.elapsed().as_secs_f64();
+        if let Some(p) = &mut self.predictor {
+            p.sent(c.u);
+        }
         self.u_prev = c.u;
         self.steps += 1;
         self.last_tick = tick;

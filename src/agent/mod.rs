@@ -29,10 +29,13 @@
 //! - `plans`: the other cars' plans heard on `car/*/plan` (subscribed only by an agent with
 //!   an opponent-aware car), kept for the opponents' predictions. Agents publish their own
 //!   only when some car of the race reads them ([`crate::proto::RaceInfo::plans`]).
+//! - `latency`: the link's delay and the clocks' offset, from the ticks' clock and timed
+//!   round trips; the realtime prediction over the delay (a profile's `compensate_link_delay`).
 //! - `running`: the loop once joined.
 
 mod car;
 mod join;
+mod latency;
 mod plans;
 mod running;
 mod scans;
@@ -345,7 +348,12 @@ async fn race(
             join::claim_retrying(session, race, &c.car, c.credential.as_deref(), until).await?;
         let controller = controller_from_profile(p, track.clone(), info.ts);
         let ids = (race.clone(), c.car.clone());
-        joined.push(JoinedCar::new(ids, controller, key, opts.extra_compute));
+        let mut car = JoinedCar::new(ids, controller, key, opts.extra_compute);
+        if info.clock == ClockMode::Realtime && p.compensate_link_delay {
+            car.predictor =
+                Some(latency::Predictor::new(crate::model::Prediction::new(p.vehicle, info.ts)));
+        }
+        joined.push(car);
         publishers.push(publisher);
     }
     // Held until the agent returns: dropping a token tells the server the car is gone.
@@ -370,7 +378,7 @@ async fn race(
         info.obstacles.clone().into(),
         (scans.clone(), info.clock == ClockMode::Lockstep),
     );
-    let report = run.race(session, &ticks, &events, shutdown).await;
+    let report = run.race(session, (race, info.ts), &ticks, &events, shutdown).await;
     if let Some(b) = &book {
         let dropped = b.lock().unwrap_or_else(|p| p.into_inner()).dropped;
         if dropped > 0 {

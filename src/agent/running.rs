@@ -12,13 +12,14 @@ use zenoh::sample::Sample;
 use zenoh::Session;
 
 use super::car::JoinedCar;
+use super::latency::{Latency, PROBE_EVERY};
 use super::plans::{Kept, SharedBook};
 use super::scans::ScanSlot;
 use super::{AgentError, AgentReport, Ending};
 use crate::control::view::FieldCar;
 use crate::model::State;
 use crate::net::{self, NetError};
-use crate::proto::{self, CarId, CarStatus, Command, Scan, Tick};
+use crate::proto::{self, keys, CarId, CarStatus, Command, RaceId, Scan, Tick};
 use crate::track::Obstacle;
 
 /// How often the agent checks that its router (the server) is still connected, and how many
@@ -66,6 +67,14 @@ pub struct Running {
     /// tick is answered only with the scan taken at it.
     scans: Vec<Option<Arc<ScanSlot>>>,
     lockstep: bool,
+    /// The link to the server, measured (shared with the round-trip probe).
+    latency: Arc<Mutex<Latency>>,
+}
+
+/// The agent's clock: ns since the Unix epoch.
+fn clock_ns() -> u64 {
+    let since = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH);
+    since.map_or(0, |d| d.as_nanos() as u64)
 }
 
 impl Running {
@@ -88,6 +97,7 @@ impl Running {
             sent: Vec::new(),
             scans,
             lockstep,
+            latency: Arc::default(),
         }
     }
 
@@ -102,6 +112,15 @@ impl Running {
                     tick.cars.iter().any(|c| c.id == d.car && c.status == CarStatus::Running);
                 running && slot.due(tick.tick) && slot.latest().is_none_or(|l| l.tick != tick.tick)
             })
+    }
+
+    /// Notes tick `t`'s apparent delay, and sets each car's lag for its step (realtime only).
+    fn note_delay(&mut self, t: &Tick, received_ns: u64, ts: f64) {
+        let mut latency = self.latency.lock().unwrap_or_else(|p| p.into_inner());
+        let apparent = latency.tick(t.sent_ns, received_ns);
+        for d in self.joined.iter_mut() {
+            d.lag = if self.lockstep { 0 } else { latency.lag_ticks(apparent, d.last_solve_s, ts) };
+        }
     }
 
     fn report(&self, ending: Ending) -> AgentReport {
@@ -120,6 +139,7 @@ impl Running {
     pub async fn race(
         mut self,
         session: &Session,
+        (race, ts): (&RaceId, f64),
         ticks: &RingChannelHandler<Sample>,
         events: &FifoChannelHandler<Sample>,
         shutdown: impl Future<Output = ()>,
@@ -128,6 +148,10 @@ impl Running {
         let mut no_router = 0u32;
         let mut shutdown = std::pin::pin!(shutdown);
         let closed = |what: &str| AgentError::Net(NetError::Closed { what: what.to_owned() });
+        let probe =
+            tokio::spawn(probe(session.clone(), keys::standings(race), self.latency.clone()));
+        let _stop_probe = AbortOnDrop(probe);
+        let mut said = tokio::time::Instant::now();
         loop {
             tokio::select! {
                 biased;
@@ -142,8 +166,12 @@ impl Running {
                 }
                 tick = ticks.recv_async() => {
                     let sample = tick.map_err(|_| closed("receiving ticks"))?;
+                    let received_ns = clock_ns();
                     match net::decode_sample::<Tick>(&sample) {
-                        Ok(t) => self.on_tick(&t).await?,
+                        Ok(t) => {
+                            self.note_delay(&t, received_ns, ts);
+                            self.on_tick(&t).await?
+                        }
                         Err(e) => tracing::warn!(error = %e, "dropping a tick that does not decode"),
                     }
                     if self.all_out() {
@@ -151,6 +179,16 @@ impl Running {
                     }
                 }
                 _ = watchdog.tick() => {
+                    if said.elapsed() >= SAY_EVERY {
+                        said = tokio::time::Instant::now();
+                        if let Some(e) = self.latency.lock().unwrap_or_else(|p| p.into_inner()).estimate() {
+                            tracing::info!(
+                                "link to the server: round trip {:.1} ms, one way {:.1} ms, \
+                                 this clock {:+.1} ms from the server's",
+                                e.rtt_s * 1e3, e.one_way_s * 1e3, e.offset_s * 1e3
+                            );
+                        }
+                    }
                     let routers = session.info().routers_zid().await.count();
                     no_router = if routers == 0 { no_router + 1 } else { 0 };
                     if no_router >= WATCHDOG_MISSES {
@@ -267,6 +305,33 @@ impl Running {
                 self.status[i] = Some(CarStatus::Retired { reason: reason.to_owned() });
             }
             _ => {}
+        }
+    }
+}
+
+/// How often the agent logs its link's estimates (at info level: `RUST_LOG=info`).
+const SAY_EVERY: Duration = Duration::from_secs(5);
+
+/// Aborts a task when dropped: the probe ends with the race loop.
+struct AbortOnDrop(tokio::task::JoinHandle<()>);
+
+impl Drop for AbortOnDrop {
+    fn drop(&mut self) {
+        self.0.abort();
+    }
+}
+
+/// Times a round trip to the server every [`PROBE_EVERY`]: a `get` of `standings`, which the
+/// server answers from its race loop. A query that gets no answer within a second is no
+/// sample (the link may be cut).
+async fn probe(session: Session, key: String, latency: Arc<Mutex<Latency>>) {
+    let mut every = tokio::time::interval(PROBE_EVERY);
+    loop {
+        every.tick().await;
+        let start = std::time::Instant::now();
+        let answer = net::query_json::<proto::Standings>(&session, &key, Duration::from_secs(1));
+        if answer.await.is_ok() {
+            latency.lock().unwrap_or_else(|p| p.into_inner()).round_trip(start.elapsed());
         }
     }
 }

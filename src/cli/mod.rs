@@ -30,6 +30,7 @@ mod common;
 mod drive;
 mod race;
 mod report;
+mod router;
 mod schema;
 mod secure;
 mod server;
@@ -87,6 +88,9 @@ enum Command {
     /// before the end of the race (and did not come back within --wait-for-server-s), 1 on
     /// any error.
     Agent(agent::AgentArgs),
+    /// A Zenoh router alone, for a host whose agents reach the race through a router of their
+    /// own: they connect to it, it connects to the server (router to router).
+    Router(router::RouterArgs),
     /// Write the JSON Schemas (draft 2020-12) of the wire messages, one file per message, as
     /// checked in under docs/schema/.
     Schema(schema::SchemaArgs),
@@ -109,6 +113,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Secure(args) => secure::run(args).map(done),
         Command::Sysid(args) => sysid::run(args).map(done),
         Command::Agent(args) => agent::run(args),
+        Command::Router(args) => router::run(args).map(done),
         Command::Schema(args) => schema::run(args).map(done),
     }
 }

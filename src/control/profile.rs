@@ -18,6 +18,15 @@ pub struct Profile {
     pub controller: ControllerConfig,
     /// The prediction model's parameters, which may differ from the plant's on purpose.
     pub vehicle: VehicleParams,
+    /// An agent in a realtime race predicts the car's state over its link's delay before each
+    /// step (`agent::latency`). Written out only when off, so that the records of races
+    /// before it existed stay as they were.
+    #[serde(skip_serializing_if = "is_true")]
+    pub compensate_link_delay: bool,
+}
+
+fn is_true(b: &bool) -> bool {
+    *b
 }
 
 /// The closed set of controller variants, each with its resolved tuning.

@@ -364,7 +364,7 @@ mod tests {
             status: CarStatus::Running,
             laps: 0,
         };
-        Tick { v: Version, tick: k, t: k as f64 * 0.033, cars: vec![car] }
+        Tick { v: Version, tick: k, t: k as f64 * 0.033, sent_ns: 0, cars: vec![car] }
     }
 
     #[tokio::test]

@@ -274,6 +274,7 @@ mod tests {
             v: Version,
             tick: 100,
             t: 3.3,
+            sent_ns: 0,
             cars: vec![CarTick {
                 id: "a".parse().unwrap(),
                 state,
@@ -316,7 +317,7 @@ mod tests {
         let few = Scan { ranges: vec![1.0; 50], ..scan };
         assert_eq!(LiveScan::of(&few).r.len(), 50, "a small scan is sent whole");
         let car: CarId = "a".parse().unwrap();
-        let t = Tick { v: Version, tick: 6, t: 0.2, cars: vec![] };
+        let t = Tick { v: Version, tick: 6, t: 0.2, sent_ns: 0, cars: vec![] };
         let v: Value = serde_json::from_str(&tick(&t, &HashMap::new(), &[(&car, &s)])).unwrap();
         assert_eq!(v["scans"]["a"]["r"].as_array().map(Vec::len), Some(SCAN_BEAMS), "{v}");
     }

@@ -213,6 +213,10 @@ pub struct Tick {
     pub tick: u64,
     /// Race time at tick k (s): `k * Ts`, in either clock.
     pub t: f64,
+    /// The server's clock when it published this tick (ns since the Unix epoch; a tick
+    /// published again carries the time of that publication). Not part of the race: an agent
+    /// compares it with its own clock to estimate its delay and the clocks' offset.
+    pub sent_ns: u64,
     /// Every car of the race, running or not: opponents are part of what an agent sees.
     pub cars: Vec<CarTick>,
 }

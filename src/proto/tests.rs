@@ -33,6 +33,7 @@ fn tick() -> Tick {
         v: Version,
         tick: 7,
         t: 0.231,
+        sent_ns: 1_700_000_000_123_456_789,
         cars: vec![
             CarTick {
                 id: car("blue"),
@@ -409,13 +410,14 @@ prop_compose! {
     fn tick_strategy()(
         tick in any::<u64>(),
         t in finite(),
+        sent_ns in any::<u64>(),
         cars in prop::collection::vec(
             (id_strategy(), prop::array::uniform6(finite()), status_strategy(), any::<u32>())
                 .prop_map(|(id, state, status, laps)| CarTick { id, state, status, laps }),
             0..8,
         ),
     ) -> Tick {
-        Tick { v: Version, tick, t, cars }
+        Tick { v: Version, tick, t, sent_ns, cars }
     }
 }
 

@@ -98,7 +98,13 @@ pub(crate) fn parse_profile_for(
         }
     };
     validate_vehicle(&doc, &raw.vehicle, &keys!["vehicle"])?;
-    Ok(Profile { name, description: raw.description, controller, vehicle: raw.vehicle })
+    Ok(Profile {
+        name,
+        description: raw.description,
+        controller,
+        vehicle: raw.vehicle,
+        compensate_link_delay: raw.compensate_link_delay,
+    })
 }
 
 /// Runs [`VehicleParams::validate`] and points at the parameter it names

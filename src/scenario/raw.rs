@@ -237,6 +237,14 @@ pub struct RawProfile {
     /// The model the controller believes; defaults to the true (paper's) parameters.
     #[serde(default)]
     pub vehicle: VehicleParams,
+    /// In a realtime race over Zenoh, predict the car's state forward over the link's delay
+    /// before each step (`src/agent/latency.rs`); `false` steps from the measured state.
+    #[serde(default = "yes")]
+    pub compensate_link_delay: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 fn default_laps() -> u32 {

@@ -83,8 +83,9 @@ pub fn scan(scan: &CarScan, lidar: &LidarSpec) -> proto::Scan {
     }
 }
 
-/// The `tick` message of a snapshot; `ids` are the cars' wire ids, in starting order.
-pub fn tick(snapshot: &Snapshot, ids: &[CarId]) -> Tick {
+/// The `tick` message of a snapshot; `ids` are the cars' wire ids, in starting order; sent at
+/// `sent_ns` on the server's clock.
+pub fn tick(snapshot: &Snapshot, ids: &[CarId], sent_ns: u64) -> Tick {
     let cars = snapshot
         .cars
         .iter()
@@ -102,7 +103,13 @@ pub fn tick(snapshot: &Snapshot, ids: &[CarId]) -> Tick {
             laps: c.laps,
         })
         .collect();
-    Tick { v: Version, tick: snapshot.tick, t: snapshot.t_s, cars }
+    Tick { v: Version, tick: snapshot.tick, t: snapshot.t_s, sent_ns, cars }
+}
+
+/// The server's clock: ns since the Unix epoch (0 for a clock set before it).
+pub fn clock_ns() -> u64 {
+    let since = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH);
+    since.map_or(0, |d| d.as_nanos() as u64)
 }
 
 /// A world event on the wire: its `event` tag as the kind, its time, the other fields as data.

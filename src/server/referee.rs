@@ -352,7 +352,7 @@ impl<'a> Referee<'a> {
                 self.wire.put_scan(i, &publish::scan(scan, lidar)).await;
             }
         }
-        let tick = publish::tick(self.session.observations(), &self.ids);
+        let tick = publish::tick(self.session.observations(), &self.ids, publish::clock_ns());
         self.wire.put(&self.wire.tick, &tick).await;
     }
 

@@ -21,7 +21,9 @@
 
 mod attacks;
 mod faults;
+mod hosts;
 mod lidar;
+mod link;
 mod live_view;
 mod physical;
 mod plans;

@@ -165,6 +165,7 @@ async fn ticks_reach_the_client_and_commands_reach_the_router() {
         v: Version,
         tick: 12,
         t: 0.396,
+        sent_ns: 1_700_000_000_000_000_000,
         cars: vec![CarTick {
             id: blue.clone(),
             state: [1.25, -3.5, 0.785, 2.0, 0.01, -0.2],

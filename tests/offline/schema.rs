@@ -148,7 +148,17 @@ fn every_variant_of_the_tagged_enums_validates() {
         [CarStatus::Running, CarStatus::Finished, CarStatus::Retired { reason: "stuck".into() }];
     for status in statuses {
         let cars = vec![CarTick { id: car("a"), state: [0.5; 6], status, laps: 2 }];
-        check(&tick, "tick", &Tick { v: proto::Version, tick: 3, t: 0.099, cars });
+        check(
+            &tick,
+            "tick",
+            &Tick {
+                v: proto::Version,
+                tick: 3,
+                t: 0.099,
+                sent_ns: 1_700_000_000_000_000_000,
+                cars,
+            },
+        );
     }
     let reply = validator("join-reply");
     let outcomes = [

@@ -39,7 +39,7 @@ pub fn race() -> Race {
     let mut race = Race { ticks: Vec::new(), events: Vec::new(), standings: Vec::new() };
     while !session.is_over() {
         let snapshot = session.observations().clone();
-        race.ticks.push(publish::tick(&snapshot, &ids));
+        race.ticks.push(publish::tick(&snapshot, &ids, publish::clock_ns()));
         let field: Vec<FieldCar> = snapshot
             .cars
             .iter()

@@ -426,6 +426,8 @@ class Tick:
     tick: int
     t: float
     cars: dict[str, CarState]
+    #: The server's clock when it published the tick (ns since the Unix epoch).
+    sent_ns: int = 0
 
 
 def decode_tick(payload: bytes | str) -> Tick:
@@ -433,7 +435,7 @@ def decode_tick(payload: bytes | str) -> Tick:
     kind = "tick"
     obj = parse_json(kind, payload)
     _version(kind, obj)
-    o = _Obj(kind, "", obj, ["v", "tick", "t", "cars"])
+    o = _Obj(kind, "", obj, ["v", "tick", "t", "sent_ns", "cars"])
     cars: dict[str, CarState] = {}
     for i, c in enumerate(o.list("cars")):
         b = _Obj(kind, f"cars[{i}]: ", c, ["id", "state", "status", "laps"])
@@ -450,7 +452,7 @@ def decode_tick(payload: bytes | str) -> Tick:
         state = np.array(_floats(b, "state", 6), dtype=np.float64)
         state.setflags(write=False)
         cars[cid] = CarState(cid, state, kind_, reason, b.int("laps"))
-    return Tick(o.int("tick"), o.float("t"), cars)
+    return Tick(o.int("tick"), o.float("t"), cars, o.int("sent_ns"))
 
 
 @dataclass(frozen=True)

@@ -28,7 +28,7 @@ RACE_INFO = {  # §7.1, with the whole CSV
     "plans": False,
 }
 
-TICK = """{"v": 2, "tick": 7, "t": 0.231, "cars": [
+TICK = """{"v": 2, "tick": 7, "t": 0.231, "sent_ns": 1700000000123456789, "cars": [
  {"id": "paper", "state": [1.0, 2.0, 0.5, 3.0, -0.1, 0.2], "status": {"kind": "running"}, "laps": 1},
  {"id": "strict", "state": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0], "status": {"kind": "retired", "reason": "agent_lost"}, "laps": 0},
  {"id": "pure-pursuit", "state": [14.2, -3.1, 6.9, 0.0, 0.0, 0.0], "status": {"kind": "finished"}, "laps": 2}]}"""

@@ -2,6 +2,9 @@
 //! ([`browser`]), and the machine ([`alone`], [`shared`]).
 
 pub mod browser;
+pub mod deployed;
+pub mod link;
+pub mod netns;
 pub mod procs;
 
 use std::sync::{RwLock, RwLockReadGuard, RwLockWriteGuard};

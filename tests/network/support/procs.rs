@@ -70,12 +70,26 @@ impl Proc {
     /// Starts the binary with `args`. A `race` or `sweep` must say where its results go
     /// (`--db` or `--no-db`): a test never writes to the user's results database.
     pub fn spawn(name: &str, args: &[String]) -> Proc {
+        Proc::spawn_in(name, None, args)
+    }
+
+    /// [`Proc::spawn`] inside the network namespace `netns` (`ip netns exec`), when given.
+    pub fn spawn_in(name: &str, netns: Option<&str>, args: &[String]) -> Proc {
         let records = matches!(args.first().map(String::as_str), Some("race" | "sweep"));
         assert!(
             !records || args.iter().any(|a| a == "--db" || a == "--no-db"),
             "{name}: pass --db or --no-db, so that the test leaves runs/pitwall.sqlite alone"
         );
-        let mut child = Command::new(env!("CARGO_BIN_EXE_pitwall"))
+        let exe = env!("CARGO_BIN_EXE_pitwall");
+        let mut command = match netns {
+            Some(ns) => {
+                let mut c = Command::new("ip");
+                c.args(["netns", "exec", ns, exe]);
+                c
+            }
+            None => Command::new(exe),
+        };
+        let mut child = command
             .args(args)
             .env("NO_COLOR", "1")
             .stdin(Stdio::null())
