@@ -26,7 +26,7 @@ fn originals() -> Vec<(&'static str, Value)> {
         ),
         (
             "tick",
-            json!({ "v": 2, "tick": 7, "t": 0.231, "cars": [
+            json!({ "v": 2, "tick": 7, "t": 0.231, "sent_ns": 1_700_000_000_123_456_789u64, "cars": [
                 { "id": "a", "state": state, "status": { "kind": "running" }, "laps": 1 },
                 { "id": "b", "state": state, "status": { "kind": "retired", "reason": "stuck" },
                   "laps": 0 },
