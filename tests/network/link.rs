@@ -105,6 +105,9 @@ async fn delay_and_jitter_arrive_as_drawn() {
     let mean = drawn.iter().map(|d| ms(*d)).sum::<f64>() / drawn.len() as f64;
     assert!(quantile(&drawn, 0.0) >= 15 * MS && quantile(&drawn, 1.0) <= 25 * MS, "{drawn:?}");
     assert!((mean - 20.0).abs() < 1.0, "mean draw {mean} ms");
+    // Uniform over [15, 25] ms: its 10 % to 90 % quantiles are 8 ms apart.
+    let drawn_width = quantile(&drawn, 0.9) - quantile(&drawn, 0.1);
+    assert!(drawn_width >= 6 * MS, "draws spread {:.2} ms, not ± 5 ms", ms(drawn_width));
     let mut got: Vec<Duration> = seen.iter().map(|(_, sent, at)| *at - *sent).collect();
     got.sort();
     let (lo, med, p10, p90) =
