@@ -142,7 +142,7 @@ fn an_agent_host_cut_for_half_a_second_drives_on() {
         let Some((status, reason, gap)) = partitioned(n, 500 * MS, 1000) else { return };
         eprintln!("cut 0.5 s, run {n}: a {status} {reason}; longest gap {gap:.3} s");
         assert_eq!(status, "finished", "{reason}");
-        assert!(gap >= 0.45 && gap < 1.5, "gap {gap:.3} s for a 0.5 s cut");
+        assert!((0.45..1.5).contains(&gap), "gap {gap:.3} s for a 0.5 s cut");
     }
 }
 
