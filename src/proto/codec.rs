@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize, Serializer};
 /// The wire protocol version, carried as `"v"` in every message. Bump it on any change a peer
 /// built from an older version would misread (messages refuse unknown fields, so adding a
 /// field is such a change).
-pub const PROTOCOL_VERSION: u32 = 2;
+pub const PROTOCOL_VERSION: u32 = 3;
 
 /// The `"v"` field of every message: serializes as [`PROTOCOL_VERSION`] and only deserializes
 /// from it, so a message value in memory is always of this version.

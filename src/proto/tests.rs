@@ -196,7 +196,7 @@ fn every_message_round_trips() {
 #[test]
 fn the_wire_form_is_plain_json_with_v() {
     let json: serde_json::Value = serde_json::from_slice(&encode(&command())).unwrap();
-    assert_eq!(json["v"], 2);
+    assert_eq!(json["v"], 3);
     assert_eq!(json["car"], "blue");
     assert_eq!(json["stats"]["status"], "max_iterations");
     let json: serde_json::Value = serde_json::from_slice(&encode(&tick())).unwrap();
@@ -240,20 +240,26 @@ fn oversized_payloads_are_refused_before_parsing() {
 
 #[test]
 fn a_wrong_version_names_both_versions() {
-    assert_eq!(PROTOCOL_VERSION, 2);
+    assert_eq!(PROTOCOL_VERSION, 3);
     // A command of version 1 (its proof was the session key itself) is refused as such.
-    let json = String::from_utf8(encode(&command())).unwrap().replace("\"v\":2", "\"v\":1");
+    let json = String::from_utf8(encode(&command())).unwrap().replace("\"v\":3", "\"v\":1");
     let err = decode::<Command>(json.as_bytes()).unwrap_err();
-    assert!(matches!(err, DecodeError::Version { got: 1, expected: 2, .. }), "{err:?}");
+    assert!(matches!(err, DecodeError::Version { got: 1, expected: 3, .. }), "{err:?}");
     let msg = err.to_string();
     assert!(
-        msg.contains("protocol version mismatch: the message has v = 1, this build speaks v = 2"),
+        msg.contains("protocol version mismatch: the message has v = 1, this build speaks v = 3"),
         "{msg}"
     );
+    // A tick of version 2 (it had no `sent_ns`) is a version mismatch, not a missing field.
+    let mut v2: serde_json::Value = serde_json::from_slice(&encode(&tick())).unwrap();
+    v2["v"] = 2.into();
+    v2.as_object_mut().unwrap().remove("sent_ns");
+    let err = decode::<Tick>(v2.to_string().as_bytes()).unwrap_err();
+    assert!(matches!(err, DecodeError::Version { got: 2, expected: 3, .. }), "{err:?}");
     // A message of a future version with fields this build does not know is still reported
     // as a version mismatch, not as an unknown field.
-    let future = br#"{"v":3,"car":"blue","tick":1,"input":[0,0],"throttle_map":"x"}"#;
-    assert!(matches!(decode::<Command>(future), Err(DecodeError::Version { got: 3, .. })));
+    let future = br#"{"v":4,"car":"blue","tick":1,"input":[0,0],"throttle_map":"x"}"#;
+    assert!(matches!(decode::<Command>(future), Err(DecodeError::Version { got: 4, .. })));
     let none = br#"{"car":"blue","tick":1}"#;
     assert!(matches!(decode::<Command>(none), Err(DecodeError::MissingVersion { .. })));
 }
@@ -304,7 +310,7 @@ fn a_non_finite_state_does_not_survive_the_wire() {
 fn empty_and_garbage_payloads_are_errors() {
     assert!(matches!(decode::<Command>(b""), Err(DecodeError::Empty { .. })));
     assert!(matches!(decode::<Command>(b"   "), Err(DecodeError::Empty { .. })));
-    for bad in [&b"null"[..], b"[]", b"\"hi\"", b"{", b"\xff\xfe", b"{\"v\":2}"] {
+    for bad in [&b"null"[..], b"[]", b"\"hi\"", b"{", b"\xff\xfe", b"{\"v\":3}"] {
         assert!(decode::<Command>(bad).is_err(), "{bad:?}");
     }
 }

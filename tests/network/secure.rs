@@ -257,7 +257,7 @@ async fn rogue_queryables(rogue_b: &Session, race: &RaceId) -> Vec<Queryable<()>
         outcome: proto::JoinOutcome::Accepted { session_key: "0".repeat(32) },
     };
     let answers = [
-        (keys::info(race), b"{\"v\":2,\"race\":\"rogue\"}".to_vec()),
+        (keys::info(race), b"{\"v\":3,\"race\":\"rogue\"}".to_vec()),
         (keys::join(race, &a), proto::encode(&join)),
     ];
     let mut queryables = Vec::new();

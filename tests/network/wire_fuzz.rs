@@ -74,7 +74,7 @@ async fn fuzz(session: Session, race: RaceId) -> (Counts, u64, u64) {
     for k in 0..100u64 {
         let car = CarId::new(CARS[(k % 3) as usize].0).unwrap();
         let body = match k % 3 {
-            0 => b"{\"v\":2,\"car\":".to_vec(),
+            0 => b"{\"v\":3,\"car\":".to_vec(),
             1 => proto::encode(&proto::JoinRequest {
                 v: Version,
                 car: CarId::new("ghost").unwrap(),

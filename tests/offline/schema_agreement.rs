@@ -14,19 +14,19 @@ fn originals() -> Vec<(&'static str, Value)> {
     vec![
         (
             "race-info",
-            json!({ "v": 2, "race": "r", "track": { "name": "t", "csv": "0,0,1,1\n" },
+            json!({ "v": 3, "race": "r", "track": { "name": "t", "csv": "0,0,1,1\n" },
                 "obstacles": [{ "x": 1.0, "y": 2.0, "radius": 1.0 }], "laps": 2, "ts": 0.033,
                 "time_limit_s": 180.0, "clock": "lockstep",
                 "cars": [{ "id": "a", "profile": "p", "taken": false }], "plans": false }),
         ),
-        ("join-request", json!({ "v": 2, "car": "a", "credential": "", "agent": "x" })),
+        ("join-request", json!({ "v": 3, "car": "a", "credential": "", "agent": "x" })),
         (
             "join-reply",
-            json!({ "v": 2, "car": "a", "outcome": { "result": "accepted", "session_key": "k" } }),
+            json!({ "v": 3, "car": "a", "outcome": { "result": "accepted", "session_key": "k" } }),
         ),
         (
             "tick",
-            json!({ "v": 2, "tick": 7, "t": 0.231, "sent_ns": 1_700_000_000_123_456_789u64, "cars": [
+            json!({ "v": 3, "tick": 7, "t": 0.231, "sent_ns": 1_700_000_000_123_456_789u64, "cars": [
                 { "id": "a", "state": state, "status": { "kind": "running" }, "laps": 1 },
                 { "id": "b", "state": state, "status": { "kind": "retired", "reason": "stuck" },
                   "laps": 0 },
@@ -34,20 +34,20 @@ fn originals() -> Vec<(&'static str, Value)> {
         ),
         (
             "command",
-            json!({ "v": 2, "car": "a", "tick": 42, "input": [0.7, -0.12],
+            json!({ "v": 3, "car": "a", "tick": 42, "input": [0.7, -0.12],
                 "stats": { "status": "converged", "solve_ms": 3.25, "inner_iterations": 120,
                     "outer_iterations": 1 },
                 "proof": "881380c34d0109e804b4b863c5c1da1d7c8ad1d58bbec350e98677e3da9fb3cc" }),
         ),
-        ("plan", json!({ "v": 2, "car": "a", "tick": 3, "positions": [[1.0, 2.0]] })),
+        ("plan", json!({ "v": 3, "car": "a", "tick": 3, "positions": [[1.0, 2.0]] })),
         (
             "event",
-            json!({ "v": 2, "kind": "overtake", "t": 4.0,
+            json!({ "v": 3, "kind": "overtake", "t": 4.0,
                 "data": { "car": "a", "passed": "b", "lap": 2 } }),
         ),
         (
             "standings",
-            json!({ "v": 2, "t": 1.0, "data": { "ticks": 30, "over": null, "leaderboard": [] } }),
+            json!({ "v": 3, "t": 1.0, "data": { "ticks": 30, "over": null, "leaderboard": [] } }),
         ),
     ]
 }
@@ -83,7 +83,8 @@ fn mutations(name: &str) -> Vec<Edit> {
     let mut edits = vec![
         Set("/extra", x()),
         Set("/v", json!(1)),
-        Set("/v", json!(3)),
+        Set("/v", json!(2)),
+        Set("/v", json!(4)),
         Set("/v", json!("1")),
         Set("/v", json!(1.5)),
         Set("/v", json!(null)),

@@ -536,7 +536,7 @@ class Race:
 
     def standings(self, timeout_s: float = QUERY_TIMEOUT_S) -> dict | None:
         """The newest standings (protocol.md §6.4, §7.8), asked with ``get`` on the standings
-        key: the whole message, ``{"v": 2, "t": ..., "data": {"ticks", "over", "leaderboard"}}``.
+        key: the whole message, ``{"v": 3, "t": ..., "data": {"ticks", "over", "leaderboard"}}``.
         Falls back to the last one published; None if there is none."""
         try:
             st = self._query(self.prefix + "standings", decode=m.decode_standings, timeout_s=timeout_s)

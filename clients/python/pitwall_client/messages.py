@@ -1,7 +1,7 @@
 """The messages of protocol.md §7, encoded and decoded exactly as the spec says.
 
 Decoding is as strict as the server's (protocol.md §1.3, §8.1): one JSON value and nothing after
-it, ``"v": 2`` at the top level (§1.4), every field required and no unknown or duplicate field at
+it, ``"v": 3`` at the top level (§1.4), every field required and no unknown or duplicate field at
 any level, integers where the spec says *integer*, ids by the grammar of §1.2, size limits of
 §1.5 checked before parsing. Errors are :class:`~pitwall_client.errors.DecodeError` with the
 server's ``decoding <kind>: ...`` shape.
@@ -29,7 +29,7 @@ import numpy as np
 
 from .errors import CommandError, DecodeError
 
-PROTOCOL_VERSION = 2
+PROTOCOL_VERSION = 3
 """protocol.md §1.4."""
 
 SMALL_LIMIT = 65_536
@@ -476,7 +476,7 @@ def decode_event(payload: bytes | str) -> Event:
 
 def decode_standings(payload: bytes | str) -> dict:
     """Decodes a ``Standings`` message (protocol.md §6.4, §7.8): the whole object,
-    ``{"v": 2, "t": ..., "data": {"ticks", "over", "leaderboard": [...]}}``."""
+    ``{"v": 3, "t": ..., "data": {"ticks", "over", "leaderboard": [...]}}``."""
     kind = "standings"
     obj = parse_json(kind, payload)
     _version(kind, obj)

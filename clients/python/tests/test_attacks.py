@@ -22,7 +22,7 @@ def test_a_rogue_info_queryable_beside_the_server_is_refused(tmp_path, pitwall_b
                        join_timeout_s=2) as procs:
         rogue = zenoh.open(make_config(procs.endpoint))
         try:
-            answer = b'{"v":2,"race":"pyrogue","rogue":true}'
+            answer = b'{"v":3,"race":"pyrogue","rogue":true}'
             q = rogue.declare_queryable("pitwall/pyrogue/info",
                                         lambda query: query.reply(query.key_expr, answer))
             with pytest.raises(pc.ProtocolError, match=r"two different answers.*protocol.md §2.4") as e:

@@ -18,7 +18,7 @@ from conftest import TRACKS
 CSV = (TRACKS / "paper-track1.csv").read_text()
 
 RACE_INFO = {  # §7.1, with the whole CSV
-    "v": 2, "race": "paper-track1-obstacles-1",
+    "v": 3, "race": "paper-track1-obstacles-1",
     "track": {"name": "paper-track1", "csv": CSV},
     "obstacles": [{"x": 31.0, "y": -4.0, "radius": 1.0}, {"x": 26.65, "y": -6.65, "radius": 1.0}],
     "laps": 2, "ts": 0.033, "time_limit_s": 180.0, "clock": "lockstep",
@@ -28,16 +28,16 @@ RACE_INFO = {  # §7.1, with the whole CSV
     "plans": False,
 }
 
-TICK = """{"v": 2, "tick": 7, "t": 0.231, "sent_ns": 1700000000123456789, "cars": [
+TICK = """{"v": 3, "tick": 7, "t": 0.231, "sent_ns": 1700000000123456789, "cars": [
  {"id": "paper", "state": [1.0, 2.0, 0.5, 3.0, -0.1, 0.2], "status": {"kind": "running"}, "laps": 1},
  {"id": "strict", "state": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0], "status": {"kind": "retired", "reason": "agent_lost"}, "laps": 0},
  {"id": "pure-pursuit", "state": [14.2, -3.1, 6.9, 0.0, 0.0, 0.0], "status": {"kind": "finished"}, "laps": 2}]}"""
 
 EVENTS = [  # §7.7
-    '{ "v": 2, "kind": "lap_completed", "t": 21.187, "data": { "car": "paper", "lap": 1, "lap_time_s": 21.187, "sectors_s": [7.01, 7.42, 6.757] } }',
-    '{ "v": 2, "kind": "incident_started", "t": 33.402, "data": { "incident": 4, "kind": "car_car", "cars": ["strict", "paper"], "x": 12.31, "y": -0.42, "fault": { "kind": "rear_end", "behind": "strict", "at_fault": "strict", "penalty_s": 5.0 } } }',
-    '{ "v": 2, "kind": "retired", "t": 12.5, "data": { "car": "pure-pursuit", "reason": "agent_lost" } }',
-    '{ "v": 2, "kind": "race_over", "t": 17.358, "data": { "reason": "aborted", "why": "the server was shut down" } }',
+    '{ "v": 3, "kind": "lap_completed", "t": 21.187, "data": { "car": "paper", "lap": 1, "lap_time_s": 21.187, "sectors_s": [7.01, 7.42, 6.757] } }',
+    '{ "v": 3, "kind": "incident_started", "t": 33.402, "data": { "incident": 4, "kind": "car_car", "cars": ["strict", "paper"], "x": 12.31, "y": -0.42, "fault": { "kind": "rear_end", "behind": "strict", "at_fault": "strict", "penalty_s": 5.0 } } }',
+    '{ "v": 3, "kind": "retired", "t": 12.5, "data": { "car": "pure-pursuit", "reason": "agent_lost" } }',
+    '{ "v": 3, "kind": "race_over", "t": 17.358, "data": { "reason": "aborted", "why": "the server was shut down" } }',
 ]
 
 
@@ -54,13 +54,13 @@ def test_race_info_of_section_7_1():
 
 def test_join_request_and_replies_of_sections_7_2_and_7_3():
     assert m.encode_join_request("strict", "s3cret", "pitwall 0.1.0") == \
-        b'{"v":2,"car":"strict","credential":"s3cret","agent":"pitwall 0.1.0"}'
-    ok = m.decode_join_reply('{"v": 2, "car": "strict", "outcome": {"result": "accepted", "session_key": "9f3c2a7be01d44c58a6e0b1f2d3c4e5a"}}')
+        b'{"v":3,"car":"strict","credential":"s3cret","agent":"pitwall 0.1.0"}'
+    ok = m.decode_join_reply('{"v": 3, "car": "strict", "outcome": {"result": "accepted", "session_key": "9f3c2a7be01d44c58a6e0b1f2d3c4e5a"}}')
     assert ok.accepted and ok.session_key == "9f3c2a7be01d44c58a6e0b1f2d3c4e5a"
-    no = m.decode_join_reply('{"v": 2, "car": "strict", "outcome": {"result": "refused", "reason": "car strict is taken: another agent has joined for it"}}')
+    no = m.decode_join_reply('{"v": 3, "car": "strict", "outcome": {"result": "refused", "reason": "car strict is taken: another agent has joined for it"}}')
     assert not no.accepted and "is taken" in no.reason
     with pytest.raises(pc.DecodeError, match="unknown field `reason`"):  # exactly one field per variant
-        m.decode_join_reply('{"v":2,"car":"a","outcome":{"result":"accepted","session_key":"k","reason":"x"}}')
+        m.decode_join_reply('{"v":3,"car":"a","outcome":{"result":"accepted","session_key":"k","reason":"x"}}')
 
 
 def test_tick_of_section_7_4():
@@ -109,16 +109,16 @@ def test_a_sent_command_carries_the_mac_never_the_key():
 def test_command_of_section_7_5_is_sent_compact_and_exact():
     raw = m.encode_command("paper", 42, 0.7, -0.12, PROOF_42, solve_ms=3.25,
                            status="max_iterations", inner_iterations=120, outer_iterations=1)
-    assert raw == (b'{"v":2,"car":"paper","tick":42,"input":[0.7,-0.12],"stats":{"status":"max_iterations",'
+    assert raw == (b'{"v":3,"car":"paper","tick":42,"input":[0.7,-0.12],"stats":{"status":"max_iterations",'
                    b'"solve_ms":3.25,"inner_iterations":120,"outer_iterations":1},'
                    b'"proof":"' + PROOF_42.encode() + b'"}')
-    assert m.encode_command("a", 1, 1, 0, "k").startswith(b'{"v":2,"car":"a","tick":1,"input":[1.0,0.0]')
+    assert m.encode_command("a", 1, 1, 0, "k").startswith(b'{"v":3,"car":"a","tick":1,"input":[1.0,0.0]')
 
 
 def test_plan_of_section_7_6():
     assert m.encode_plan("paper", 3, [[1.0, 2.0], [1.5, 2.5], [2.0, 3.0]]) == \
-        b'{"v":2,"car":"paper","tick":3,"positions":[[1.0,2.0],[1.5,2.5],[2.0,3.0]]}'
-    car, tick, pos = m.decode_plan('{ "v": 2, "car": "paper", "tick": 3, "positions": [[1.0, 2.0], [1.5, 2.5]] }')
+        b'{"v":3,"car":"paper","tick":3,"positions":[[1.0,2.0],[1.5,2.5],[2.0,3.0]]}'
+    car, tick, pos = m.decode_plan('{ "v": 3, "car": "paper", "tick": 3, "positions": [[1.0, 2.0], [1.5, 2.5]] }')
     assert (car, tick, pos.shape) == ("paper", 3, (2, 2))
     with pytest.raises(pc.CommandError, match="150"):
         m.encode_plan("paper", 3, [[0.0, 0.0]] * 151)
@@ -129,8 +129,8 @@ def test_events_and_standings_of_sections_7_7_and_7_8():
     assert evs[0] == pc.Event("lap_completed", 21.187, {"car": "paper", "lap": 1, "lap_time_s": 21.187, "sectors_s": [7.01, 7.42, 6.757]})
     assert evs[1].data["fault"]["at_fault"] == "strict"
     assert evs[3].kind == "race_over" and evs[3].data["reason"] == "aborted"
-    assert m.decode_event('{"v":2,"kind":"a_new_kind","t":1,"data":{"anything":[1,{"x":null}]}}').kind == "a_new_kind"
-    st = m.decode_standings('{"v":2,"t":12.507,"data":{"ticks":379,"over":null,"leaderboard":[]}}')
+    assert m.decode_event('{"v":3,"kind":"a_new_kind","t":1,"data":{"anything":[1,{"x":null}]}}').kind == "a_new_kind"
+    st = m.decode_standings('{"v":3,"t":12.507,"data":{"ticks":379,"over":null,"leaderboard":[]}}')
     assert st["data"]["ticks"] == 379
 
 
@@ -139,9 +139,12 @@ def test_events_and_standings_of_sections_7_7_and_7_8():
     ("  \n", "decoding tick: empty payload"),
     (TICK + "\n", "trailing bytes refused"),
     (TICK + "\x00", "trailing bytes refused"),
-    (TICK.replace('"v": 2', '"v": 1'), "protocol version mismatch: the message has v = 1, this build speaks v = 2"),
-    (TICK.replace('"v": 2, ', ''), 'the message has no protocol version field "v" (expected v = 2)'),
-    (TICK.replace('"v": 2', '"v": 2.0'), "decoding tick: invalid type for `v`"),
+    (TICK.replace('"v": 3', '"v": 1'), "protocol version mismatch: the message has v = 1, this build speaks v = 3"),
+    # A tick of version 2 had no `sent_ns`: it is refused for its version, not for the field.
+    (TICK.replace('"v": 3', '"v": 2').replace('"sent_ns": 1700000000123456789, ', ''),
+     "protocol version mismatch: the message has v = 2, this build speaks v = 3"),
+    (TICK.replace('"v": 3, ', ''), 'the message has no protocol version field "v" (expected v = 3)'),
+    (TICK.replace('"v": 3', '"v": 3.0'), "decoding tick: invalid type for `v`"),
     (TICK.replace('"tick": 7', '"tick": 7.0'), "`tick`"),
     (TICK.replace('"tick": 7', '"tick": -1'), "`tick`"),
     (TICK.replace('"t": 0.231', '"t": 0.231, "extra": 1'), "unknown field `extra`"),
