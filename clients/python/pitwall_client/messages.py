@@ -1,7 +1,7 @@
 """The messages of protocol.md §7, encoded and decoded exactly as the spec says.
 
 Decoding is as strict as the server's (protocol.md §1.3, §8.1): one JSON value and nothing after
-it, ``"v": 2`` at the top level (§1.4), every field required and no unknown or duplicate field at
+it, ``"v": 3`` at the top level (§1.4), every field required and no unknown or duplicate field at
 any level, integers where the spec says *integer*, ids by the grammar of §1.2, size limits of
 §1.5 checked before parsing. Errors are :class:`~pitwall_client.errors.DecodeError` with the
 server's ``decoding <kind>: ...`` shape.
@@ -29,7 +29,7 @@ import numpy as np
 
 from .errors import CommandError, DecodeError
 
-PROTOCOL_VERSION = 2
+PROTOCOL_VERSION = 3
 """protocol.md §1.4."""
 
 SMALL_LIMIT = 65_536
@@ -426,6 +426,8 @@ class Tick:
     tick: int
     t: float
     cars: dict[str, CarState]
+    #: The server's clock when it published the tick (ns since the Unix epoch).
+    sent_ns: int = 0
 
 
 def decode_tick(payload: bytes | str) -> Tick:
@@ -433,7 +435,7 @@ def decode_tick(payload: bytes | str) -> Tick:
     kind = "tick"
     obj = parse_json(kind, payload)
     _version(kind, obj)
-    o = _Obj(kind, "", obj, ["v", "tick", "t", "cars"])
+    o = _Obj(kind, "", obj, ["v", "tick", "t", "sent_ns", "cars"])
     cars: dict[str, CarState] = {}
     for i, c in enumerate(o.list("cars")):
         b = _Obj(kind, f"cars[{i}]: ", c, ["id", "state", "status", "laps"])
@@ -450,7 +452,7 @@ def decode_tick(payload: bytes | str) -> Tick:
         state = np.array(_floats(b, "state", 6), dtype=np.float64)
         state.setflags(write=False)
         cars[cid] = CarState(cid, state, kind_, reason, b.int("laps"))
-    return Tick(o.int("tick"), o.float("t"), cars)
+    return Tick(o.int("tick"), o.float("t"), cars, o.int("sent_ns"))
 
 
 @dataclass(frozen=True)
@@ -474,7 +476,7 @@ def decode_event(payload: bytes | str) -> Event:
 
 def decode_standings(payload: bytes | str) -> dict:
     """Decodes a ``Standings`` message (protocol.md §6.4, §7.8): the whole object,
-    ``{"v": 2, "t": ..., "data": {"ticks", "over", "leaderboard": [...]}}``."""
+    ``{"v": 3, "t": ..., "data": {"ticks", "over", "leaderboard": [...]}}``."""
     kind = "standings"
     obj = parse_json(kind, payload)
     _version(kind, obj)
