@@ -2,7 +2,7 @@
 //! its cars are out, the server is gone or it is asked to stop.
 
 use std::future::Future;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use rayon::prelude::*;

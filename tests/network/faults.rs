@@ -20,6 +20,7 @@
 //!   before the token's end plus the grace by at least half that measured lease (a grace
 //!   counted from the token's end would miss it by as much the other way);
 //! - a loose upper bound ([`WALL_MARGIN_S`]) for a retirement that waits for something else.
+//!
 //! Race time says nothing here: lockstep waits for a held car, so race time stands still
 //! between the victim's last command and its retirement, whatever the rule. (In realtime it
 //! does not, and the realtime test bounds it.) The grace is 1.5 s and the lease 1 s, so that

@@ -123,7 +123,7 @@ fn a_browser_started_by_node_dies_with_node() {
     let comm = || std::fs::read_to_string(format!("/proc/{browser}/comm")).unwrap_or_default();
     let gone = || {
         let stat = std::fs::read_to_string(format!("/proc/{browser}/stat")).unwrap_or_default();
-        stat.rsplit_once(')').map_or(true, |(_, rest)| rest.trim_start().starts_with('Z'))
+        stat.rsplit_once(')').is_none_or(|(_, rest)| rest.trim_start().starts_with('Z'))
     };
     // Once `sleep` runs, setpriv has set the parent-death signal: then kill node.
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
