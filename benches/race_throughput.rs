@@ -24,9 +24,7 @@
 //! Run: `cargo bench --bench race_throughput`. A plain `main` (`harness = false`): the figures
 //! are printed as tables.
 
-use std::num::NonZeroUsize;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -38,7 +36,6 @@ use pitwall::net::{free_loopback_port, loopback_endpoint, NetArgs};
 use pitwall::proto::RaceId;
 use pitwall::scenario::embedded;
 use pitwall::scenario::{load_scenario, parse_scenario};
-use pitwall::server::launch::{agent_args, agent_groups};
 use pitwall::server::{self, ServerOptions};
 use pitwall::sim::{CarSpec, ContactPolicy, RaceRules, RaceStatus, World};
 use pitwall::track::Track;
@@ -113,21 +110,8 @@ fn network_race(n: usize, processes: usize, fleet: Fleet, dir: &Path) -> (u64, f
         ServerOptions::new(RaceId::new(race.clone()).unwrap(), dir.join(format!("run-{n}")), net);
 
     // Agents start once the server listens; their processes are killed if the bench panics.
-    let agents: Arc<Mutex<Vec<Child>>> = Arc::default();
-    let (a, cars) = (agents.clone(), scenario.cars.clone());
-    opts.on_ready = Some(Box::new(move || {
-        for group in agent_groups(cars.len(), NonZeroUsize::new(processes)) {
-            let child = Command::new(env!("CARGO_BIN_EXE_pitwall"))
-                .args(agent_args(&race, &endpoint, &cars[group]))
-                .args(["--no-multicast-scouting", "--lease-ms", "1000"])
-                .stdin(Stdio::null())
-                .stdout(Stdio::null())
-                .stderr(Stdio::null())
-                .spawn()
-                .expect("starting an agent");
-            a.lock().unwrap().push(child);
-        }
-    }));
+    let agents =
+        support::agents_on_ready(&mut opts, race, endpoint, scenario.cars.clone(), processes);
     let marks: Arc<Mutex<(Option<Instant>, Option<Instant>)>> = Arc::default();
     let m = marks.clone();
     opts.on_start = Some(Box::new(move |joined| {

@@ -25,9 +25,7 @@
 //! `PITWALL_SCALE_CARS=16` for one field.
 
 use std::collections::HashMap;
-use std::num::NonZeroUsize;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
@@ -37,7 +35,6 @@ use pitwall::net::{free_loopback_port, loopback_endpoint, NetArgs};
 use pitwall::proto::RaceId;
 use pitwall::race::{run_in_process, run_in_process_on, RaceResults};
 use pitwall::scenario::{load_scenario, Scenario};
-use pitwall::server::launch::{agent_args, agent_groups};
 use pitwall::server::{self, ServerOptions};
 use pitwall::sim::RaceStatus;
 
@@ -133,21 +130,8 @@ fn network_race(scenario: &Scenario, processes: usize, dir: &Path, cores: usize)
     let mut net = NetArgs::loopback_router(port);
     net.listen = vec![endpoint.clone()];
     let mut opts = ServerOptions::new(RaceId::new(race.clone()).unwrap(), dir.join("run"), net);
-    let agents: Arc<Mutex<Vec<Child>>> = Arc::default();
-    let (a, cars) = (agents.clone(), scenario.cars.clone());
-    opts.on_ready = Some(Box::new(move || {
-        for group in agent_groups(cars.len(), NonZeroUsize::new(processes)) {
-            let child = Command::new(env!("CARGO_BIN_EXE_pitwall"))
-                .args(agent_args(&race, &endpoint, &cars[group]))
-                .args(["--no-multicast-scouting", "--lease-ms", "1000"])
-                .stdin(Stdio::null())
-                .stdout(Stdio::null())
-                .stderr(Stdio::null())
-                .spawn()
-                .expect("starting an agent");
-            a.lock().unwrap().push(child);
-        }
-    }));
+    let agents =
+        support::agents_on_ready(&mut opts, race, endpoint, scenario.cars.clone(), processes);
     // At the start and at the end: the time, this process's threads, the agents' CPU.
     type Mark = (Instant, HashMap<u32, (String, f64)>, f64);
     let marks: Arc<Mutex<(Option<Mark>, Option<Mark>)>> = Arc::default();

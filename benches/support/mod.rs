@@ -2,7 +2,14 @@
 //! the fields they race (every car on one agent profile, `nmpc-paper` unless said, contact
 //! `ghost`).
 
+use std::num::NonZeroUsize;
 use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+
+use pitwall::scenario::CarEntry;
+use pitwall::server::launch::{agent_args, agent_groups};
+use pitwall::server::ServerOptions;
 
 /// A path in the repository, as a string for a command line or a scenario.
 pub fn repo(rel: &str) -> String {
@@ -66,4 +73,33 @@ impl Field<'_> {
         std::fs::write(&path, text).expect("writing the scenario");
         path
     }
+}
+
+/// Starts the agents of `cars` (`processes` of them, none: one a car) once the server listens,
+/// as its `on_ready`; the children are returned, for the bench to kill. (`soak` includes this
+/// module and races in process.)
+#[allow(dead_code)]
+pub fn agents_on_ready(
+    opts: &mut ServerOptions,
+    race: String,
+    endpoint: String,
+    cars: Vec<CarEntry>,
+    processes: usize,
+) -> Arc<Mutex<Vec<Child>>> {
+    let agents: Arc<Mutex<Vec<Child>>> = Arc::default();
+    let a = agents.clone();
+    opts.on_ready = Some(Box::new(move || {
+        for group in agent_groups(cars.len(), NonZeroUsize::new(processes)) {
+            let child = Command::new(env!("CARGO_BIN_EXE_pitwall"))
+                .args(agent_args(&race, &endpoint, &cars[group]))
+                .args(["--no-multicast-scouting", "--lease-ms", "1000"])
+                .stdin(Stdio::null())
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn()
+                .expect("starting an agent");
+            a.lock().unwrap().push(child);
+        }
+    }));
+    agents
 }
