@@ -132,7 +132,8 @@ fn the_view_streams_the_track_cars_standings_and_finish_then_exits() {
     // The lidar car's scans: thinned, placed, newer each time, at most ten a second.
     let scans: Vec<&Value> = ticks.iter().filter_map(|t| t.get("scans")).collect();
     let wall = started.elapsed().as_secs_f64();
-    assert!(scans.len() >= 5, "{} scans in {wall:.1} s", scans.len());
+    // At least a few: a lockstep race on a quiet machine can be over in half a second.
+    assert!(scans.len() >= 3, "{} scans in {wall:.1} s", scans.len());
     assert!(scans.len() as f64 <= 10.0 * wall + 2.0, "{} scans in {wall:.1} s", scans.len());
     assert!(scans.iter().all(|s| s.get("paper").is_none()), "a car without a lidar scans not");
     let pp: Vec<&Value> = scans.iter().map(|s| &s["pp"]).collect();
